@@ -1,0 +1,62 @@
+"""Argument helpers shared by the subcommands (materials, positive numbers, JSON output)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (NaN, inf, 0 and negatives are refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
+    return value
+
+
+def add_material_args(parser: argparse.ArgumentParser, *, required: bool = True) -> None:
+    """--particle/--substrate NAME, or --particle-rho/-E/-nu (and the substrate's)."""
+    g = parser.add_argument_group("materials (built-in: 316L, borosilicate, UPVC)")
+    for role in ("particle", "substrate"):
+        g.add_argument(f"--{role}", metavar="NAME", help=f"{role} material name")
+        g.add_argument(f"--{role}-rho", type=positive_float, metavar="KG_M3", help=f"{role} density [kg/m3]")
+        g.add_argument(f"--{role}-E", type=positive_float, metavar="PA", help=f"{role} Young's modulus [Pa]")
+        g.add_argument(f"--{role}-nu", type=float, metavar="NU", help=f"{role} Poisson ratio, in (-1, 0.5)")
+    parser.set_defaults(_materials_required=required)
+
+
+def materials_from_args(args: argparse.Namespace):
+    """The ContactPair the material flags describe (ConfigError when incomplete)."""
+    from katimage.errors import ConfigError
+    from katimage.physics import ContactPair, material_from_table
+
+    mats = []
+    for role in ("particle", "substrate"):
+        table: dict[str, Any] = {}
+        name = getattr(args, role)
+        if name:
+            table["material"] = name
+        for key, attr in (("rho_kg_m3", "rho"), ("E_Pa", "E"), ("nu", "nu")):
+            v = getattr(args, f"{role}_{attr}")
+            if v is not None:
+                table[key] = v
+        if not table:
+            raise ConfigError(
+                f"no {role} material: give --{role} NAME (316L, borosilicate, UPVC) "
+                f"or --{role}-rho, --{role}-E and --{role}-nu"
+            )
+        table.setdefault("name", name or role)
+        mats.append(material_from_table(table, where=f"--{role}"))
+    return ContactPair(*mats)
+
+
+def print_json(obj: Any) -> None:
+    """Print one JSON object; refuses NaN/inf (they are not JSON)."""
+    json.dump(obj, sys.stdout, indent=2, allow_nan=False)
+    sys.stdout.write("\n")
