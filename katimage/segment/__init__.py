@@ -1,0 +1,1 @@
+"""The segmentation chain: stage protocol, pipelines, measurement, trust rules."""

@@ -1,0 +1,1 @@
+"""Synthetic scenes with exact truth: particle fields, KAT experiments, RICM contacts."""

@@ -1,0 +1,222 @@
+"""Columnar tables (particles, contacts, PSD classes) with CSV round trip.
+
+A :class:`Table` is an ordered mapping of column name -> 1-D numpy array, all of one
+length. It is deliberately small (no pandas dependency): enough for the particle table
+of ``katimage measure``, the contact table of ``katimage contact`` and the PSD table.
+
+Particle-table columns (written by the measure stage, read by the d_C estimators and
+the batch; units in the names):
+
+=================  =====================================================================
+image              source image name (``file.tif`` or ``file.tif[frame]``)
+label              label id in that image
+y_um, x_um         centroid [um] (row, column; pixel centre at +0.5 px, as ImageJ)
+d_um               best diameter estimate [um] (sub-pixel grey-level ECD)
+d_count_um         pixel-count ECD [um]
+area_um2           pixel-count area [um2]
+px_per_d           diameter in pixels (d_um / px_um)
+edge               touches the image border (bool)
+resolved           px_per_d >= min_px_per_d (bool)
+ml_weight          Miles-Lantuejoul weight W H / ((W - Fx)(H - Fy)), 0 for edge particles
+px_um              pixel size [um/px]
+image_h_px         image height [px]
+image_w_px         image width [px]
+=================  =====================================================================
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Mapping
+
+import numpy as np
+
+from katimage.errors import InputError
+
+__all__ = ["Table", "read_csv"]
+
+
+class Table:
+    """An ordered set of equally long 1-D columns.
+
+    Parameters
+    ----------
+    columns : mapping of str to array-like, optional
+
+    Examples
+    --------
+    >>> t = Table({"d_um": [10.0, 20.0], "edge": [False, True]})
+    >>> len(t), float(t["d_um"].mean())
+    (2, 15.0)
+    >>> t.filter(~t["edge"])["d_um"]
+    array([10.])
+    """
+
+    def __init__(self, columns: Mapping[str, Any] | None = None) -> None:
+        self._cols: dict[str, np.ndarray] = {}
+        n = None
+        for name, values in (columns or {}).items():
+            arr = np.asarray(values)
+            if arr.ndim == 0:
+                raise InputError(f"column {name!r} is a scalar; columns are 1-D")
+            arr = arr.reshape(-1) if arr.ndim > 1 and arr.size == len(arr) else arr
+            if arr.ndim != 1:
+                raise InputError(f"column {name!r} has shape {arr.shape}; columns are 1-D")
+            if n is None:
+                n = len(arr)
+            elif len(arr) != n:
+                raise InputError(f"column {name!r} has {len(arr)} rows, others {n}")
+            self._cols[str(name)] = arr
+        self._n = n or 0
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        try:
+            return self._cols[key]
+        except KeyError:
+            raise KeyError(f"no column {key!r}; columns are {', '.join(self._cols)}") from None
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._cols
+
+    def __iter__(self) -> Iterator[str]:
+        """Iterate over column names (like a DataFrame)."""
+        return iter(self._cols)
+
+    def keys(self):
+        return self._cols.keys()
+
+    def __len__(self) -> int:  # number of rows, as for a DataFrame
+        return self._n
+
+    @property
+    def columns(self) -> list[str]:
+        return list(self._cols)
+
+    @property
+    def n_rows(self) -> int:
+        return self._n
+
+    def __repr__(self) -> str:
+        return f"Table({self._n} rows: {', '.join(self._cols)})"
+
+    def with_column(self, name: str, values: Any) -> "Table":
+        """A new table with ``name`` added or replaced."""
+        cols = dict(self._cols)
+        arr = np.asarray(values)
+        if arr.ndim == 0:
+            arr = np.full(self._n, arr)
+        cols[name] = arr
+        return Table(cols)
+
+    def filter(self, mask: Any) -> "Table":
+        """Rows where ``mask`` is true (or at the given indices)."""
+        idx = np.asarray(mask)
+        return Table({k: v[idx] for k, v in self._cols.items()})
+
+    def rows(self) -> Iterator[dict[str, Any]]:
+        for i in range(self._n):
+            yield {k: v[i].item() if hasattr(v[i], "item") else v[i] for k, v in self._cols.items()}
+
+    @staticmethod
+    def concat(tables: Iterable["Table"]) -> "Table":
+        """Stack tables with the same columns (empty tables are skipped)."""
+        tables = [t for t in tables if t.n_rows or t.columns]
+        if not tables:
+            return Table()
+        cols = tables[0].columns
+        for t in tables[1:]:
+            if t.columns != cols and t.n_rows:
+                raise InputError(f"cannot stack tables with columns {t.columns} and {cols}")
+        tables = [t for t in tables if t.n_rows] or tables[:1]
+        return Table({c: np.concatenate([t[c] for t in tables]) for c in cols})
+
+    # CSV
+    def to_csv(self, path: str | os.PathLike | None = None, *, float_format: str = "{:.10g}") -> str:
+        """Write CSV (header + rows); NaN and inf are refused. Returns the text.
+
+        The file is written atomically when ``path`` is given.
+        """
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(self.columns)
+        cols = list(self._cols.values())
+        for name, col in self._cols.items():
+            if col.dtype.kind == "f" and not np.all(np.isfinite(col)):
+                raise InputError(f"column {name!r} has NaN or inf values; a table file never stores them")
+        for i in range(self._n):
+            w.writerow([_fmt(c[i], float_format) for c in cols])
+        text = buf.getvalue()
+        if path is not None:
+            from katimage.imageio import atomic_write
+
+            with atomic_write(path, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+        return text
+
+
+def _fmt(v: Any, float_format: str) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (float, np.floating)):
+        return float_format.format(float(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return str(v)
+
+
+def _parse_column(values: list[str]) -> np.ndarray:
+    low = [v.strip().lower() for v in values]
+    if low and all(v in ("true", "false") for v in low):
+        return np.array([v == "true" for v in low], dtype=bool)
+    try:
+        ints = [int(v) for v in values]
+        return np.array(ints, dtype=np.int64)
+    except ValueError:
+        pass
+    try:
+        floats = np.array([float(v) for v in values], dtype=np.float64)
+        return floats
+    except ValueError:
+        return np.array(values, dtype=object)
+
+
+def read_csv(path: str | os.PathLike, *, required: Iterable[str] = ()) -> Table:
+    """Read a CSV written by :meth:`Table.to_csv` (types inferred per column).
+
+    Parameters
+    ----------
+    path : path-like
+    required : iterable of str
+        Columns that must be present; a missing one raises :class:`InputError` naming
+        the file.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            rows = [r for r in reader if r]
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{path}: not a readable CSV ({exc})") from None
+    if header is None:
+        raise InputError(f"{path}: empty file (expected a CSV header)")
+    header = [h.strip() for h in header]
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)} (is it a 'katimage measure' CSV?)")
+    for i, r in enumerate(rows, start=2):
+        if len(r) != len(header):
+            raise InputError(f"{path}:{i}: {len(r)} fields, header has {len(header)}")
+    cols = {h: _parse_column([r[j] for r in rows]) for j, h in enumerate(header)}
+    if not rows:
+        cols = {h: np.array([], dtype=np.float64) for h in header}
+    for name, col in cols.items():
+        if col.dtype.kind == "f" and not np.all(np.isfinite(col)):
+            raise InputError(f"{path}: column {name!r} has NaN or inf values")
+    return Table(cols)
+

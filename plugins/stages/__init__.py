@@ -1,0 +1,1 @@
+"""Built-in image stages of the segmentation chain (kind ``stage``)."""
