@@ -1,0 +1,281 @@
+"""Pipelines: an ordered, validated list of stages, TOML round trip, and running one.
+
+A pipeline file::
+
+    [[stages]]
+    use = "gaussian"
+    sigma_px = 1.0
+
+    [[stages]]
+    use = "otsu"
+    polarity = "auto"
+
+    [[stages]]
+    use = "watershed"
+    h_px = 1.0
+
+    [[stages]]
+    use = "label"
+
+    [[stages]]
+    use = "measure"
+    min_px_per_d = 10.0
+
+Kind order: ``filter* -> threshold -> split? -> label -> measure``.
+
+The default pipeline (:func:`default_pipeline`) is the one above, chosen for the paper's
+micrographs (bright-field, about 10 px per diameter, sparse to touching spheres):
+
+- ``gaussian sigma_px = 1``: suppresses pixel noise before the threshold so that a noisy
+  background does not create specks or ragged outlines; it does not bias the sizes,
+  because the diameters are integrated on the *unfiltered* image;
+- ``otsu`` with automatic polarity: the histogram of a sizing micrograph is bimodal
+  (background and particles); the level only decides which pixels belong to which
+  particle, not its size (the sub-pixel estimate does not depend on it);
+- ``watershed h_px = 1``: touching spheres are cut at the neck of the distance
+  transform; 1 px of depth keeps single round particles whole (pixelisation makes
+  maxima shallower than 1 px);
+- ``label`` 8-connected, holes filled, ``min_size_px = 5`` (drops noise specks; they
+  would be unresolved anyway), edge particles kept and flagged;
+- ``measure`` sub-pixel ECD, ``min_px_per_d = 10`` (the paper's resolution rule).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from katimage.errors import ConfigError
+from katimage.registry import available, create
+from katimage.segment.stages import STAGE_KINDS, Stage
+from katimage.table import Table
+
+__all__ = ["Pipeline", "SegmentationResult", "default_pipeline", "measure_micrograph"]
+
+_DEFAULT = (
+    {"use": "gaussian", "sigma_px": 1.0},
+    {"use": "otsu", "polarity": "auto"},
+    {"use": "watershed", "h_px": 1.0},
+    {"use": "label", "connectivity": 2, "fill_holes": True, "min_size_px": 5},
+    {"use": "measure", "min_px_per_d": 10.0},
+)
+_ORDER = "filter* -> threshold -> split? -> label -> measure"
+
+
+@dataclass
+class SegmentationResult:
+    """Everything one run produced (for the napari widget and for checks).
+
+    Attributes
+    ----------
+    image : (M, N) ndarray
+        The input image.
+    filtered : (M, N) ndarray or None
+        After the filter stages (None when ``keep_intermediates=False``).
+    mask : (M, N) bool ndarray or None
+        Threshold foreground (None when ``keep_intermediates=False``).
+    labels : (M, N) int32 ndarray
+        Particle labels 1..n; label k is row ``table["label"] == k``.
+    table : Table
+        The particle table (schema in :mod:`katimage.table`).
+    threshold : float or (M, N) ndarray
+        The threshold level (array for local thresholds).
+    polarity : str
+        "bright" or "dark" (resolved when the stage said "auto").
+    px_um : float
+    """
+
+    image: np.ndarray
+    filtered: np.ndarray | None
+    mask: np.ndarray | None
+    labels: np.ndarray
+    table: Table
+    threshold: Any
+    polarity: str
+    px_um: float
+
+
+def _kind_of(stage: Any) -> str:
+    kind = getattr(stage, "stage_kind", "")
+    if not isinstance(stage, Stage) or kind not in STAGE_KINDS:
+        raise ConfigError(f"{stage!r} is not a segmentation stage (kinds: {', '.join(STAGE_KINDS)})")
+    return kind
+
+
+def _check_order(kinds: list[str], names: list[str]) -> None:
+    listing = ", ".join(f"{n} ({k})" for n, k in zip(names, kinds)) or "(no stages)"
+    i = 0
+    while i < len(kinds) and kinds[i] == "filter":
+        i += 1
+    expected = ["threshold", "split?", "label", "measure"]
+    for exp in expected:
+        optional = exp.endswith("?")
+        exp = exp.rstrip("?")
+        if i < len(kinds) and kinds[i] == exp:
+            i += 1
+        elif not optional:
+            got = f"'{names[i]}' ({kinds[i]})" if i < len(kinds) else "the end of the list"
+            raise ConfigError(
+                f"pipeline order must be {_ORDER}: expected a {exp} stage at position {i + 1}, "
+                f"found {got}. Stages given: {listing}"
+            )
+    if i < len(kinds):
+        raise ConfigError(
+            f"pipeline order must be {_ORDER}: '{names[i]}' ({kinds[i]}) after the measure stage. "
+            f"Stages given: {listing}"
+        )
+
+
+class Pipeline:
+    """An ordered list of stages ``filter* -> threshold -> split? -> label -> measure``.
+
+    Parameters
+    ----------
+    stages : iterable of Stage
+        Stage plugin instances (``katimage.registry.create("stage", {...})``).
+
+    Raises
+    ------
+    ConfigError
+        Stages in the wrong kind order (the message lists the stages given).
+
+    Examples
+    --------
+    >>> p = Pipeline.from_dict({"stages": [{"use": "otsu"}, {"use": "label"}, {"use": "measure"}]})
+    >>> [s.name for s in p.stages]
+    ['otsu', 'label', 'measure']
+    """
+
+    def __init__(self, stages: Iterable[Stage]) -> None:
+        self.stages: tuple[Stage, ...] = tuple(stages)
+        kinds = [_kind_of(s) for s in self.stages]
+        _check_order(kinds, [s.name for s in self.stages])
+        by_kind = {k: [s for s, sk in zip(self.stages, kinds) if sk == k] for k in STAGE_KINDS}
+        self.filters: tuple[Stage, ...] = tuple(by_kind["filter"])
+        self.threshold = by_kind["threshold"][0]
+        self.split = by_kind["split"][0] if by_kind["split"] else None
+        self.label = by_kind["label"][0]
+        self.measure = by_kind["measure"][0]
+
+    # construction / serialisation
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, where: str = "pipeline") -> "Pipeline":
+        """From ``{"stages": [{"use": name, **params}, ...]}`` (a parsed TOML file)."""
+        extra = sorted(set(data) - {"stages"})
+        if extra:
+            raise ConfigError(f"{where}: unknown key(s) {', '.join(extra)}; a pipeline file has only [[stages]] tables")
+        specs = data.get("stages")
+        if not isinstance(specs, list) or not specs:
+            raise ConfigError(
+                f"{where}: no [[stages]] tables; available stages: {', '.join(available('stage'))}"
+            )
+        stages = []
+        for i, spec in enumerate(specs, start=1):
+            if not isinstance(spec, Mapping):
+                raise ConfigError(f"{where}: [[stages]] #{i} must be a table with use = \"NAME\"")
+            stages.append(create("stage", spec, where=f"{where} [[stages]] #{i}"))
+        try:
+            return cls(stages)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike) -> "Pipeline":
+        """Read a pipeline TOML file."""
+        from katimage.tomlio import load_toml
+
+        return cls.from_dict(load_toml(path), where=str(path))
+
+    @classmethod
+    def loads(cls, text: str, *, where: str = "<pipeline>") -> "Pipeline":
+        """Parse pipeline TOML text."""
+        from katimage.tomlio import loads_toml
+
+        return cls.from_dict(loads_toml(text, where=where), where=where)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"stages": [stage.to_dict(), ...]}``, TOML-ready."""
+        return {"stages": [s.to_dict() for s in self.stages]}
+
+    def dumps(self) -> str:
+        """TOML text that :meth:`loads` reads back to an equal pipeline."""
+        from katimage.tomlio import dumps_toml
+
+        return dumps_toml(self.to_dict())
+
+    def to_toml(self, path: str | os.PathLike) -> None:
+        """Write the pipeline as TOML (atomically)."""
+        from katimage.tomlio import dump_toml
+
+        dump_toml(self.to_dict(), path)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Pipeline) and self.stages == other.stages
+
+    def __repr__(self) -> str:
+        return f"Pipeline({' -> '.join(s.name for s in self.stages)})"
+
+    # running
+    def run(self, image: np.ndarray, px_um: float, *, name: str = "", keep_intermediates: bool = True) -> SegmentationResult:
+        """Segment and measure one 2-D image.
+
+        Parameters
+        ----------
+        image : (M, N) ndarray
+            Grey image (any real dtype).
+        px_um : float
+            Pixel size [um/px].
+        name : str, optional
+            Value of the ``image`` column of the table.
+        keep_intermediates : bool, optional
+            Keep the filtered image and the mask in the result (False saves memory).
+
+        Returns
+        -------
+        SegmentationResult
+        """
+        from katimage._validate import positive
+        from katimage.errors import InputError
+
+        image = np.asarray(image)
+        if image.ndim != 2 or min(image.shape) < 1:
+            raise InputError(f"image {name or ''} has shape {image.shape}; expected a 2-D (M, N) image")
+        if image.dtype.kind not in "uif" or image.dtype == np.bool_:
+            raise InputError(f"image {name or ''} has dtype {image.dtype}; expected integer or float grey values")
+        if image.dtype.kind == "f" and not np.all(np.isfinite(image)):
+            raise InputError(f"image {name or ''} contains NaN or inf pixels; replace them before sizing")
+        px_um = positive("px_um", px_um, fix="give the pixel size [um/px] (--px-um)")
+        filtered = image
+        for stage in self.filters:
+            filtered = stage.apply(filtered, px_um)
+        level = self.threshold.level(filtered)
+        mask, polarity = self.threshold.mask(filtered, level)
+        partition = self.split.apply(mask, self.label.connectivity) if self.split is not None else None
+        labels = self.label.apply(mask, partition)
+        del partition
+        table = self.measure.apply(image, labels, px_um, name)
+        return SegmentationResult(
+            image=image,
+            filtered=filtered if keep_intermediates else None,
+            mask=mask if keep_intermediates else None,
+            labels=labels,
+            table=table,
+            threshold=level,
+            polarity=polarity,
+            px_um=px_um,
+        )
+
+
+def default_pipeline() -> Pipeline:
+    """The pipeline for the paper's micrographs (see the module notes for why)."""
+    return Pipeline.from_dict({"stages": [dict(s) for s in _DEFAULT]}, where="default pipeline")
+
+
+def measure_micrograph(micrograph, pipeline: Pipeline | None = None) -> Table:
+    """Particle table of one :class:`~katimage.imageio.Micrograph` (default pipeline if None)."""
+    pipeline = pipeline or default_pipeline()
+    res = pipeline.run(micrograph.data, micrograph.px_um, name=micrograph.name, keep_intermediates=False)
+    return res.table

@@ -1,0 +1,122 @@
+"""Base classes of the five stage kinds of the segmentation chain.
+
+Every stage is a plugin of registry kind ``"stage"`` (see :mod:`katimage.registry`): a
+frozen dataclass whose constructor parameters are its whole state. The class attribute
+``stage_kind`` says where it may sit in a :class:`~katimage.segment.pipeline.Pipeline`:
+
+``filter* -> threshold -> split? -> label -> measure``
+
+All stages work in pixels; only the measure stage converts to micrometres with the
+pixel size of the micrograph.
+
+=========  ==========================================================================
+kind       method
+=========  ==========================================================================
+filter     ``apply(image, px_um) -> image`` (same shape; integer images stay integer)
+threshold  ``level(image) -> t`` (scalar or per-pixel array), ``mask(image, t)``
+split      ``apply(mask, connectivity) -> labels`` ((M, N) int32 partition) or None
+label      ``apply(mask, partition) -> labels`` ((M, N) int32, 1..n, 0 = background)
+measure    ``apply(image, labels, px_um, image_name) -> Table`` (particle table)
+=========  ==========================================================================
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from katimage.registry import Plugin, param
+
+__all__ = [
+    "FilterStage",
+    "LabelStage",
+    "MeasureStage",
+    "SplitStage",
+    "Stage",
+    "ThresholdStage",
+    "STAGE_KINDS",
+]
+
+#: pipeline order of the stage kinds
+STAGE_KINDS = ("filter", "threshold", "split", "label", "measure")
+
+
+class Stage(Plugin):
+    """Base of all segmentation stages (registry kind ``stage``)."""
+
+    kind = "stage"
+    stage_kind: ClassVar[str] = ""
+
+
+class FilterStage(Stage):
+    """Image -> image of the same shape (denoising, flat-field correction)."""
+
+    stage_kind = "filter"
+
+    def apply(self, image: np.ndarray, px_um: float) -> np.ndarray:  # pragma: no cover - abstract
+        """Filtered image ((M, N), same dtype as ``image``; integers are rounded)."""
+        raise NotImplementedError
+
+
+class ThresholdStage(Stage):
+    """Image -> foreground mask, with particle polarity.
+
+    The level ``t`` splits grey values into ``{I <= t}`` and ``{I > t}``. Bright particles
+    are ``I > t``; dark particles ``I <= t``; ``auto`` takes the smaller class as the
+    particles (particles cover less than half of a sizing micrograph).
+    """
+
+    stage_kind = "threshold"
+
+    def level(self, image: np.ndarray) -> float | np.ndarray:  # pragma: no cover - abstract
+        """The threshold level (scalar, or an (M, N) array for local methods)."""
+        raise NotImplementedError
+
+    def mask(self, image: np.ndarray, level: float | np.ndarray) -> tuple[np.ndarray, str]:
+        """Foreground mask ((M, N) bool) and the polarity used ("bright" or "dark")."""
+        upper = image > level
+        polarity = getattr(self, "polarity", "auto")
+        if polarity == "auto":
+            polarity = "bright" if np.count_nonzero(upper) <= upper.size / 2 else "dark"
+        if polarity == "dark":
+            np.logical_not(upper, out=upper)
+        return upper, polarity
+
+
+def polarity_param():
+    """The ``polarity`` field every threshold stage has."""
+    return param(
+        "auto",
+        choices=("auto", "bright", "dark"),
+        help="particles brighter or darker than the background; auto = the smaller class",
+    )
+
+
+class SplitStage(Stage):
+    """Mask -> partition of touching particles into separate regions."""
+
+    stage_kind = "split"
+
+    def apply(self, mask: np.ndarray, connectivity: int) -> np.ndarray | None:  # pragma: no cover
+        """(M, N) int32 partition (0 = background) or None for "no split"."""
+        raise NotImplementedError
+
+
+class LabelStage(Stage):
+    """Mask (+ optional partition) -> sequential particle labels."""
+
+    stage_kind = "label"
+    connectivity: int
+
+    def apply(self, mask: np.ndarray, partition: np.ndarray | None) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+
+class MeasureStage(Stage):
+    """Labels + grey image -> particle table (um, with trust flags)."""
+
+    stage_kind = "measure"
+
+    def apply(self, image: np.ndarray, labels: np.ndarray, px_um: float, image_name: str = ""):  # pragma: no cover
+        raise NotImplementedError

@@ -1,0 +1,217 @@
+"""Built-in threshold stages: otsu, li, triangle, isodata, ij_default, manual, local.
+
+Every global method returns a level ``t`` and the foreground is ``I > t`` (bright
+particles) or ``I <= t`` (dark particles), see
+:class:`~katimage.segment.stages.ThresholdStage`.
+
+Notes
+-----
+*Otsu, two rules.* On images with few occupied grey levels (``blobs.tif`` has 31:
+8, 16, ..., 248) the between-class variance is flat between two occupied levels and
+implementations differ in which partition they report:
+
+- ``rule = "standard"`` (scikit-image ``threshold_otsu``, and ImageJ 1.53t as installed
+  here): maximise the between-class variance over the cut between class 0 = ``[0, k]``
+  and class 1 = ``(k, 255]``. blobs: foreground ``>= 128`` (skimage reports t = 120).
+- ``rule = "imagej"``: the partition of the ImageJ build that produced the reference
+  label image ``blobs_labels_imagej_otsu.tif``: take the *last* k of maximal variance
+  (ImageJ's ``>=`` comparison, k* = 127 on blobs), and foreground ``I > k* + 1`` (ImageJ's
+  ``lower = threshold + 1`` applied to a threshold that is already the first level of
+  class 1), i.e. one grey level above the standard cut. On blobs the next occupied
+  level is 136: foreground ``>= 136``. On a 256-level image the two rules differ by one
+  grey level.
+
+*ImageJ "Default"* is ImageJ's IJ_IsoData: the histogram mode is clipped to 1.5 x the
+second-highest count when it exceeds twice that count, the end bins 0 and 255 are
+ignored, and the level is the first moving index i with ``i + 1 > (mean_below + mean_above)
+/ 2``, rounded; foreground ``I > level`` (ImageJ's ``lower = level + 1`` for dark
+backgrounds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from katimage.errors import ConfigError
+from katimage.registry import param, register
+from katimage.segment.stages import ThresholdStage, polarity_param
+
+__all__ = ["Otsu", "Li", "Triangle", "IsoData", "IJDefault", "Manual", "Local", "histogram256"]
+
+
+def histogram256(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """256-bin histogram as ImageJ builds it.
+
+    Returns
+    -------
+    counts : (256,) ndarray of float64
+    values : (256,) ndarray of float64
+        Grey value of each bin: 0..255 for uint8; bin centres of 256 equal bins over
+        [min, max] otherwise (ImageJ's 16-bit and float histogram).
+    """
+    image = np.asarray(image)
+    if image.dtype == np.uint8:
+        return np.bincount(image.ravel(), minlength=256).astype(np.float64), np.arange(256.0)
+    lo, hi = float(np.min(image)), float(np.max(image))
+    if hi <= lo:
+        counts = np.zeros(256)
+        counts[0] = image.size
+        return counts, np.full(256, lo)
+    counts, edges = np.histogram(image, bins=256, range=(lo, hi))
+    return counts.astype(np.float64), 0.5 * (edges[:-1] + edges[1:])
+
+
+def _between_class_variance(counts: np.ndarray) -> np.ndarray:
+    """Otsu's criterion for the cut after bin k, k = 0..255 (0 where a class is empty)."""
+    k = np.arange(counts.size, dtype=np.float64)
+    n = counts.sum()
+    n1 = np.cumsum(counts)
+    s1 = np.cumsum(k * counts)
+    denom = n1 * (n - n1)
+    num = n1 / n * s1[-1] - s1
+    out = np.zeros_like(denom)
+    ok = denom > 0
+    out[ok] = num[ok] ** 2 / denom[ok]
+    return out
+
+
+def _ij_isodata(counts: np.ndarray) -> int:
+    """ImageJ's IJ_IsoData ("Default") level on a 256-bin histogram (bin index)."""
+    data = counts.astype(np.float64).copy()
+    mode = int(np.argmax(data))
+    second = np.max(np.delete(data, mode)) if data.size > 1 else 0.0
+    if data[mode] > 2 * second and second != 0:
+        data[mode] = int(second * 1.5)
+    data[0] = 0.0
+    data[-1] = 0.0
+    occupied = np.flatnonzero(data)
+    if occupied.size == 0 or occupied[0] >= occupied[-1]:
+        return data.size // 2
+    lo, hi = int(occupied[0]), int(occupied[-1])
+    idx = np.arange(data.size, dtype=np.float64)
+    c_n = np.cumsum(data)
+    c_s = np.cumsum(idx * data)
+    result = 0.0
+    for moving in range(lo, hi):  # at most 255 iterations over the histogram, not pixels
+        n1, s1 = c_n[moving], c_s[moving]
+        n2, s2 = c_n[hi] - n1, c_s[hi] - s1
+        result = (s1 / n1 + s2 / n2) / 2.0 if n1 > 0 and n2 > 0 else float(moving)
+        if not ((moving + 2) <= result and (moving + 1) < hi - 1):
+            break
+    return int(np.floor(result + 0.5))
+
+
+@register
+@dataclass(frozen=True)
+class Otsu(ThresholdStage):
+    """Otsu's global threshold (maximum between-class variance)."""
+
+    name = "otsu"
+    polarity: str = polarity_param()
+    rule: str = param(
+        "standard",
+        choices=("standard", "imagej"),
+        help="standard = scikit-image; imagej = the partition of ImageJ's 'Otsu' reference (one level up)",
+    )
+
+    def level(self, image: np.ndarray) -> float:
+        """Threshold t (foreground ``I > t`` for bright particles)."""
+        counts, values = histogram256(image)
+        bcv = _between_class_variance(counts)
+        best = np.flatnonzero(bcv >= bcv.max())
+        if self.rule == "standard":  # first maximum, as skimage.filters.threshold_otsu
+            return float(values[best[0]])
+        return float(values[min(int(best[-1]) + 1, 255)])
+
+
+def _skimage_method(fname: str):
+    def level(self, image: np.ndarray) -> float:
+        import skimage.filters as f
+
+        return float(getattr(f, fname)(image))
+
+    level.__doc__ = f"Threshold t from ``skimage.filters.{fname}``."
+    return level
+
+
+@register
+@dataclass(frozen=True)
+class Li(ThresholdStage):
+    """Li's minimum cross-entropy threshold."""
+
+    name = "li"
+    polarity: str = polarity_param()
+    level = _skimage_method("threshold_li")
+
+
+@register
+@dataclass(frozen=True)
+class Triangle(ThresholdStage):
+    """Triangle (Zack) threshold, for a dominant background peak."""
+
+    name = "triangle"
+    polarity: str = polarity_param()
+    level = _skimage_method("threshold_triangle")
+
+
+@register
+@dataclass(frozen=True)
+class IsoData(ThresholdStage):
+    """Ridler-Calvard iterative intermediate means (scikit-image ``threshold_isodata``)."""
+
+    name = "isodata"
+    polarity: str = polarity_param()
+    level = _skimage_method("threshold_isodata")
+
+
+@register
+@dataclass(frozen=True)
+class IJDefault(ThresholdStage):
+    """ImageJ's "Default" threshold (IJ_IsoData with mode clipping)."""
+
+    name = "ij_default"
+    polarity: str = polarity_param()
+
+    def level(self, image: np.ndarray) -> float:
+        counts, values = histogram256(image)
+        return float(values[_ij_isodata(counts)])
+
+
+@register
+@dataclass(frozen=True)
+class Manual(ThresholdStage):
+    """A fixed grey level (foreground ``I > level_grey`` for bright particles)."""
+
+    name = "manual"
+    level_grey: float = param(help="grey level t; bright particles are I > t, dark ones I <= t")
+    polarity: str = polarity_param()
+
+    def level(self, image: np.ndarray) -> float:
+        return self.level_grey
+
+
+@register
+@dataclass(frozen=True)
+class Local(ThresholdStage):
+    """Adaptive (local) threshold: Gaussian-weighted local mean minus an offset."""
+
+    name = "local"
+    block_px: int = param(51, unit="px", min=3, help="odd neighbourhood side, larger than the particles")
+    offset_grey: float = param(0.0, help="subtracted from the local mean")
+    polarity: str = polarity_param()
+
+    def validate(self) -> None:
+        if self.block_px % 2 == 0:
+            raise ConfigError(f"stage 'local': block_px = {self.block_px} must be odd (e.g. {self.block_px + 1})")
+
+    def level(self, image: np.ndarray) -> np.ndarray:
+        """(M, N) float32 local threshold."""
+        import cv2
+
+        src = image.astype(np.float32)
+        sigma = (self.block_px - 1) / 6.0  # as skimage.filters.threshold_local(method="gaussian")
+        mean = cv2.GaussianBlur(src, (self.block_px, self.block_px), sigma, borderType=cv2.BORDER_REFLECT)
+        mean -= np.float32(self.offset_grey)
+        return mean

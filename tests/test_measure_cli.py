@@ -1,0 +1,39 @@
+"""``katimage measure``: CSV, PSD summary, per-file errors."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from katimage.cli.main import main
+from katimage.imageio import write_tiff
+from katimage.table import read_csv
+
+from _segment_scenes import grid_disks, render
+
+
+def test_measure_writes_csv_and_continues_after_a_bad_file(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    y, x, d, shape = grid_disks(rng, 5, 14.0, 40.0)
+    img, _ = render(y, x, d, shape, rng)
+    good = tmp_path / "good.tif"
+    write_tiff(good, np.clip(img, 0, 255).astype(np.uint8), 0.5)
+    bad = tmp_path / "bad.tif"
+    bad.write_text("not a tiff")
+    out = tmp_path / "p.csv"
+    rc = main(["measure", str(good), str(bad), "--csv", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 1 and "bad.tif" in cap.err and "x50_3" in cap.out
+    t = read_csv(out, required=["image", "label", "y_um", "x_um", "d_um", "d_count_um", "area_um2", "px_per_d",
+                                "edge", "resolved", "px_um", "image_h_px", "image_w_px"])
+    assert len(t) == 25 and np.all(t["px_um"] == 0.5)
+    np.testing.assert_allclose(np.median(t["d_um"]), 7.0, rtol=0.01)
+
+
+def test_measure_uncalibrated_fails_clearly(tmp_path, capsys):
+    import tifffile
+
+    p = tmp_path / "raw.tif"
+    tifffile.imwrite(p, np.zeros((16, 16), np.uint8))
+    rc = main(["measure", str(p), "--csv", str(tmp_path / "o.csv")])
+    assert rc == 1 and "--px-um" in capsys.readouterr().err
+    assert main(["measure", str(p), "--csv", str(tmp_path / "o.csv"), "--pipeline", str(tmp_path / "none.toml")]) == 2
