@@ -1,0 +1,199 @@
+"""Built-in RICM edge methods (plugins of kind ``edge_method``).
+
+- ``first_ring``: the paper's rule -- the contact is delimited by the first Newton
+  ring; a0 is the steepest point of the first dark-to-bright (or bright-to-dark) edge
+  of the radial profile. Biased where a0 / r1 < 2 (see ``benchmarks/bench_ricm.py``).
+- ``threshold_area``: a0 = sqrt(A / pi) of the contact patch thresholded at the
+  mid-level between the contact level and the first ring; reports the circularity
+  (for irregular contacts). Biased likewise.
+- ``jkr_fit`` (default): forward model of the radial profile (JKR gap, Airy or
+  two-beam reflectance with finite aperture, free fringe amplitude and phase, PSF blur,
+  pixel binning exactly like the data), global grid search then bounded least squares
+  (:mod:`katimage.ricm.fit`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from katimage.registry import param, register
+from katimage.ricm.edge import ContactData, EdgeMethod
+from katimage.ricm.fit import ForwardModel, fit_profile
+from katimage.ricm.optics import GAPS, first_ring_radius_um, n_harmonics
+
+__all__ = ["FirstRing", "ThresholdArea", "JkrFit", "profile_levels"]
+
+
+def profile_levels(data: ContactData, smooth_um: float):
+    """Contact level, first-ring extremum and the edge sign of a radial profile.
+
+    Returns
+    -------
+    r, p : ndarray
+        Profile radii [um] and the smoothed profile.
+    c0 : float
+        Contact (centre) level.
+    i_ext : int or None
+        Index of the first extremum of opposite sign to the centre (None: none found).
+    sign : float
+        +1 when the first ring is brighter than the centre, -1 when darker.
+    noise : float
+        Pixel noise estimate of the profile (median scatter within bins).
+    """
+    prof = data.profile
+    r, m = prof.r_um, prof.mean
+    step = np.median(np.diff(r)) if len(r) > 2 else 1.0
+    p = ndimage.gaussian_filter1d(m, max(smooth_um / step, 0.5), mode="nearest")
+    noise = float(np.median(prof.std[prof.count > 2])) if np.any(prof.count > 2) else float(np.std(np.diff(m)))
+    r_in = 0.25 * (data.r1_um or 2 * data.px_um)
+    inner = r <= max(r_in, r[min(1, len(r) - 1)])
+    c0 = float(np.average(m[inner], weights=prof.count[inner]))
+    dev = p - c0
+    big = np.flatnonzero(np.abs(dev) > max(4 * noise / math.sqrt(max(prof.count.mean(), 1)), 0.05 * np.ptp(p)))
+    if len(big) == 0:
+        return r, p, c0, None, 1.0, noise
+    sign = float(np.sign(dev[big[0]]))
+    s = sign * dev
+    i = big[0]
+    while i + 1 < len(s) and s[i + 1] >= s[i]:
+        i += 1
+    return r, p, c0, int(i), sign, noise
+
+
+@register
+@dataclass(frozen=True)
+class FirstRing(EdgeMethod):
+    """The paper's rule: a0 at the steepest point of the first edge of the radial profile."""
+
+    kind = "edge_method"
+    name = "first_ring"
+
+    smooth_um: float = param(0.1, unit="um", min=0.0, help="Gaussian smoothing of the radial profile")
+
+    def estimate(self, data):
+        r, p, c0, i_ext, sign, noise = profile_levels(data, max(self.smooth_um, data.px_um / 2))
+        if i_ext is None or i_ext < 2:
+            return 0.0, 0.0, [], ["no first ring found (fringe contrast too low)"], {}
+        g = np.gradient(sign * p, r)[: i_ext + 1]
+        k = int(np.argmax(g))
+        a0 = r[k]
+        if 0 < k < len(g) - 1:
+            den = g[k - 1] - 2 * g[k] + g[k + 1]
+            if den < 0:
+                shift = 0.5 * (g[k - 1] - g[k + 1]) / den
+                a0 = r[k] + shift * (r[k + 1] - r[k - 1]) / 2
+        sem = noise / math.sqrt(max(data.profile.count[k], 1))
+        err = math.hypot(sem / max(g[k], 1e-12), data.profile.bin_um / math.sqrt(12))
+        return float(a0), float(err), [], [], {"contact_level": c0, "ring_level": float(p[i_ext])}
+
+
+@register
+@dataclass(frozen=True)
+class ThresholdArea(EdgeMethod):
+    """a0 = sqrt(A / pi) of the contact patch at the mid-level between contact and first ring."""
+
+    kind = "edge_method"
+    name = "threshold_area"
+
+    smooth_um: float = param(0.1, unit="um", min=0.0, help="Gaussian smoothing of the radial profile (levels)")
+
+    def estimate(self, data):
+        r, p, c0, i_ext, sign, noise = profile_levels(data, max(self.smooth_um, data.px_um / 2))
+        if i_ext is None or i_ext < 2:
+            return 0.0, 0.0, [], ["no first ring found (fringe contrast too low)"], {}
+        mid = 0.5 * (c0 + p[i_ext])
+        patch = (sign * (data.image - mid) < 0) & data.mask
+        lab, _ = ndimage.label(patch)
+        cy, cx = (int(round(v)) for v in data.centre_px)
+        if not (0 <= cy < lab.shape[0] and 0 <= cx < lab.shape[1]) or lab[cy, cx] == 0:
+            return 0.0, 0.0, [], ["contact patch not found at the centre"], {}
+        region = lab == lab[cy, cx]
+        from skimage.measure import perimeter
+
+        n = float(region.sum())
+        per_px = float(perimeter(region))
+        a0 = data.px_um * math.sqrt(n / math.pi)
+        circ = float(min(1.0, 4 * math.pi * n / per_px**2)) if per_px > 0 else 0.0
+        # pixel-count error: boundary pixels are in or out, about sqrt(perimeter) x 0.3 px^2
+        err = data.px_um * 0.3 * math.sqrt(max(per_px, 1.0)) / (2 * math.pi * math.sqrt(n / math.pi))
+        flags = []
+        touches = region[0].any() or region[-1].any() or region[:, 0].any() or region[:, -1].any()
+        if touches:
+            return 0.0, 0.0, [], ["contact patch leaks to the window border"], {}
+        if circ < 0.8:
+            flags.append(f"irregular contact (circularity {circ:.2f})")
+        return a0, float(err), flags, [], {"circularity": circ, "mid_level": float(mid)}
+
+
+@register
+@dataclass(frozen=True)
+class JkrFit(EdgeMethod):
+    """Forward-model fit of the radial profile (JKR gap, fringes with aperture, PSF, pixels)."""
+
+    kind = "edge_method"
+    name = "jkr_fit"
+    model_based = True
+
+    reflectance: str = param("airy", choices=("airy", "two_beam"),
+                             help="fringe series: airy (3 harmonics, dielectric or metal) or two_beam")
+    gap: str = param("jkr", choices=GAPS, help="gap model: jkr (zero load, with neck), hertz, rigid")
+    psf_sigma_um: float = param(0.0, unit="um", min=0.0, max=5.0, help="Gaussian PSF sigma of the optics")
+    fit_R: bool = param(False, help="fit the sphere radius from the ring spacing as well")
+    grid_step_r1: float = param(0.02, min=0.002, max=0.2, help="a0 grid step as a fraction of r1")
+    a0_min_r1: float = param(0.3, min=0.05, max=1.0, help="smallest a0 searched, as a fraction of r1")
+    bin_um: float = param(0.05, unit="um", min=0.005, help="radial bin width (at least a quarter pixel)")
+    dr_um: float = param(0.005, unit="um", min=0.0005, max=0.05, help="fine radial grid step of the model")
+    sub_um: float = param(0.04, unit="um", min=0.002, help="pixel sub-sample pitch of the model")
+    n_sectors: int = param(8, min=1, max=36, help="sectors of the sector bootstrap (1 = off)")
+    chi2_flag: float = param(4.0, min=1.0, help="flag fits with reduced chi^2 above this")
+    min_delta_chi2: float = param(25.0, min=0.0, help="verdict when another fringe fits within this chi^2")
+    min_fringe_snr: float = param(1.0, min=0.0, help="verdict below this fringe amplitude / pixel noise")
+    R_min_um: float = param(5.0, unit="um", min=0.1, help="smallest R searched when R is fitted and unknown")
+    R_max_um: float = param(100.0, unit="um", min=0.1, help="largest R searched when R is fitted and unknown")
+
+    def forward_model(self, data: ContactData) -> ForwardModel:
+        """The precomputed forward model of a contact window."""
+        return ForwardModel(data, harmonics=n_harmonics(self.reflectance), gap=self.gap,
+                            psf_sigma_um=self.psf_sigma_um, dr_um=self.dr_um, sub_um=self.sub_um,
+                            bin_um=max(self.bin_um, data.px_um / 4), n_sectors=self.n_sectors)
+
+    def fit(self, data: ContactData, a0_start_um: float | None = None):
+        """The full :class:`katimage.ricm.fit.FitResult` (``a0_start_um`` is never a seed)."""
+        R_ref = data.R_um if data.R_um is not None else math.sqrt(self.R_min_um * self.R_max_um)
+        r1 = float(first_ring_radius_um(R_ref, data.optics))
+        hi = min(data.a0_max_um, 0.9 * data.r_max_um)
+        return fit_profile(self.forward_model(data), R_um=data.R_um, fit_R=self.fit_R, a0_lo_um=self.a0_min_r1 * r1,
+                           a0_hi_um=hi, step_um=self.grid_step_r1 * r1, R_range_um=(self.R_min_um, self.R_max_um),
+                           a0_start_um=a0_start_um)
+
+    def estimate(self, data):
+        if data.R_um is None and not self.fit_R:
+            return 0.0, 0.0, [], ["no sphere radius: give R (or the focus image) or set fit_R = true"], {}
+        f = self.fit(data)
+        err_cov = float(math.sqrt(max(f.cov[0, 0], 0.0)))
+        ns = len(f.a0_sectors_um)
+        err_sec = float(np.std(f.a0_sectors_um, ddof=1) / math.sqrt(ns)) if ns >= 3 else 0.0
+        err = max(err_cov, err_sec)
+        extras = {"chi2_red": f.chi2_red, "a0_err_cov_um": err_cov, "a0_err_sector_um": err_sec,
+                  "delta_chi2_other_fringe": min(f.delta_chi2_other_fringe, 1e9), "fringe_snr": f.fringe_snr,
+                  "R_um": f.R_um}
+        if self.fit_R:
+            extras["R_err_um"] = float(math.sqrt(max(f.cov[1, 1], 0.0)))
+        flags, verdicts = [], []
+        if f.fringe_snr < self.min_fringe_snr:
+            verdicts.append(f"fringe contrast too low (amplitude/noise = {f.fringe_snr:.2f})")
+        elif f.delta_chi2_other_fringe < self.min_delta_chi2:
+            verdicts.append(f"ambiguous fringe order (another fringe within delta chi2 = {f.delta_chi2_other_fringe:.1f})")
+        elif f.a0_um <= f.grid_a0_um[0] + 1e-9 or f.a0_um >= f.grid_a0_um[-1] - 1e-9:
+            verdicts.append(f"a0 at the end of the searched range [{f.grid_a0_um[0]:.3g}, {f.grid_a0_um[-1]:.3g}] um")
+        if f.chi2_red > self.chi2_flag:
+            flags.append(f"poor fit (reduced chi2 = {f.chi2_red:.1f}: defocus, wrong optics or irregular contact)")
+        if ns >= 3 and np.std(f.a0_sectors_um) > 0.05 * f.a0_um:
+            flags.append(f"anisotropic contact (sector sd {np.std(f.a0_sectors_um) / f.a0_um:.0%} of a0)")
+        if err > 0.05 * f.a0_um:
+            flags.append(f"uncertain a0 ({err / f.a0_um:.0%})")
+        return f.a0_um, err, flags, verdicts, extras
