@@ -29,3 +29,24 @@ def poisson_ratio(name: str, value) -> float:
     if not np.isfinite(v) or not (-1.0 < v < 0.5):
         raise InputError(f"{name} = {value!r} must lie in (-1, 0.5) (isotropic elastic solid)")
     return v
+
+
+def finite_exp(name: str, log_value):
+    """``exp(log_value)``, refusing results outside the float64 range.
+
+    The physics evaluates power laws in logarithms; a result that would overflow to inf
+    or underflow to 0 means inputs far outside any physical range (usually a unit
+    mistake). Raises :class:`InputError` naming the quantity.
+    """
+    log_value = np.asarray(log_value, dtype=np.float64)
+    # float64: exp overflows above ~709.78, and results below the smallest normal
+    # (~2.2e-308, log ~ -708.4) lose precision.
+    bad = ~np.isfinite(log_value) | (log_value > 709.0) | (log_value < -708.0)
+    if np.any(bad):
+        first = log_value[bad].flat[0] if log_value.ndim else float(log_value)
+        raise InputError(
+            f"{name} = exp({first:.4g}) is outside the floating-point range; "
+            "check the inputs' units (SI: m, m/s, Pa, kg/m3, J/m2)"
+        )
+    out = np.exp(log_value)
+    return float(out) if out.ndim == 0 else out

@@ -30,7 +30,7 @@ from typing import Iterator
 
 import numpy as np
 
-from katimage.errors import CalibrationError, ImageReadError
+from katimage.errors import CalibrationError, ImageReadError, InputError
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -325,6 +325,8 @@ def write_tiff(path: str | os.PathLike, image: np.ndarray, px_um: float, *, meta
     if not (np.isfinite(px_um) and px_um > 0):
         raise CalibrationError(f"{path}: px_um = {px_um!r} must be a finite number > 0")
     image = np.asarray(image)
+    if image.dtype.kind == "f" and not np.all(np.isfinite(image)):
+        raise InputError(f"{path}: the image has NaN or inf pixels; an output file never stores them")
     if image.dtype == np.float64:
         image = image.astype(np.float32)
     meta = {"unit": "um"}

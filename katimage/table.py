@@ -161,7 +161,9 @@ def _fmt(v: Any, float_format: str) -> str:
     if isinstance(v, (bool, np.bool_)):
         return "true" if v else "false"
     if isinstance(v, (float, np.floating)):
-        return float_format.format(float(v))
+        text = float_format.format(float(v))
+        # keep a float column float on reading: "1" would come back as an integer
+        return text if any(c in text for c in ".eEn") else text + ".0"
     if isinstance(v, (int, np.integer)):
         return str(int(v))
     return str(v)

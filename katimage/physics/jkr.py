@@ -29,7 +29,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import optimize
 
-from katimage._validate import positive
+from katimage._validate import finite_exp, positive
 
 __all__ = [
     "SpecialPoint",
@@ -59,10 +59,9 @@ def internal_energy(p1):
         U_I = (6/5 P1^2 + P1 - (2 P1)^(3/2)) / P1^(1/3), in units of U_bar (Eq. 3).
         U_I(0) = 0 (limit).
     """
-    p1 = np.asarray(p1, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # P1^(2/3) (6/5 P1 + 1) - 2^(3/2) P1^(7/6): the same, finite at P1 = 0.
-        u = np.cbrt(p1) ** 2 * (1.2 * p1 + 1.0) - 2.0 ** 1.5 * p1 ** (7.0 / 6.0)
+    p1 = np.asarray(positive("p1", p1, allow_zero=True))
+    # P1^(2/3) (6/5 P1 + 1) - 2^(3/2) P1^(7/6): the same as Eq. 6, finite at P1 = 0.
+    u = np.cbrt(p1) ** 2 * (1.2 * p1 + 1.0) - 2.0 ** 1.5 * p1 ** (7.0 / 6.0)
     return u[()] if u.ndim == 0 else u
 
 
@@ -79,30 +78,34 @@ def overlap(p1):
     float or ndarray
         Normalised overlap (positive = indentation), 0 at P1 = 0 (limit).
     """
-    p1 = np.asarray(p1, dtype=np.float64)
+    p1 = np.asarray(positive("p1", p1, allow_zero=True))
     d = 3.0 * p1 ** (2.0 / 3.0) - math.sqrt(8.0) * p1 ** (1.0 / 6.0)
     return d[()] if d.ndim == 0 else d
 
 
 def load(p1):
     """Normalised external load P(P1) = P1 - sqrt(2 P1), Eq. 8 (tension negative)."""
-    p1 = np.asarray(p1, dtype=np.float64)
+    p1 = np.asarray(positive("p1", p1, allow_zero=True))
     p = p1 - np.sqrt(2.0 * p1)
     return p[()] if p.ndim == 0 else p
 
 
 def apparent_load_from_radius(a_m, gamma_J_m2, R_m, K_Pa):
     """Normalised apparent Hertz load P1 for a contact radius ``a_m``: (K/R) a^3 / (3 pi Gamma R)."""
+    a_m = positive("a_m", a_m, allow_zero=True)
+    gamma_J_m2, R_m, K_Pa = positive("gamma_J_m2", gamma_J_m2), positive("R_m", R_m), positive("K_Pa", K_Pa)
     return (K_Pa / R_m) * a_m**3 / (3.0 * math.pi * gamma_J_m2 * R_m)
 
 
 def delta_unit_m(gamma_J_m2, R_m, K_Pa):
     """Overlap unit of Eq. 2: (pi^2 Gamma^2 R / (3 K^2))^(1/3) [m]."""
+    gamma_J_m2, R_m, K_Pa = positive("gamma_J_m2", gamma_J_m2), positive("R_m", R_m), positive("K_Pa", K_Pa)
     return np.cbrt(math.pi**2 * gamma_J_m2**2 * R_m / (3.0 * K_Pa**2))
 
 
 def force_unit_N(gamma_J_m2, R_m):
     """Force unit of Eq. 2: 3 pi Gamma R [N]."""
+    gamma_J_m2, R_m = positive("gamma_J_m2", gamma_J_m2), positive("R_m", R_m)
     return 3.0 * math.pi * gamma_J_m2 * R_m
 
 
@@ -115,7 +118,7 @@ def energy_unit_J(gamma_J_m2, R_m, K_Pa):
     r = positive("R_m", R_m)
     k = positive("K_Pa", K_Pa)
     log_u = (math.log(9.0) + 5 * math.log(math.pi) + 5 * np.log(g) + 4 * np.log(r) - 2 * np.log(k)) / 3.0
-    return np.exp(log_u)
+    return finite_exp("U_bar [J]", log_u)
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from katimage._validate import positive
+from katimage._validate import finite_exp, positive
+from katimage.errors import InputError
 from katimage.physics.jkr import barrier, energy_unit_J
 from katimage.physics.materials import Material, contact_modulus_K, effective_modulus_Pa
 
@@ -63,7 +64,11 @@ def kinetic_energy_J(R_m, rho_kg_m3, v_m_s):
     R = positive("R_m", R_m)
     rho = positive("rho_kg_m3", rho_kg_m3)
     v = positive("v_m_s", v_m_s, allow_zero=True)
-    return _scalar(2.0 / 3.0 * rho * math.pi * np.asarray(R) ** 3 * np.asarray(v) ** 2)
+    with np.errstate(over="ignore", under="ignore"):
+        T = 2.0 / 3.0 * rho * math.pi * np.asarray(R) ** 3 * np.asarray(v) ** 2
+    if not np.all(np.isfinite(T)):
+        raise InputError("T_J overflows the floating-point range; check the inputs' units (SI)")
+    return _scalar(T)
 
 
 def critical_energy_J(gamma_J_m2, R_m, K_Pa, break_at: str = "D"):
@@ -116,7 +121,7 @@ def gamma_from_dc(d_c_m, v_m_s, K_Pa, rho_kg_m3, break_at: str = "D"):
     K = positive("K_Pa", K_Pa)
     rho = positive("rho_kg_m3", rho_kg_m3)
     log_g = 1.2 * np.log(v) + np.log(np.asarray(d) / 2.0) + _eq12_log_coeff(K, rho, break_at)
-    return _scalar(np.exp(log_g))
+    return finite_exp("gamma_J_m2", log_g)
 
 
 def dc_from_gamma(gamma_J_m2, v_m_s, K_Pa, rho_kg_m3, break_at: str = "D"):
@@ -129,7 +134,7 @@ def dc_from_gamma(gamma_J_m2, v_m_s, K_Pa, rho_kg_m3, break_at: str = "D"):
     K = positive("K_Pa", K_Pa)
     rho = positive("rho_kg_m3", rho_kg_m3)
     log_rc = np.log(g) - 1.2 * np.log(v) - _eq12_log_coeff(K, rho, break_at)
-    return _scalar(2.0 * np.exp(log_rc))
+    return finite_exp("d_c_m", log_rc + math.log(2.0))
 
 
 def velocity_from_drop_height(h_m):
@@ -144,7 +149,7 @@ def gamma_from_a0(a0_m, R_m, K_Pa):
     R = positive("R_m", R_m)
     K = positive("K_Pa", K_Pa)
     log_g = 3 * np.log(a0) + np.log(K) - math.log(6 * math.pi) - 2 * np.log(R)
-    return _scalar(np.exp(log_g))
+    return finite_exp("gamma_J_m2", log_g)
 
 
 def a0_from_gamma(gamma_J_m2, R_m, K_Pa):
@@ -153,7 +158,7 @@ def a0_from_gamma(gamma_J_m2, R_m, K_Pa):
     R = positive("R_m", R_m)
     K = positive("K_Pa", K_Pa)
     log_a = (math.log(6 * math.pi) + np.log(g) + 2 * np.log(R) - np.log(K)) / 3.0
-    return _scalar(np.exp(log_a))
+    return finite_exp("a0_m", log_a)
 
 
 def hertz_contact_time_s(R_m, rho_kg_m3, E_star_Pa, v_m_s):
@@ -168,7 +173,7 @@ def hertz_contact_time_s(R_m, rho_kg_m3, E_star_Pa, v_m_s):
     v = positive("v_m_s", v_m_s)
     log_m = math.log(4.0 / 3.0 * math.pi) + 3 * np.log(R) + np.log(rho)
     log_t = math.log(2.865) + (2 * log_m - np.log(R) - 2 * np.log(E) - np.log(v)) / 5.0
-    return _scalar(np.exp(log_t))
+    return finite_exp("t_c_s", log_t)
 
 
 def gamma_td(R_c_m, rho_kg_m3, v_m_s, t_d_s):
@@ -177,7 +182,8 @@ def gamma_td(R_c_m, rho_kg_m3, v_m_s, t_d_s):
     rho = positive("rho_kg_m3", rho_kg_m3)
     v = positive("v_m_s", v_m_s)
     t = positive("t_d_s", t_d_s)
-    return _scalar(8.0 / 9.0 * rho * np.asarray(R) ** 2 * v / t)
+    log_g = math.log(8.0 / 9.0) + np.log(rho) + 2 * np.log(R) + np.log(v) - np.log(t)
+    return finite_exp("gamma_td_J_m2", log_g)
 
 
 def gamma_dc_rel_uncertainty(v_m_s, sigma_v_m_s, d_c_m, sigma_d_c_m):
