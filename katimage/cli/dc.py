@@ -1,0 +1,139 @@
+"""``katimage dc``: critical diameter and Gamma from particle CSVs before and after impacts."""
+
+from __future__ import annotations
+
+import argparse
+
+from katimage.cli._common import add_material_args, materials_from_args, positive_float, print_json
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "dc",
+        help="critical diameter d_C from particle CSVs before and after -> Gamma (Eq. 12)",
+        description=(
+            "Compare the particles before and after one or more impacts (CSVs as 'katimage measure' "
+            "writes them) in number density per mm2 and size class; find the critical diameter d_C "
+            "with a confidence interval, or say why there is none (no truncation, everything "
+            "detached, too few particles above the cut); Gamma by Eq. 12 with its interval."
+        ),
+        epilog="example: katimage dc before.csv after.csv --velocity 1.4 --particle 316L --substrate UPVC --json",
+    )
+    p.add_argument("before", metavar="BEFORE.csv", help="particles before the impact")
+    p.add_argument("after", metavar="AFTER.csv", nargs="+", help="particles after the impact (one CSV per impact)")
+    p.add_argument("--velocity", "--velocity-m-s", dest="v_m_s", type=positive_float, nargs="+", required=True,
+                   metavar="M_S", help="impact velocity [m/s] (one for all, or one per AFTER.csv)")
+    p.add_argument("--sigma-velocity", type=float, default=0.0, metavar="M_S", help="standard uncertainty of v [m/s]")
+    p.add_argument("--estimator", default="survival_fit", metavar="NAME",
+                   help="survival_fit (default), removal_50, largest_attached, or a plugin ('katimage plugins')")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="estimator parameter (repeatable), e.g. --param k=3")
+    p.add_argument("--area-before-mm2", type=positive_float, metavar="MM2",
+                   help="imaged area before [mm2] (default: from the CSV's image sizes)")
+    p.add_argument("--area-after-mm2", type=positive_float, nargs="+", metavar="MM2",
+                   help="imaged area after [mm2] (one for all, or one per AFTER.csv)")
+    p.add_argument("--match", action="store_true", help="the after fields are the before fields: match particles by position")
+    p.add_argument("--match-tol-um", type=positive_float, metavar="UM", help="matching distance [um] (default 0.25 d)")
+    p.add_argument("--confidence", type=float, default=0.9, help="coverage of the intervals (default 0.9)")
+    p.add_argument("--min-above", type=int, default=10, metavar="N",
+                   help="fewest particles above d_C for a located cut (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    add_material_args(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object (a list under 'impacts' for several)")
+    p.add_argument("--plot", metavar="OUT.png", help="write the Q0/Q3 + retention figure (several impacts: OUT_1.png, ...)")
+    p.set_defaults(func=run)
+
+
+def _parse_params(items: list[str]) -> dict:
+    from katimage.errors import ConfigError, KatimageError
+    from katimage.tomlio import loads_toml
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--param {item!r}: expected KEY=VALUE, e.g. --param k=3")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = loads_toml(f"v = {value.strip()}", where=f"--param {item}")["v"]
+        except KatimageError:  # a bare word: a string value
+            out[key.strip()] = value.strip()
+    return out
+
+
+def _per_impact(values, n: int, flag: str) -> list:
+    from katimage.errors import ConfigError
+
+    if values is None:
+        return [None] * n
+    if len(values) == 1:
+        return list(values) * n
+    if len(values) != n:
+        raise ConfigError(f"{flag}: {len(values)} values for {n} AFTER.csv files (give one, or one per file)")
+    return list(values)
+
+
+def compute(args: argparse.Namespace) -> tuple:
+    """(list of DcResult, one per impact; the before table; the after tables)."""
+    from katimage.dc import detect_impacts
+    from katimage.errors import ConfigError
+    from katimage.table import read_csv
+
+    if not (args.sigma_velocity >= 0 and args.sigma_velocity < float("inf")):
+        raise ConfigError(f"--sigma-velocity = {args.sigma_velocity!r} must be a finite number >= 0")
+    if not 0 < args.confidence < 1:
+        raise ConfigError(f"--confidence = {args.confidence!r} must lie in (0, 1), e.g. 0.9")
+    pair = materials_from_args(args)
+    n = len(args.after)
+    velocities = _per_impact(args.v_m_s, n, "--velocity")
+    areas = _per_impact(args.area_after_mm2, n, "--area-after-mm2")
+    estimator = {"use": args.estimator, **_parse_params(args.param)}
+    before = read_csv(args.before, required=("d_um",))
+    afters = [read_csv(path, required=("d_um",)) for path in args.after]
+    labels = [str(p) for p in args.after] if n > 1 else [""]
+    return detect_impacts(before, afters, pair=pair, velocities_m_s=velocities, sigma_v_m_s=args.sigma_velocity,
+                          labels=labels, areas_after_mm2=areas, area_before_mm2=args.area_before_mm2,
+                          estimator=estimator, match=args.match, match_tol_um=args.match_tol_um,
+                          confidence=args.confidence, min_above=args.min_above, seed=args.seed), before, afters
+
+
+def _fmt_iv(iv, unit: str) -> str:
+    if not iv:
+        return ""
+    lo, hi = ("-inf" if iv[0] is None else f"{iv[0]:.4g}"), ("inf" if iv[1] is None else f"{iv[1]:.4g}")
+    return f" [{lo}, {hi}] {unit}"
+
+
+def run(args: argparse.Namespace) -> int:
+    results, before, afters = compute(args)
+    if args.plot:
+        from pathlib import Path
+
+        from katimage.dc import plot_dc
+
+        out = Path(args.plot)
+        for i, (res, after) in enumerate(zip(results, afters)):
+            path = out if len(results) == 1 else out.with_name(f"{out.stem}_{i + 1}{out.suffix}")
+            plot_dc(res, before, after, path)
+    if args.json:
+        dicts = [r.to_dict() for r in results]
+        print_json(dicts[0] if len(dicts) == 1 else {"impacts": dicts})
+        return 0
+    for r in results:
+        head = f"{r.label}: " if r.label else ""
+        print(f"{head}{r.estimator}: {r.status} - {r.reason}")
+        print(f"  particles: {r.n_before} before ({r.area_before_mm2:.4g} mm2), {r.n_after} after ({r.area_after_mm2:.4g} mm2)")
+        if r.ok:
+            pc = f"{100 * r.confidence:.0f} %"
+            print(f"  d_C   = {r.d_c_um:.4g} um{_fmt_iv(r.d_c_interval_um, 'um')} ({pc})")
+            print(f"  Gamma = {r.gamma_J_m2:.4g} J/m2{_fmt_iv(r.gamma_interval_J_m2, 'J/m2')} at v = {r.v_m_s:.4g} m/s (Eq. 12)")
+            if r.gamma_cv is not None:
+                print(f"  Gamma across particles: CV = {r.gamma_cv:.3g}{_fmt_iv(r.gamma_cv_interval, '')}, "
+                      f"mean = {r.gamma_mean_J_m2:.4g} J/m2, sd = {r.gamma_sd_J_m2:.3g} J/m2")
+        for key in ("d_c_lower_bound_um", "d_c_upper_bound_um"):
+            if key in r.diagnostics:
+                side = "above" if "lower" in key else "below"
+                g = r.diagnostics[key.replace("d_c", "gamma").replace("_um", "_J_m2")]
+                print(f"  d_C is {side} {r.diagnostics[key]:.4g} um (Gamma {side} {g:.4g} J/m2)")
+        for w in r.warnings:
+            print(f"  warning: {w}")
+    return 0

@@ -1,0 +1,142 @@
+"""The result of one d_C detection (one impact): d_C, Gamma, intervals, verdict."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["DcResult", "STATUSES", "gamma_distribution", "json_safe"]
+
+#: status -> meaning
+STATUSES = {
+    "ok": "d_C determined",
+    "no_truncation": "no truncation in the measured range (retention never falls)",
+    "all_detached": "everything detached (d_C below the measured range)",
+    "too_few_above": "too few particles above the cut to locate it",
+    "no_particles": "no usable particle before the impact",
+}
+
+
+@dataclass
+class DcResult:
+    """d_C and Gamma of one impact, or a verdict saying why there is none.
+
+    Attributes
+    ----------
+    status : str
+        One of :data:`STATUSES`; numbers are None unless ``status == "ok"``.
+    reason : str
+        Human-readable explanation of the status.
+    estimator : str
+        Estimator name; ``estimator_params`` its parameters.
+    d_c_um : float or None
+        Critical diameter [um] (survival_fit: d50, the diameter of the median Gamma).
+    d_c_interval_um : (lo, hi) or None
+        Confidence interval of d_C [um] at ``confidence``; a side may be None (unbounded).
+    gamma_J_m2 : float or None
+        Gamma by Eq. 12 [J/m2].
+    gamma_interval_J_m2 : (lo, hi) or None
+        From the d_C interval and the velocity uncertainty.
+    gamma_cv, gamma_mean_J_m2, gamma_sd_J_m2, gamma_quantiles_J_m2, gamma_cv_interval
+        The distribution of Gamma across particles (survival_fit only).
+    n_before, n_after : int
+        Particles used (resolved, not on the image edge); after = kept ones when matched.
+    area_before_mm2, area_after_mm2 : float
+    v_m_s, sigma_v_m_s : float
+    diagnostics : dict
+    warnings : list of str
+    curve : callable or None
+        Fitted r(d_um), for plots (not serialised).
+    """
+
+    status: str
+    reason: str
+    estimator: str
+    estimator_params: dict
+    d_c_um: float | None
+    d_c_interval_um: tuple | None
+    gamma_J_m2: float | None
+    gamma_interval_J_m2: tuple | None
+    n_before: int
+    n_after: int
+    area_before_mm2: float
+    area_after_mm2: float
+    v_m_s: float
+    sigma_v_m_s: float = 0.0
+    confidence: float = 0.9
+    label: str = ""
+    gamma_cv: float | None = None
+    gamma_cv_interval: tuple | None = None
+    gamma_mean_J_m2: float | None = None
+    gamma_sd_J_m2: float | None = None
+    gamma_quantiles_J_m2: dict | None = None
+    diagnostics: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    curve: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (no NaN: undefined numbers are None)."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "curve"}
+        return json_safe(out)
+
+
+def json_safe(obj: Any) -> Any:
+    """Convert numpy scalars/arrays and tuples to JSON types; NaN/inf become None."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
+
+
+def gamma_distribution(gamma50_J_m2: float, s: float, link: str = "probit",
+                       quantiles=(0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 0.95)) -> dict:
+    """Distribution of Gamma across particles with median ``gamma50`` and log-spread ``s``.
+
+    Parameters
+    ----------
+    gamma50_J_m2 : float
+        Median Gamma [J/m2] (Eq. 12 at d50).
+    s : float
+        Log-scale of d_C across particles (= of Gamma, Eq. 12 being linear in d_C).
+    link : {"probit", "logit"}
+        probit: lognormal Gamma; logit: log-logistic Gamma.
+
+    Returns
+    -------
+    dict
+        ``cv``, ``mean_J_m2``, ``sd_J_m2`` (None when undefined: log-logistic with
+        s >= 1 or 0.5) and ``quantiles_J_m2`` {"q05": ...}.
+    """
+    from scipy.special import ndtri
+
+    q = {f"q{round(p * 100):02d}": (gamma50_J_m2 * math.exp(s * float(ndtri(p))) if link == "probit"
+                                     else gamma50_J_m2 * (p / (1 - p)) ** s) for p in quantiles}
+    if link == "probit":
+        cv = math.sqrt(math.expm1(s * s))
+        mean = gamma50_J_m2 * math.exp(s * s / 2)
+        return {"cv": cv, "mean_J_m2": mean, "sd_J_m2": mean * cv, "quantiles_J_m2": q}
+    mean = sd = cv = None
+    if 0 < s < 1:
+        mean = gamma50_J_m2 * math.pi * s / math.sin(math.pi * s)
+        if s < 0.5:
+            m2 = gamma50_J_m2 ** 2 * 2 * math.pi * s / math.sin(2 * math.pi * s)
+            sd = math.sqrt(max(m2 - mean * mean, 0.0))
+            cv = sd / mean
+    elif s == 0:
+        mean, sd, cv = gamma50_J_m2, 0.0, 0.0
+    return {"cv": cv, "mean_J_m2": mean, "sd_J_m2": sd, "quantiles_J_m2": q}
