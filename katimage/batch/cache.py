@@ -1,0 +1,91 @@
+"""Per-image result cache keyed by content, pipeline and version.
+
+An entry is valid for exactly one combination of
+
+- the image file's bytes (sha256),
+- the pipeline's canonical TOML text,
+- the calibration override (``px_um`` or none),
+- the katimage version,
+
+so a re-run re-measures only new or changed images, and a changed pipeline or
+override re-measures everything. Changing the d_C estimator touches no entry.
+
+Layout under ``RESULTS/.cache/``: ``<key>.json`` (status, frames, warnings, error) plus,
+per frame, ``<key>.<frame>.csv`` (particle table) and ``<key>.<frame>.png`` (QA overlay).
+Every file is written atomically and the JSON last: an entry without its JSON (an
+interrupted run) does not exist, so the next run simply redoes that image.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+__all__ = ["CACHE_DIR", "cache_key", "file_sha256", "entry_paths", "load_entry", "store_meta"]
+
+CACHE_DIR = ".cache"
+#: bump when the layout of an entry changes
+_LAYOUT = "1"
+
+
+def file_sha256(path: str | os.PathLike, *, chunk: int = 1 << 20) -> str:
+    """sha256 hex digest of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def cache_key(content_sha256: str, pipeline_toml: str, px_um: float | None, version: str) -> str:
+    """The key of one image's entry (sha256 hex of its inputs).
+
+    Parameters
+    ----------
+    content_sha256 : str
+        :func:`file_sha256` of the image file.
+    pipeline_toml : str
+        Canonical TOML of the pipeline (``Pipeline.dumps()``).
+    px_um : float or None
+        Calibration override [um/px].
+    version : str
+        katimage version.
+    """
+    h = hashlib.sha256()
+    for part in (_LAYOUT, content_sha256, pipeline_toml, "none" if px_um is None else repr(float(px_um)), version):
+        h.update(part.encode("utf-8"))
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def entry_paths(cache_dir: Path, key: str, frame: int) -> tuple[Path, Path]:
+    """(particle CSV, overlay PNG) of one frame of an entry."""
+    return cache_dir / f"{key}.{frame}.csv", cache_dir / f"{key}.{frame}.png"
+
+
+def load_entry(cache_dir: Path, key: str) -> dict[str, Any] | None:
+    """The entry's metadata, or None when absent, unreadable or incomplete."""
+    meta_path = cache_dir / f"{key}.json"
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if meta.get("key") != key:
+        return None
+    for fr in meta.get("frames", []):
+        csv, png = entry_paths(cache_dir, key, fr["frame"])
+        if not csv.is_file() or (fr.get("overlay") and not png.is_file()):
+            return None
+    return meta
+
+
+def store_meta(cache_dir: Path, key: str, meta: dict[str, Any]) -> None:
+    """Commit an entry: write its JSON (after its CSV/PNG files), atomically."""
+    from katimage.imageio import atomic_write
+
+    meta = dict(meta, key=key)
+    with atomic_write(cache_dir / f"{key}.json", "w", encoding="utf-8") as fh:
+        json.dump(meta, fh, indent=1, sort_keys=True, allow_nan=False)

@@ -1,0 +1,505 @@
+"""The experiment folder: ``kat.toml`` parsed and validated, image files discovered.
+
+A Kinetic Adhesion Test folder holds one ``kat.toml`` and image folders::
+
+    experiment/
+        kat.toml
+        before/   field_00.tif ...
+        after/    field_00.tif ...     (one folder per impact, as kat.toml names them)
+        ricm/     contact_00.tif ...   (optional)
+
+``kat.toml`` (every key checked; an unknown key is a :class:`ConfigError` naming it and
+the valid ones)::
+
+    title = "316L on UPVC, 1.4 m/s"          # optional
+    [particle]
+    material = "316L"                         # or rho_kg_m3 = ..., E_Pa = ..., nu = ...
+    [substrate]
+    material = "UPVC"
+    [calibration]                             # optional when the images carry their pixel size
+    px_um = 1.05                              # every image (wins over the files' own)
+    [calibration.files]                       # optional, per file (wins over px_um)
+    "before/field_07.png" = 0.93
+    [before]
+    images = "before"
+    [[impact]]
+    name = "A"
+    velocity_m_s = 1.40                       # or drop_height_m = 0.1
+    sigma_velocity_m_s = 0.02                 # optional (or sigma_drop_height_m)
+    images = "after"
+    reference = "before"                      # optional: the set this impact is compared to
+    [pipeline]                                # optional: file = "pipeline.toml" or inline
+    [[pipeline.stages]]
+    use = "gaussian"
+    sigma_px = 1.0
+    [dc]                                      # optional
+    estimator = "removal_50"                  # + its parameters here, or {use = "removal_50", ...}
+    compare = ["largest_attached"]            # optional: reported beside it (default: the other built-ins)
+    match = true                              # optional: after fields = before fields, match particles
+    [ricm]                                    # optional
+    images = "ricm"                           # + the optics of katimage.ricm
+
+Image folders and ``[pipeline] file`` are relative to the folder of ``kat.toml``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from katimage.errors import ConfigError, KatimageError
+
+__all__ = [
+    "CONFIG_NAME",
+    "Experiment",
+    "ImageSet",
+    "Impact",
+    "RicmConfig",
+    "discover_images",
+    "load_experiment",
+    "template",
+]
+
+CONFIG_NAME = "kat.toml"
+
+_TOP_KEYS = ("title", "particle", "substrate", "calibration", "before", "impact", "pipeline", "dc", "ricm")
+_IMPACT_KEYS = ("name", "velocity_m_s", "drop_height_m", "sigma_velocity_m_s", "sigma_drop_height_m", "images", "reference")
+_CAL_KEYS = ("px_um", "files")
+_SET_KEYS = ("images",)
+_PIPE_KEYS = ("file", "stages")
+#: [dc] keys of the detector (katimage.dc.detect); other keys are the estimator's parameters
+_DETECT_KEYS = ("match", "match_tol_um", "confidence", "min_above", "alpha", "min_retention")
+_DC_KEYS = ("estimator", "compare", *_DETECT_KEYS)
+
+
+@dataclass(frozen=True)
+class ImageSet:
+    """One named set of image files (``before`` or an impact).
+
+    Attributes
+    ----------
+    name : str
+        "before" or the impact's name.
+    folder : Path
+        Absolute folder.
+    files : tuple of Path
+        Image files found there, sorted by name.
+    ignored : tuple of str
+        Files of that folder that are not images (by suffix), for the report.
+    """
+
+    name: str
+    folder: Path
+    files: tuple[Path, ...]
+    ignored: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Impact:
+    """One impact: velocity (with its standard uncertainty) and its images."""
+
+    name: str
+    velocity_m_s: float
+    sigma_velocity_m_s: float
+    images: ImageSet
+    reference: str = "before"
+    drop_height_m: float | None = None
+
+
+@dataclass(frozen=True)
+class RicmConfig:
+    """The optional RICM contact images and their optics (passed to :mod:`katimage.ricm`)."""
+
+    images: ImageSet
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A validated ``kat.toml`` with its discovered images.
+
+    Attributes
+    ----------
+    folder : Path
+        The experiment folder (image folders are relative to it).
+    config_path : Path
+    title : str
+    pair : katimage.physics.ContactPair
+        Particle and substrate materials.
+    px_um : float or None
+        Calibration override [um/px]; None when the files carry their pixel size.
+    px_um_files : dict of Path to float
+        Per-file overrides [um/px] (absolute paths), winning over ``px_um``.
+    before : ImageSet
+    impacts : tuple of Impact
+    pipeline : dict or None
+        The pipeline table (``{"stages": [...]}``), None for the default pipeline.
+    dc : dict
+        ``{"estimator": name or None, "params": {...}, "compare": [...], "detect": {...}}``
+        (``detect``: keyword arguments of :func:`katimage.dc.detect`).
+    ricm : RicmConfig or None
+    """
+
+    folder: Path
+    config_path: Path
+    title: str
+    pair: Any
+    px_um: float | None
+    px_um_files: dict[Path, float]
+    before: ImageSet
+    impacts: tuple[Impact, ...]
+    pipeline: dict[str, Any] | None
+    dc: dict[str, Any]
+    ricm: RicmConfig | None
+
+    @property
+    def image_sets(self) -> tuple[ImageSet, ...]:
+        """``before`` then every impact's set, in the kat.toml order."""
+        return (self.before, *(imp.images for imp in self.impacts))
+
+    def px_um_for(self, path: Path) -> float | None:
+        """The calibration override of one image file [um/px] (None: read the file's)."""
+        return self.px_um_files.get(Path(path), self.px_um)
+
+    def set_named(self, name: str) -> ImageSet:
+        for s in self.image_sets:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+    def effective_config(self, *, pipeline: Mapping[str, Any] | None = None, dc: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The configuration actually run, as a TOML-ready dict (provenance).
+
+        Parameters
+        ----------
+        pipeline : mapping, optional
+            The resolved pipeline (default pipeline included) to record instead of the
+            kat.toml one.
+        dc : mapping, optional
+            The resolved estimator table to record.
+        """
+        rel = lambda s: os.path.relpath(s.folder, self.folder).replace(os.sep, "/")  # noqa: E731
+        out: dict[str, Any] = {"title": self.title} if self.title else {}
+        out["particle"] = self.pair.particle.to_dict()
+        out["substrate"] = self.pair.substrate.to_dict()
+        cal: dict[str, Any] = {} if self.px_um is None else {"px_um": self.px_um}
+        if self.px_um_files:
+            cal["files"] = {os.path.relpath(p, self.folder).replace(os.sep, "/"): v for p, v in sorted(self.px_um_files.items())}
+        if cal:
+            out["calibration"] = cal
+        out["before"] = {"images": rel(self.before)}
+        out["impact"] = []
+        for imp in self.impacts:
+            t: dict[str, Any] = {"name": imp.name}
+            if imp.drop_height_m is None:
+                t.update(velocity_m_s=imp.velocity_m_s, sigma_velocity_m_s=imp.sigma_velocity_m_s)
+            else:  # re-loadable: the drop height, as given (the report has the velocity)
+                t.update(drop_height_m=imp.drop_height_m,
+                         sigma_drop_height_m=2.0 * imp.drop_height_m * imp.sigma_velocity_m_s / imp.velocity_m_s)
+            t.update(images=rel(imp.images), reference=imp.reference)
+            out["impact"].append(t)
+        pipe = pipeline if pipeline is not None else self.pipeline
+        if pipe is not None:
+            out["pipeline"] = dict(pipe)
+        out["dc"] = dict(dc) if dc is not None else _dc_table(self.dc)
+        if self.ricm is not None:
+            out["ricm"] = {"images": rel(self.ricm.images), **self.ricm.options}
+        return out
+
+
+def _dc_table(dc: Mapping[str, Any]) -> dict[str, Any]:
+    t: dict[str, Any] = {}
+    if dc.get("estimator"):
+        t["estimator"] = dc["estimator"]
+    t.update(dc.get("params", {}))
+    t.update(dc.get("detect", {}))
+    if dc.get("compare"):
+        t["compare"] = list(dc["compare"])
+    return t
+
+
+def _check_keys(table: Any, allowed: tuple[str, ...], where: str, *, extra_ok: bool = False) -> dict[str, Any]:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where} must be a table, got {type(table).__name__} {table!r}")
+    unknown = sorted(set(table) - set(allowed))
+    if unknown and not extra_ok:
+        raise ConfigError(f"{where} has unknown key(s) {', '.join(map(repr, unknown))}; valid keys are {', '.join(allowed)}")
+    return table
+
+
+def _number(value: Any, where: str, *, positive: bool = True, allow_zero: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{where} = {value!r}: expected a finite number")
+    if positive and (value < 0 or (value == 0 and not allow_zero)):
+        raise ConfigError(f"{where} = {value!r} must be {'>= 0' if allow_zero else '> 0'}")
+    return float(value)
+
+
+def _string(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ConfigError(f"{where} = {value!r}: expected a non-empty string")
+    return value.strip()
+
+
+def discover_images(folder: Path, *, name: str, where: str) -> ImageSet:
+    """The image files of a folder (TIFF, PNG, BMP, JPEG by suffix; hidden files skipped).
+
+    Parameters
+    ----------
+    folder : Path
+    name : str
+        Name of the set ("before" or the impact's).
+    where : str
+        The kat.toml key that named the folder, for error messages.
+
+    Raises
+    ------
+    ConfigError
+        The folder does not exist or holds no image file.
+    """
+    from katimage.imageio import IMAGE_SUFFIXES
+
+    if not folder.is_dir():
+        raise ConfigError(f"{where}: image folder {folder} does not exist; create it or fix the path in kat.toml")
+    files, ignored = [], []
+    for p in sorted(folder.iterdir(), key=lambda p: p.name):
+        if p.name.startswith(".") or not p.is_file():
+            continue
+        (files if p.suffix.lower() in IMAGE_SUFFIXES else ignored).append(p)
+    if not files:
+        raise ConfigError(
+            f"{where}: no image in {folder} (katimage reads {', '.join(IMAGE_SUFFIXES)}"
+            + (f"; found only {', '.join(p.name for p in ignored[:5])}" if ignored else "") + ")"
+        )
+    return ImageSet(name, folder.resolve(), tuple(p.resolve() for p in files), tuple(p.name for p in ignored))
+
+
+def _velocity(t: dict[str, Any], where: str) -> tuple[float, float, float | None]:
+    from katimage.physics import velocity_from_drop_height
+
+    has_v, has_h = "velocity_m_s" in t, "drop_height_m" in t
+    if has_v == has_h:
+        raise ConfigError(f"{where} needs exactly one of velocity_m_s (impact velocity [m/s]) or drop_height_m (drop from rest [m])")
+    if has_v:
+        if "sigma_drop_height_m" in t:
+            raise ConfigError(f"{where}: sigma_drop_height_m needs drop_height_m; with velocity_m_s use sigma_velocity_m_s")
+        v = _number(t["velocity_m_s"], f"{where} velocity_m_s")
+        s = _number(t.get("sigma_velocity_m_s", 0.0), f"{where} sigma_velocity_m_s", allow_zero=True)
+        return v, s, None
+    if "sigma_velocity_m_s" in t:
+        raise ConfigError(f"{where}: with drop_height_m give its uncertainty as sigma_drop_height_m")
+    h = _number(t["drop_height_m"], f"{where} drop_height_m")
+    sh = _number(t.get("sigma_drop_height_m", 0.0), f"{where} sigma_drop_height_m", allow_zero=True)
+    v = float(velocity_from_drop_height(h))
+    return v, v * sh / (2.0 * h), h  # v = sqrt(2 g h): sigma_v / v = sigma_h / (2 h)
+
+
+def _pipeline(table: Any, base: Path, where: str) -> dict[str, Any] | None:
+    if table is None:
+        return None
+    from katimage.tomlio import load_toml
+
+    t = _check_keys(table, _PIPE_KEYS, where)
+    if ("file" in t) == ("stages" in t):
+        raise ConfigError(f"{where} needs either file = \"pipeline.toml\" or [[pipeline.stages]] tables, not {'both' if t else 'neither'}")
+    if "file" in t:
+        path = (base / _string(t["file"], f"{where} file")).resolve()
+        data = load_toml(path)
+        if "stages" not in data:
+            raise ConfigError(f"{path}: a pipeline file needs [[stages]] tables (keys found: {', '.join(data) or 'none'})")
+        return {k: v for k, v in data.items()}
+    stages = t["stages"]
+    if not isinstance(stages, list) or not all(isinstance(s, dict) for s in stages):
+        raise ConfigError(f"{where} stages must be [[pipeline.stages]] tables")
+    return {"stages": stages}
+
+
+def _dc(table: Any, where: str) -> dict[str, Any]:
+    if table is None:
+        return {"estimator": None, "params": {}, "compare": [], "detect": {}}
+    t = dict(_check_keys(table, _DC_KEYS, where, extra_ok=True))
+    est = t.pop("estimator", None)
+    if isinstance(est, dict):  # estimator = {use = "NAME", param = ...}
+        if t.keys() - {"compare", *_DETECT_KEYS}:
+            raise ConfigError(f"{where}: give the estimator's parameters either inside estimator = {{use = ...}} or beside it, not both")
+        est = dict(est)
+        if "use" not in est:
+            raise ConfigError(f"{where} estimator = {{...}} needs use = \"NAME\"")
+        t.update({k: v for k, v in est.items() if k != "use"})
+        est = est["use"]
+    if est is not None:
+        est = _string(est, f"{where} estimator")
+    compare = t.pop("compare", [])
+    if isinstance(compare, str):
+        compare = [compare]
+    if not isinstance(compare, list) or not all(isinstance(c, str) for c in compare):
+        raise ConfigError(f"{where} compare = {compare!r}: expected a list of estimator names")
+    detect = {k: t.pop(k) for k in _DETECT_KEYS if k in t}
+    if "match" in detect and not isinstance(detect["match"], bool):
+        raise ConfigError(f"{where} match = {detect['match']!r}: expected true (the after fields are the before fields) or false")
+    for k, v in detect.items():
+        if k != "match":
+            _number(v, f"{where} {k}")
+    if t and est is None:
+        raise ConfigError(f"{where}: parameters {', '.join(sorted(t))} need estimator = \"NAME\"")
+    return {"estimator": est, "params": t, "compare": compare, "detect": detect}
+
+
+def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None = None) -> Experiment:
+    """Read and validate an experiment folder.
+
+    Parameters
+    ----------
+    folder : path-like
+        The experiment folder.
+    config : path-like, optional
+        A kat.toml elsewhere (default ``FOLDER/kat.toml``). Image folders are relative
+        to ``folder``; ``[pipeline] file`` is relative to the config file.
+
+    Returns
+    -------
+    Experiment
+
+    Raises
+    ------
+    ConfigError
+        Missing folder or kat.toml (the message holds a ready-to-edit template),
+        unknown key, invalid value, missing image folder.
+    """
+    from katimage.physics import ContactPair, material_from_table
+    from katimage.tomlio import load_toml
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ConfigError(f"{folder}: not a folder; 'katimage FOLDER' runs the experiment folder that holds kat.toml")
+    folder = folder.resolve()
+    cfg_path = Path(config).resolve() if config is not None else folder / CONFIG_NAME
+    if not cfg_path.is_file():
+        raise ConfigError(
+            f"{cfg_path}: no such file. An experiment folder needs a kat.toml; save this template "
+            f"there and edit it (or pass --config FILE):\n\n{template(folder)}"
+        )
+    raw = load_toml(cfg_path)
+    where = cfg_path.name
+    _check_keys(raw, _TOP_KEYS, where)
+    for key in ("particle", "substrate", "before", "impact"):
+        if key not in raw:
+            raise ConfigError(f"{where}: missing [{key if key != 'impact' else '[impact]'}] section; see the template with 'katimage run --template'")
+    mats = []
+    for role in ("particle", "substrate"):
+        t = raw[role]
+        if not isinstance(t, (dict, str)):
+            raise ConfigError(f"{where} [{role}] must be a table (material = NAME or rho_kg_m3, E_Pa, nu)")
+        try:
+            mats.append(material_from_table(t, where=f"{where} {role}"))
+        except KatimageError as exc:
+            raise ConfigError(f"{where} [{role}]: {exc}") from None
+    pair = ContactPair(*mats)
+
+    px_um, px_files = None, {}
+    if "calibration" in raw:
+        w = f"{where} [calibration]"
+        cal = _check_keys(raw["calibration"], _CAL_KEYS, w)
+        if "px_um" in cal:
+            px_um = _number(cal["px_um"], f"{w} px_um")
+        for rel, value in _check_keys(cal.get("files", {}), tuple(cal.get("files", {})), f"{w} files").items():
+            path = (folder / rel).resolve()
+            if not path.is_file():
+                raise ConfigError(f"{w} files: {rel!r} is not a file in {folder}; keys are paths relative to the experiment folder")
+            px_files[path] = _number(value, f"{w} files {rel!r}")
+
+    b = _check_keys(raw["before"], _SET_KEYS, f"{where} [before]")
+    if "images" not in b:
+        raise ConfigError(f"{where} [before] needs images = \"FOLDER\" (the micrographs before the impact)")
+    before = discover_images(folder / _string(b["images"], f"{where} [before] images"), name="before", where=f"{where} [before] images")
+
+    impacts_raw = raw["impact"]
+    if isinstance(impacts_raw, dict):
+        impacts_raw = [impacts_raw]
+    if not isinstance(impacts_raw, list) or not impacts_raw:
+        raise ConfigError(f"{where}: [[impact]] must be one or more tables")
+    impacts: list[Impact] = []
+    names = {"before"}
+    for i, t in enumerate(impacts_raw, start=1):
+        w = f"{where} [[impact]] #{i}"
+        _check_keys(t, _IMPACT_KEYS, w)
+        name = _string(t.get("name", f"impact_{i}"), f"{w} name")
+        if name in names:
+            raise ConfigError(f"{w}: name {name!r} is used twice (or is reserved); give each impact its own name")
+        if "images" not in t:
+            raise ConfigError(f"{w} needs images = \"FOLDER\" (the micrographs after this impact)")
+        v, sv, h = _velocity(t, w)
+        ref = _string(t.get("reference", "before"), f"{w} reference")
+        if ref not in names:
+            raise ConfigError(f"{w} reference = {ref!r}: must be 'before' or the name of an earlier impact ({', '.join(sorted(names))})")
+        names.add(name)
+        imgs = discover_images(folder / _string(t["images"], f"{w} images"), name=name, where=f"{w} images")
+        impacts.append(Impact(name, v, sv, imgs, ref, h))
+
+    pipeline = _pipeline(raw.get("pipeline"), cfg_path.parent, f"{where} [pipeline]")
+    dc = _dc(raw.get("dc"), f"{where} [dc]")
+
+    ricm = None
+    if "ricm" in raw:
+        r = dict(_check_keys(raw["ricm"], ("images",), f"{where} [ricm]", extra_ok=True))
+        if "images" not in r:
+            raise ConfigError(f"{where} [ricm] needs images = \"FOLDER\" (the RICM contact images)")
+        imgs = discover_images(folder / _string(r.pop("images"), f"{where} [ricm] images"), name="ricm", where=f"{where} [ricm] images")
+        ricm = RicmConfig(imgs, r)
+
+    title = raw.get("title", "")
+    if not isinstance(title, str):
+        raise ConfigError(f"{where} title = {title!r}: expected a string")
+    return Experiment(folder, cfg_path, title, pair, px_um, px_files, before, tuple(impacts), pipeline, dc, ricm)
+
+
+def template(folder: str | os.PathLike | None = None) -> str:
+    """A ready-to-edit kat.toml, with the image folders found in ``folder`` filled in.
+
+    Parameters
+    ----------
+    folder : path-like, optional
+        When given, its sub-folders named like ``before``/``after*``/``ricm`` are used.
+    """
+    from katimage.imageio import IMAGE_SUFFIXES
+
+    subs: list[str] = []
+    if folder is not None and Path(folder).is_dir():
+        subs = sorted(
+            p.name for p in Path(folder).iterdir()
+            if p.is_dir() and not p.name.startswith(".") and any(q.suffix.lower() in IMAGE_SUFFIXES for q in p.iterdir())
+        )
+    before = next((s for s in subs if s.lower().startswith("before")), "before")
+    afters = [s for s in subs if s not in (before, "ricm") and not s.startswith("katimage-results")] or ["after"]
+    lines = [
+        "# kat.toml: one Kinetic Adhesion Test experiment (see 'katimage run --help')",
+        "title = \"my experiment\"",
+        "",
+        "[particle]",
+        "material = \"316L\"          # built-in: 316L, borosilicate, UPVC; or rho_kg_m3 = ..., E_Pa = ..., nu = ...",
+        "",
+        "[substrate]",
+        "material = \"UPVC\"",
+        "",
+        "[calibration]              # delete when the images carry their pixel size (ImageJ/OME TIFF)",
+        "px_um = 1.05               # micrometres per pixel",
+        "",
+        "[before]",
+        f"images = \"{before}\"",
+    ]
+    for i, a in enumerate(afters):
+        lines += [
+            "",
+            "[[impact]]",
+            f"name = \"{chr(ord('A') + i) if i < 26 else f'impact_{i + 1}'}\"",
+            "velocity_m_s = 1.40         # or drop_height_m = 0.1",
+            "sigma_velocity_m_s = 0.0    # standard uncertainty of the velocity",
+            f"images = \"{a}\"",
+        ]
+    lines += ["", "# [dc]", "# estimator = \"removal_50\"   # see 'katimage plugins'"]
+    if "ricm" in subs:
+        lines += ["", "[ricm]", "images = \"ricm\""]
+    return "\n".join(lines) + "\n"
