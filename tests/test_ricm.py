@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from _ricm_checks import assert_dark_zone_radius
 
 from katimage.physics import ContactPair, material
 from katimage.registry import available, create
 from katimage.ricm.edge import ContactData
 from katimage.ricm.measure import measure_contact, measure_contacts, summarize, window_radius_um
 from katimage.ricm.optics import Optics, first_ring_radius_um, fringe_basis, gap_um, reflectance
-from katimage.ricm.profile import radial_profile
 from katimage.synth.ricm import RicmScene, render
 
 STEEL = Optics(n_sphere="316L", n_substrate=1.54)
@@ -73,16 +73,7 @@ def test_first_ring_radius():
 def test_rendered_dark_zone_has_stated_a0(a0):
     sc = scene(0.1, a0, 25.0)
     img, truth = render(sc)
-    cy, cx = truth["y_px"][0], truth["x_px"][0]
-    yy, xx = np.mgrid[0 : img.shape[0], 0 : img.shape[1]]
-    r = np.hypot(yy - cy, xx - cx) * 0.1
-    level = img[r < a0 - 0.1].mean()
-    assert np.ptp(img[r < a0 - 0.08]) < 1e-9  # flat contact plateau
-    outside = r[np.abs(img - level) > 1e-6]
-    assert outside.min() == pytest.approx(a0, abs=0.075)  # first pixel off the plateau: the edge
-    prof = radial_profile(img, (cy, cx), 0.1, 8.0, bin_um=0.05)
-    edge = prof.r_um[np.argmax(prof.mean > level + 1e-6)]
-    assert edge == pytest.approx(a0, abs=0.1)
+    assert_dark_zone_radius(img, truth["y_px"][0], truth["x_px"][0], 0.1, a0)
     assert truth["a0_um"][0] == a0
 
 

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.optimize import least_squares, minimize_scalar
 
 from katimage.ricm.edge import ContactData
@@ -95,17 +96,19 @@ class ForwardModel:
         reach = data.r_max_um + 0.75 * data.px_um + 6 * psf_sigma_um + 4 * dr_um
         self.n_r = int(math.ceil(reach / dr_um)) + 2
         self.r_um = np.arange(self.n_r) * dr_um
-        op = binned_pixel_operator(self.dy, self.dx, self.group, len(keep), data.px_um, dr_um, self.n_r, self.n_sub)
+        op = binned_pixel_operator(self.dy, self.dx, self.group, len(keep), data.px_um, dr_um, self.n_r, self.n_sub,
+                                   sparse_out=True)
         self.blur = gaussian_blur_operator(self.n_r, dr_um, psf_sigma_um)
-        self.op_groups = np.ascontiguousarray((self.blur.T @ op.T).T)  # groups -> blurred fine grid
-        # whole-window bins: count-weighted sums of the sector groups
+        # groups -> blurred fine grid, sparse (each group reaches a band of the grid): one
+        # sparse product instead of a dense (n_groups x n_r) x (n_r x n_r) one
+        self.op_groups = (op @ self.blur).tocsr()
+        # whole-window bins: count-weighted means of the sector groups
         ub, inv = np.unique(self.group_bin, return_inverse=True)
         self.n_bins_used = len(ub)
-        S = np.zeros((len(ub), len(keep)))
-        S[inv, np.arange(len(keep))] = self.counts
-        self.counts_bins = S.sum(axis=1)
-        self.op_bins = (S @ self.op_groups) / self.counts_bins[:, None]
-        self.y_bins = (S @ self.y_group) / self.counts_bins
+        S = sparse.csr_matrix((self.counts, (inv, np.arange(len(keep)))), shape=(len(ub), len(keep)))
+        self.counts_bins = np.bincount(inv, self.counts, minlength=len(ub))
+        self.op_bins = np.ascontiguousarray((S @ self.op_groups).toarray() / self.counts_bins[:, None])
+        self.y_bins = np.bincount(inv, self.counts * self.y_group, minlength=len(ub)) / self.counts_bins
 
     # ------------------------------------------------------------- model pieces
     def fine_basis(self, a0_um, R_um) -> np.ndarray:
@@ -215,7 +218,7 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
             rows = np.flatnonzero(model.group_sector == s)
             if len(rows) < 3 * p:
                 continue
-            op, y, w = np.ascontiguousarray(model.op_groups[rows]), model.y_group[rows], model.counts[rows]
+            op, y, w = model.op_groups[rows], model.y_group[rows], model.counts[rows]
             r = minimize_scalar(lambda a: float((model.residual(a, R, op, y, w)[0] ** 2).sum()),
                                 bounds=(max(a0 - 0.15 * r1, 1e-3), a0 + 0.15 * r1), method="bounded",
                                 options={"xatol": 1e-4 * a0})

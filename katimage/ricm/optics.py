@@ -314,10 +314,23 @@ def fringe_basis(h_um, optics: Optics, harmonics: int = 1) -> np.ndarray:
     k, s2 = optics.k_per_um, optics.sin2_half_alpha
     y = 2 * k * h * s2
     psi = 2 * k * h * (1 - s2)
-    cols = [np.ones_like(h)]
-    for m in range(1, int(harmonics) + 1):
-        fade = np.sinc(m * y / np.pi)
-        cols.append(fade * np.cos(m * psi))
-        cols.append(fade * np.sin(m * psi))
-    return np.stack(cols, axis=-1)
+    n_h = int(harmonics)
+    out = np.empty(h.shape + (1 + 2 * n_h,))
+    out[..., 0] = 1.0
+    if n_h < 1:
+        return out
+    # cos/sin of m psi and sin(m y) by the angle-addition recurrences (4 trig calls in all)
+    c1, s1 = np.cos(psi), np.sin(psi)
+    cy1, sy1 = np.cos(y), np.sin(y)
+    small = y == 0
+    y_safe = np.where(small, 1.0, y)
+    cm, sm, cym, sym = c1, s1, cy1, sy1
+    for m in range(1, n_h + 1):
+        if m > 1:
+            cm, sm = cm * c1 - sm * s1, sm * c1 + cm * s1
+            cym, sym = cym * cy1 - sym * sy1, sym * cy1 + cym * sy1
+        fade = np.where(small, 1.0, sym / (m * y_safe))
+        np.multiply(fade, cm, out=out[..., 2 * m - 1])
+        np.multiply(fade, sm, out=out[..., 2 * m])
+    return out
 

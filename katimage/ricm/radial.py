@@ -10,6 +10,7 @@ maps precomputed once per contact, so a model evaluation is one matrix product.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -61,22 +62,49 @@ def pixel_average(f, dr_um: float, dy_px, dx_px, px_um: float, n_sub: int) -> np
     return np.interp(r, grid, f).mean(axis=1)
 
 
-def binned_pixel_operator(dy_px, dx_px, bin_index, n_bins: int, px_um: float, dr_um: float, n_r: int, n_sub: int):
-    """Dense (n_bins, n_r) operator: fine radial grid -> pixel averages -> bin means.
+def binned_pixel_operator(dy_px, dx_px, bin_index, n_bins: int, px_um: float, dr_um: float, n_r: int, n_sub: int,
+                          *, sparse_out: bool = False):
+    """Operator (n_bins, n_r): fine radial grid -> pixel averages -> bin means.
 
     ``(op @ f)[b]`` is the mean over the pixels of bin ``b`` of the pixel-averaged radial
     function ``f`` (linear interpolation on ``r_j = j dr_um``), i.e. exactly what the
     radial profile of the data measures. Pixels with ``bin_index < 0`` are ignored.
+
+    Parameters
+    ----------
+    dy_px, dx_px : (n_pix,) ndarray
+        Pixel-centre offsets from the contact centre [px].
+    bin_index : (n_pix,) int ndarray
+        Bin of each pixel (< 0: ignored).
+    n_bins : int
+    px_um, dr_um : float
+        Pixel size and fine grid step [um].
+    n_r : int
+        Fine grid length.
+    n_sub : int
+        Sub-samples per pixel side.
+    sparse_out : bool
+        Return a ``scipy.sparse`` CSR matrix (each row touches only the grid points its
+        pixels reach) instead of a dense ndarray.
+
+    Returns
+    -------
+    (n_bins, n_r) ndarray or scipy.sparse.csr_matrix
     """
     bin_index = np.asarray(bin_index)
     keep = bin_index >= 0
     r = _sub_distances_um(np.asarray(dy_px)[keep], np.asarray(dx_px)[keep], px_um, n_sub) / dr_um
     j = np.minimum(np.floor(r).astype(np.int64), n_r - 2)
     t = r - j
-    b = np.broadcast_to(bin_index[keep][:, None], r.shape)
-    flat = b.astype(np.int64) * n_r
-    w = np.bincount((flat + j).ravel(), weights=(1 - t).ravel(), minlength=n_bins * n_r)
-    w += np.bincount((flat + j + 1).ravel(), weights=t.ravel(), minlength=n_bins * n_r)
+    b = np.broadcast_to(bin_index[keep][:, None], r.shape).astype(np.int64)
+    flat = b * n_r
+    idx = np.concatenate([(flat + j).ravel(), (flat + j + 1).ravel()])
+    w = np.bincount(idx, weights=np.concatenate([(1 - t).ravel(), t.ravel()]), minlength=n_bins * n_r)
+    if sparse_out:
+        nz = np.flatnonzero(w)
+        op = sparse.csr_matrix((w[nz], (nz // n_r, nz % n_r)), shape=(n_bins, n_r))
+        tot = np.asarray(op.sum(axis=1)).ravel()
+        return (sparse.diags(1.0 / np.where(tot > 0, tot, 1.0)) @ op).tocsr()
     op = w.reshape(n_bins, n_r)
     tot = op.sum(axis=1, keepdims=True)
     return op / np.where(tot > 0, tot, 1.0)
@@ -88,21 +116,32 @@ def gaussian_blur_operator(n_r: int, dr_um: float, sigma_um: float):
     ``(f * G)(r) = int f(r') (r'/s^2) exp(-(r - r')^2 / (2 s^2)) i0e(r r'/s^2) dr'``
     (exact for a radially symmetric f), truncated at 6 sigma and row-normalised.
     Returns the identity for ``sigma_um == 0``.
+
+    Notes
+    -----
+    The kernel entries do not depend on ``n_r``: the unnormalised kernel is computed once
+    for a grid at least as long (cached per ``dr_um, sigma_um``) and cut to ``n_r``; the
+    row normalisation after the cut makes the result identical to a fresh computation.
     """
     if sigma_um <= 0:
         return sparse.identity(n_r, format="csr")
+    n_big = 1 << max(int(n_r) - 1, 1).bit_length()
+    K = _blur_kernel(n_big, float(dr_um), float(sigma_um))[:n_r, :n_r]
+    s = np.asarray(K.sum(axis=1)).ravel()
+    return (sparse.diags(1.0 / s) @ K).tocsr()
+
+
+@functools.lru_cache(maxsize=8)
+def _blur_kernel(n_r: int, dr_um: float, sigma_um: float):
+    """Unnormalised blur kernel of :func:`gaussian_blur_operator` (CSR, read-only use)."""
     band = int(math.ceil(6 * sigma_um / dr_um))
     r = np.arange(n_r) * dr_um
-    rows, cols, vals = [], [], []
     s2 = sigma_um * sigma_um
-    for off in range(-band, band + 1):
-        i = np.arange(max(0, -off), min(n_r, n_r - off))
-        j = i + off
-        rp = r[j]
-        v = (rp / s2) * np.exp(-((r[i] - rp) ** 2) / (2 * s2)) * i0e(r[i] * rp / s2)
-        rows.append(i)
-        cols.append(j)
-        vals.append(v)
-    K = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_r, n_r))
-    s = np.asarray(K.sum(axis=1)).ravel()
-    return sparse.diags(1.0 / s) @ K
+    off = np.arange(-band, band + 1)
+    i = np.repeat(np.arange(n_r), len(off))
+    j = i + np.tile(off, n_r)
+    ok = (j >= 0) & (j < n_r)
+    i, j = i[ok], j[ok]
+    ri, rp = r[i], r[j]
+    v = (rp / s2) * np.exp(-((ri - rp) ** 2) / (2 * s2)) * i0e(ri * rp / s2)
+    return sparse.csr_matrix((v, (i, j)), shape=(n_r, n_r))

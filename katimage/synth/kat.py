@@ -133,6 +133,10 @@ class KatScene:
     gamma_cv : float
         Coefficient of variation of the per-particle Gamma (lognormal, mean gamma_J_m2).
     nuisance : Nuisance
+    ricm : dict, optional
+        The ``[ricm]`` table of the batch's ``kat.toml`` (RICM contact images kept beside
+        the experiment, rendered from their own ``type = "ricm"`` scene): written
+        unchanged to ``kat.toml`` (the batch validates it).
     """
 
     field: FieldScene
@@ -143,6 +147,7 @@ class KatScene:
     impacts: tuple
     gamma_cv: float = 0.0
     nuisance: Nuisance = Nuisance()
+    ricm: Mapping[str, Any] | None = None
 
     type = "kat"
 
@@ -160,6 +165,8 @@ class KatScene:
         for role in ("particle", "substrate"):
             tbl = getattr(self, role)
             object.__setattr__(self, role, {"material": tbl} if isinstance(tbl, str) else dict(tbl))
+        if self.ricm is not None and not (isinstance(self.ricm, Mapping) and "images" in self.ricm):
+            raise ConfigError(f"[ricm] = {self.ricm!r}: give a table with images = \"FOLDER\" (+ the batch's [ricm] keys)")
         self.pair  # validates the materials
 
     @property
@@ -182,7 +189,7 @@ class KatScene:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, where: str = "scene") -> "KatScene":
         check_keys(data, ("scene", "population", "placement", "effects", "particle", "substrate", "adhesion",
-                          "impact", "nuisance"), where)
+                          "impact", "nuisance", "ricm"), where)
         head = dict(data.get("scene", {}))
         fields_ = head.pop("fields", 1)
         for key in ("particle", "substrate", "adhesion", "impact"):
@@ -198,7 +205,8 @@ class KatScene:
             return cls(field=fs, fields=fields_, particle=data["particle"], substrate=data["substrate"],
                        gamma_J_m2=adhesion["gamma_J_m2"], gamma_cv=adhesion.get("gamma_cv", 0.0),
                        impacts=tuple(data["impact"]),
-                       nuisance=table_to(Nuisance, data.get("nuisance"), f"{where} [nuisance]"))
+                       nuisance=table_to(Nuisance, data.get("nuisance"), f"{where} [nuisance]"),
+                       ricm=dict(data["ricm"]) if "ricm" in data else None)
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
 
@@ -208,6 +216,8 @@ class KatScene:
         d.update(particle=dict(self.particle), substrate=dict(self.substrate),
                  adhesion={"gamma_J_m2": self.gamma_J_m2, "gamma_cv": self.gamma_cv},
                  impact=[i.to_dict() for i in self.impacts], nuisance=self.nuisance.to_dict())
+        if self.ricm is not None:
+            d["ricm"] = dict(self.ricm)
         return d
 
 
@@ -438,13 +448,16 @@ def render(spec: KatScene) -> KatExperiment:
 def kat_toml(spec: KatScene) -> dict[str, Any]:
     """The experiment file the batch reads (``kat.toml``)."""
     dirs = spec.image_dirs()
-    return {
+    doc = {
         "particle": dict(spec.particle),
         "substrate": dict(spec.substrate),
         "calibration": {"px_um": spec.field.px_um},
         "before": {"images": dirs["before"]},
         "impact": [{**i.to_dict(), "images": dirs[i.name]} for i in spec.impacts],
     }
+    if spec.ricm is not None:
+        doc["ricm"] = dict(spec.ricm)
+    return doc
 
 
 def kat_toml_text(spec: KatScene) -> str:
@@ -453,10 +466,13 @@ def kat_toml_text(spec: KatScene) -> str:
 
     doc = kat_toml(spec)
     impacts = doc.pop("impact")
+    ricm = doc.pop("ricm", None)
     text = "# written by katimage synth (synthetic KAT experiment; the truth is in truth.json)\n"
     text += dumps_toml(doc)
     for imp in impacts:
         text += "\n[[impact]]\n" + dumps_toml(imp)
+    if ricm is not None:
+        text += "\n" + dumps_toml({"ricm": ricm})
     return text
 
 

@@ -40,6 +40,11 @@ Scene file::
     use = "blur"
     sigma_px = 2.0
 
+``katimage synth SCENE.toml OUTDIR`` (:func:`write`) writes ``contacts.tif`` (ImageJ
+calibration), ``diameters.csv`` (``contact, y_um, x_um, d_um``: the focused-particle table
+that pairs each contact with its R, e.g. ``measure_contacts(..., focus=read_csv(...))``)
+and ``truth.json`` (per contact a0, R, centre, r1, Gamma; the optics and materials).
+
 Notes
 -----
 The image is ``level * I / I_far`` with ``I_far`` the fringe-averaged reflectance far
@@ -55,19 +60,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from katimage.errors import ConfigError
-from katimage.ricm.optics import GAPS, Optics, gap_um, reflectance
+from katimage.ricm.optics import GAPS, Optics, first_ring_radius_um, gap_um, reflectance
 from katimage.ricm.radial import n_sub_for, pixel_average, sub_offsets
 from katimage.synth.effects import EffectContext, apply_effects
-from katimage.synth.particles import stream, to_output
+from katimage.synth.particles import stream, to_output, truth_rows, write_json
 from katimage.synth.scene import check_keys, parse_effects
 from katimage.table import Table
 
-__all__ = ["RicmContact", "RicmScene", "render", "load", "intensity_of_h"]
+__all__ = ["RicmContact", "RicmScene", "RicmResult", "render", "load", "write", "intensity_of_h", "IMAGE_NAME",
+           "DIAMETERS_NAME"]
+
+#: file names written by :func:`write`
+IMAGE_NAME = "contacts.tif"
+DIAMETERS_NAME = "diameters.csv"
 
 
 @dataclass(frozen=True)
@@ -236,16 +247,40 @@ def _taper(h, h_end):
     return 0.5 * (1 + np.cos(np.pi * t))
 
 
-def render(scene: RicmScene) -> tuple[np.ndarray, Table]:
+@dataclass
+class RicmResult:
+    """A rendered RICM scene; unpacks as the pair ``image, truth = render(scene)``.
+
+    Attributes
+    ----------
+    scene : RicmScene
+    image : (M, N) ndarray
+        float64, or uint8/uint16 when a ``bit_depth`` effect ran.
+    truth : Table
+        One row per contact (see :func:`render`).
+    """
+
+    scene: RicmScene
+    image: np.ndarray
+    truth: Table
+
+    def __iter__(self):
+        return iter((self.image, self.truth))
+
+
+def render(scene: RicmScene) -> RicmResult:
     """Render a RICM scene.
 
     Returns
     -------
-    image : (M, N) ndarray
-        float64, or uint8/uint16 when a ``bit_depth`` effect ran.
-    truth : Table
-        One row per contact: ``contact, y_um, x_um, y_px, x_px, a0_um, R_um, gamma_J_m2``
-        (0 when not given by Gamma and no materials), ``irregularity``.
+    RicmResult
+        Unpacks as ``image, truth``:
+
+        image : (M, N) ndarray
+            float64, or uint8/uint16 when a ``bit_depth`` effect ran.
+        truth : Table
+            One row per contact: ``contact, y_um, x_um, y_px, x_px, a0_um, R_um,
+            gamma_J_m2`` (0 when not given by Gamma and no materials), ``irregularity``.
     """
     H, W = scene.shape_px
     px = scene.px_um
@@ -285,7 +320,7 @@ def render(scene: RicmScene) -> tuple[np.ndarray, Table]:
     cols = list(zip(*rows)) if rows else [[]] * 9
     names = ("contact", "y_um", "x_um", "y_px", "x_px", "a0_um", "R_um", "gamma_J_m2", "irregularity")
     truth = Table({n: np.asarray(v) for n, v in zip(names, cols)})
-    return to_output(image, ctx), truth
+    return RicmResult(scene, to_output(image, ctx), truth)
 
 
 def _irregular(dy, dx, px, n_sub, a0, c, scene, rng, h_tab, dev_tab):
@@ -301,3 +336,62 @@ def _irregular(dy, dx, px, n_sub, a0, c, scene, rng, h_tab, dev_tab):
     a_loc = a0 * (1 + (amp[:, None, None, None] * np.cos(orders[:, None, None, None] * t + phase[:, None, None, None])).sum(0))
     h = gap_um(np.hypot(yy, xx), a_loc, c.R_um, scene.gap)
     return np.interp(h, h_tab, dev_tab, right=0.0).reshape(len(dy), -1).mean(axis=1)
+
+
+def truth_dict(result: RicmResult) -> dict[str, Any]:
+    """The content of ``truth.json`` of a RICM scene.
+
+    Per contact: centre (um and px), ``a0_um``, ``R_um``, ``d_um`` (= 2 R), the first-ring
+    radius ``r1_um`` = sqrt(R lambda / (2 n1)) and ``a0_over_r1`` (the decision rule of
+    :mod:`katimage.ricm`), ``irregularity`` and, when the scene gives it or has
+    ``[materials]``, ``gamma_J_m2`` with ``gamma_source`` ("given": a0 from it by Eq. 13;
+    "eq14": Gamma of the given a0 by Eq. 14).
+    """
+    scene = result.scene
+    contacts = []
+    for c, row in zip(scene.contacts, truth_rows(result.truth)):
+        r1 = float(first_ring_radius_um(row["R_um"], scene.optics))
+        item = {k: row[k] for k in ("contact", "y_um", "x_um", "y_px", "x_px", "a0_um", "R_um")}
+        item.update(d_um=2 * row["R_um"], r1_um=r1, a0_over_r1=row["a0_um"] / r1, irregularity=row["irregularity"])
+        if c.gamma_J_m2 is not None or (scene.particle and scene.substrate):
+            item.update(gamma_J_m2=row["gamma_J_m2"], gamma_source="given" if c.gamma_J_m2 is not None else "eq14")
+        contacts.append(item)
+    out: dict[str, Any] = {
+        "type": "ricm",
+        "px_um": scene.px_um,
+        "shape_px": list(scene.shape_px),
+        "image": IMAGE_NAME,
+        "diameters": DIAMETERS_NAME,
+        "optics": {**scene.optics.to_dict(), "reflectance": scene.reflectance, "gap": scene.gap},
+        "note": "centre y_um/x_um in the ImageJ convention ((row + 0.5) px_um); y_px/x_px the same in px from "
+                "the first pixel's centre; a0_um is the radius of the zero-gap contact disc",
+        "contacts": contacts,
+    }
+    if scene.particle and scene.substrate:
+        from katimage.physics import ContactPair, material
+
+        out["materials"] = ContactPair(material(scene.particle), material(scene.substrate)).to_dict()
+    out["scene"] = scene.to_dict()
+    return out
+
+
+def write(result: RicmResult, outdir: Path) -> list[Path]:
+    """Scene type "ricm": ``contacts.tif``, ``diameters.csv`` and ``truth.json`` in ``outdir``.
+
+    ``diameters.csv`` (``contact, y_um, x_um, d_um``) is the focused-particle table of
+    the field: each sphere's centre and diameter d = 2 R, in the columns of the sizing
+    chain's particle table, so it can be passed as ``focus=`` to
+    :func:`katimage.ricm.measure.measure_contacts` (pairing by position).
+    """
+    from katimage.imageio import write_tiff
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    img = outdir / IMAGE_NAME
+    write_tiff(img, result.image, result.scene.px_um)
+    t = result.truth
+    diam = outdir / DIAMETERS_NAME
+    Table({"contact": t["contact"], "y_um": t["y_um"], "x_um": t["x_um"], "d_um": 2 * t["R_um"]}).to_csv(diam)
+    truth = outdir / "truth.json"
+    write_json(truth, truth_dict(result))
+    return [img, diam, truth]
