@@ -7,22 +7,32 @@ import pytest
 from katimage import registry
 from katimage.errors import ConfigError
 from katimage.registry import Plugin, create, param, register
+from katimage.synth.effects import Effect
 from katimage.tomlio import dumps_toml, loads_toml
 
 
-@register
 @dataclass(frozen=True)
-class _Dummy(Plugin):
+class _Dummy(Effect):
     """A test effect."""
 
-    kind = "effect"
     name = "_test_dummy"
+
+    def apply(self, image, ctx):
+        return image
     sigma_px: float = param(1.0, unit="px", min=0.0, max=50.0, help="blur")
     mode: str = param("a", choices=("a", "b"), help="mode")
     n: int = param(3, min=1, help="count")
     flag: bool = param(False)
     levels: tuple[float, ...] = param((0.1, 0.2))
     auto_px: float | None = param(None, allow_none=True, help="automatic when empty")
+
+
+@pytest.fixture(autouse=True)
+def _registered():
+    """Register the test plugin only while a test of this module runs."""
+    register(_Dummy)
+    yield
+    registry._REGISTRY["effect"].pop("_test_dummy", None)
 
 
 def test_defaults_and_summary():
@@ -88,6 +98,7 @@ def test_duplicate_name_from_another_class_is_refused():
 
 
 def test_every_kind_loads_its_builtins():
+    registry._REGISTRY["effect"].pop("_test_dummy", None)
     for kind in registry.KINDS:
         plugins = registry.available(kind)
         assert plugins, f"no built-in {kind} plugins"

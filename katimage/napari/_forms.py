@@ -205,9 +205,10 @@ class PluginForm(widgets.Container):
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        """The plugin's TOML table, ``{"use": name, **params}`` (None values omitted)."""
-        return {"use": self.plugin_name, **{k: v for k, v in self.values().items() if v is not None}}
+        """The plugin's TOML table, exactly as :meth:`Plugin.to_dict` writes it."""
+        return self.plugin().to_dict()
 
     def plugin(self) -> Plugin:
         """The plugin built from the form, through :func:`katimage.registry.create`."""
-        return create(self.kind, self.to_dict(), where=f"{self.kind} form '{self.plugin_name}'")
+        table = {"use": self.plugin_name, **{k: v for k, v in self.values().items() if v is not None}}
+        return create(self.kind, table, where=f"{self.kind} form '{self.plugin_name}'")
