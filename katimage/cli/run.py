@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
             "processed; 1: some images failed (listed in the report, the others' results complete); "
             "2: usage or configuration error."
         ),
-        epilog="example: katimage sample_images/demo   (or: katimage run --template > kat.toml)",
+        epilog="example: katimage sample_images/kat   (or: katimage run --template > kat.toml)",
     )
     p.add_argument("folder", nargs="?", metavar="FOLDER", help="experiment folder holding kat.toml")
     p.add_argument("--out", metavar="DIR", help="results folder (default FOLDER/katimage-results)")
