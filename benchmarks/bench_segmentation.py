@@ -12,7 +12,11 @@ katimage.synth.shapes, PSF blur sigma = 1 px, Gaussian noise) is measured by
   whole process wall time.
 
 Wall times are measured in the same run on the same machine with every tool's default
-threading (stated in the output). Peak memory of the Python chains by tracemalloc.
+threading (stated in the output); the Python tools are timed ``--repeat`` times,
+interleaved, and the median is reported. Peak memory of the Python chains is measured in
+a fresh subprocess per tool, by tracemalloc (numpy allocations, including arrays cv2
+returns) and by the growth of ``ru_maxrss`` (everything, including cv2's internal
+buffers), both relative to the image size.
 Accuracy: median |relative ECD error| of the interior particles matched to the truth.
 
 Usage: ``python benchmarks/bench_segmentation.py [--size 4096] [--out benchmarks/out]``
@@ -140,43 +144,94 @@ def run_imagej(img, tmp: Path):
     return float(ms[0].split()[1]) / 1e3, wall, (np.asarray(t["Y"], float) - 0.5, np.asarray(t["X"], float) - 0.5, 2 * np.sqrt(area / np.pi))
 
 
-def peak_mem(fn, img):
+TOOLS = {"katimage": run_katimage, "skimage": run_skimage}
+
+
+def _status_kb(key: str) -> int:
+    with open("/proc/self/status") as fh:
+        return next(int(ln.split()[1]) for ln in fh if ln.startswith(key + ":"))
+
+
+def _memory_child(tool: str, field: str) -> None:
+    """In a fresh process: peak tracemalloc and peak-RSS growth of one tool on the field.
+
+    ``ru_maxrss`` of a child starts at its parent's high-water mark (Linux keeps it across
+    fork/exec), so the peak RSS is reset through ``/proc/self/clear_refs`` and read as
+    ``VmHWM`` (growth over ``VmRSS`` before the run).
+    """
+    import json
+    import resource
+
+    img = np.load(field)
+    TOOLS[tool](img[:256, :256])  # imports and first-call set-up outside the measurement
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")  # reset VmHWM to the current RSS
+        rss0 = _status_kb("VmRSS")
+        hwm = lambda: _status_kb("VmHWM")  # noqa: E731
+    except OSError:  # pragma: no cover - not Linux: ru_maxrss (may include the parent's peak)
+        rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        hwm = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # noqa: E731
+    TOOLS[tool](img)  # RSS first, without tracemalloc's own bookkeeping
+    rss = (hwm() - rss0) * 1024
     tracemalloc.start()
-    tracemalloc.reset_peak()
-    fn(img)
+    TOOLS[tool](img)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    return peak
+    print(json.dumps({"tracemalloc": peak, "rss": rss}))
+
+
+def peak_mem(tool: str, field: Path) -> dict:
+    """{"tracemalloc": bytes, "rss": bytes} of ``tool`` measured in a subprocess."""
+    import json
+    import sys
+
+    cp = subprocess.run([sys.executable, __file__, "--memory-child", tool, "--field", str(field)],
+                        capture_output=True, text=True, check=True)
+    return json.loads(cp.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=int, default=4096)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs of each Python tool (median reported)")
+    ap.add_argument("--memory-child", choices=sorted(TOOLS), help=argparse.SUPPRESS)
+    ap.add_argument("--field", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.memory_child:
+        _memory_child(args.memory_child, args.field)
+        return
     import cv2
 
-    print(f"threads: cv2 {cv2.getNumThreads()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, "
-          f"cpus {os.cpu_count()}; ImageJ default (multi-threaded filters)")
+    env = {k: os.environ.get(k, "unset") for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    print(f"threads: cv2.getNumThreads() = {cv2.getNumThreads()}, {env}, os.cpu_count() = {os.cpu_count()}, "
+          f"katimage measure stage: 2 worker threads; ImageJ default (multi-threaded filters)")
     img, truth = make_field(args.size)
     print(f"field {img.shape} uint8, {truth[2].size} particles, d 12-30 px")
-    run_katimage(img)  # warm-up (imports, registry)
-    t_k = min(run_katimage(img)[0] for _ in range(args.repeat))
-    _, k_res = run_katimage(img)
-    t_s, s_res = run_skimage(img)
-    mem_k = peak_mem(lambda im: run_katimage(im), img)
-    mem_s = peak_mem(lambda im: run_skimage(im), img)
+    run_katimage(img[:512, :512])  # warm-up (imports, registry)
+    run_skimage(img[:512, :512])
+    t_k, t_s = [], []
+    for _ in range(args.repeat):  # interleaved, so that load from other users hits both
+        t, k_res = run_katimage(img)
+        t_k.append(t)
+        t, s_res = run_skimage(img)
+        t_s.append(t)
+    t_k, t_s = float(np.median(t_k)), float(np.median(t_s))
     with tempfile.TemporaryDirectory() as tmp:
+        field = Path(tmp) / "field.npy"
+        np.save(field, img)
+        mem = {tool: peak_mem(tool, field) for tool in TOOLS}
         ij = run_imagej(img, Path(tmp))
-    rows = [("katimage default", t_k, mem_k / img.nbytes, accuracy(*k_res, truth, img.shape))]
-    rows.append(("scikit-image chain", t_s, mem_s / img.nbytes, accuracy(*s_res, truth, img.shape)))
-    print(f"{'tool':<20} {'time s':>8} {'ratio':>7} {'peak mem/img':>13} {'med|err|':>9} {'bias':>8} matched")
-    for name, t, mem, (mae, bias, nm, ni) in rows:
-        print(f"{name:<20} {t:8.3f} {t / t_k:7.1f} {mem:13.1f} {mae:9.4f} {bias:+8.4f} {nm}/{ni}")
+    rows = [("katimage default", t_k, mem["katimage"], accuracy(*k_res, truth, img.shape)),
+            ("scikit-image chain", t_s, mem["skimage"], accuracy(*s_res, truth, img.shape))]
+    print(f"{'tool':<20} {'time s':>8} {'x kat':>7} {'tracemalloc/img':>16} {'rss/img':>8} {'med|err|':>9} {'bias':>8} matched")
+    for name, t, m, (mae, bias, nm, ni) in rows:
+        print(f"{name:<20} {t:8.3f} {t / t_k:7.1f} {m['tracemalloc'] / img.nbytes:16.1f} {m['rss'] / img.nbytes:8.1f} "
+              f"{mae:9.4f} {bias:+8.4f} {nm}/{ni}")
     if ij is not None:
         t_ij, wall_ij, ij_res = ij
         mae, bias, nm, ni = accuracy(*ij_res, truth, img.shape)
-        print(f"{'ImageJ (macro)':<20} {t_ij:8.3f} {t_ij / t_k:7.1f} {'n/a':>13} {mae:9.4f} {bias:+8.4f} {nm}/{ni}")
+        print(f"{'ImageJ (macro)':<20} {t_ij:8.3f} {t_ij / t_k:7.1f} {'n/a':>16} {'n/a':>8} {mae:9.4f} {bias:+8.4f} {nm}/{ni}")
         print(f"{'ImageJ (process)':<20} {wall_ij:8.3f} {wall_ij / t_k:7.1f}   (JVM start + file read included)")
 
 

@@ -12,7 +12,8 @@ A pipeline file::
 
     [[stages]]
     use = "watershed"
-    h_px = 1.0
+    h_px = 0.4
+    neck_ratio = 0.9
 
     [[stages]]
     use = "label"
@@ -32,9 +33,14 @@ micrographs (bright-field, about 10 px per diameter, sparse to touching spheres)
 - ``otsu`` with automatic polarity: the histogram of a sizing micrograph is bimodal
   (background and particles); the level only decides which pixels belong to which
   particle, not its size (the sub-pixel estimate does not depend on it);
-- ``watershed h_px = 1``: touching spheres are cut at the neck of the distance
-  transform; 1 px of depth keeps single round particles whole (pixelisation makes
-  maxima shallower than 1 px);
+- ``watershed h_px = 0.4, neck_ratio = 0.9``: touching spheres are cut at the neck of
+  the distance transform, basins merged hierarchically from the highest saddle; a neck
+  must be 0.4 px deep and narrower than 0.9 x the smaller inscribed radius. At 10 px per
+  diameter, blur and threshold fill the contact of two touching spheres so that the
+  neck is only about 0.5 px deep (saddle about 0.89 of the peak), while the spurious
+  maxima of pixelisation on one round particle lie within 0.2 px of the peak (measured
+  on synthetic pairs, :mod:`tests.test_segment`); particles more elongated than about
+  3 : 1 at 10 px width may be cut;
 - ``label`` 8-connected, holes filled, ``min_size_px = 5`` (drops noise specks; they
   would be unresolved anyway), edge particles kept and flagged;
 - ``measure`` sub-pixel ECD, ``min_px_per_d = 10`` (the paper's resolution rule).
@@ -58,7 +64,7 @@ __all__ = ["Pipeline", "SegmentationResult", "default_pipeline", "measure_microg
 _DEFAULT = (
     {"use": "gaussian", "sigma_px": 1.0},
     {"use": "otsu", "polarity": "auto"},
-    {"use": "watershed", "h_px": 1.0},
+    {"use": "watershed", "h_px": 0.4, "neck_ratio": 0.9},
     {"use": "label", "connectivity": 2, "fill_holes": True, "min_size_px": 5},
     {"use": "measure", "min_px_per_d": 10.0},
 )
@@ -253,9 +259,13 @@ class Pipeline:
             filtered = stage.apply(filtered, px_um)
         level = self.threshold.level(filtered)
         mask, polarity = self.threshold.mask(filtered, level)
+        if not keep_intermediates:
+            filtered = None  # free it before the label image exists
         partition = self.split.apply(mask, self.label.connectivity) if self.split is not None else None
         labels = self.label.apply(mask, partition)
         del partition
+        if not keep_intermediates:
+            mask = None
         table = self.measure.apply(image, labels, px_um, name)
         return SegmentationResult(
             image=image,

@@ -22,8 +22,7 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     h, w = mask.shape
     pad = np.zeros((h + 2, w + 2), np.uint8)
     pad[1:-1, 1:-1] = mask
-    ff = np.zeros((h + 4, w + 4), np.uint8)
-    cv2.floodFill(pad, ff, (0, 0), 2, flags=4)
+    cv2.floodFill(pad, None, (0, 0), 2, flags=4)
     return pad[1:-1, 1:-1] != 2
 
 
@@ -83,39 +82,37 @@ class Label(LabelStage):
             )
         else:
             labels = np.ascontiguousarray(partition, dtype=np.int32)
-            if self.fill_holes:
+            if self.fill_holes and np.count_nonzero(filled) != np.count_nonzero(labels):
                 holes = filled & (labels == 0)
                 if holes.any():
                     _assign_holes(labels, holes)
-        n = int(labels.max(initial=0))
-        keep = np.ones(n + 1, bool)
-        keep[0] = False
-        if self.min_size_px > 1:
-            keep &= np.bincount(labels.ravel(), minlength=n + 1) >= self.min_size_px
-        if self.exclude_edge:
-            keep[edge_labels(labels)] = False
-        # sequential relabel in raster order of each label's first pixel
-        order = _first_pixel_order(labels, n)
-        lut = np.zeros(n + 1, np.int32)
-        kept = order[keep[order]]
-        lut[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
-        return np.take(lut, labels, out=labels, mode="clip")  # in place: no second label image
+        del filled
+        return _sequential(labels, self.min_size_px, self.exclude_edge)
 
 
-def _first_pixel_order(labels: np.ndarray, n: int) -> np.ndarray:
-    """Label ids 1..n sorted by the raster index of their first pixel."""
-    if n == 0:
-        return np.zeros(0, np.int64)
-    from scipy import ndimage
+def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> np.ndarray:
+    """Relabel ``labels`` in place to 1..n in raster order of each label's first pixel.
 
-    slices = ndimage.find_objects(labels, max_label=n)
+    Labels with fewer than ``min_size_px`` pixels (and edge labels if ``exclude_edge``)
+    are dropped. One pass over the particle pixels: ``np.minimum.at`` of the raster
+    index gives each label's first pixel; only particle pixels are rewritten.
+    """
+    fg = np.flatnonzero(cv2.compare(labels, 0, cv2.CMP_NE).view(bool))
+    flat = labels.reshape(-1)
+    lab = flat[fg]
+    n = int(lab.max(initial=0))
     first = np.full(n + 1, np.iinfo(np.int64).max)
-    w = labels.shape[1]
-    for i, sl in enumerate(slices, start=1):
-        if sl is None:
-            continue
-        row = labels[sl[0].start, sl[1]]
-        cols = np.flatnonzero(row == i)
-        first[i] = sl[0].start * w + sl[1].start + (cols[0] if cols.size else 0)
-    ids = np.arange(1, n + 1)
-    return ids[np.argsort(first[1:], kind="stable")]
+    np.minimum.at(first, lab, fg)
+    keep = first < np.iinfo(np.int64).max
+    keep[0] = False
+    if min_size_px > 1:
+        keep &= np.bincount(lab, minlength=n + 1) >= min_size_px
+    if exclude_edge:
+        keep[edge_labels(labels)] = False
+    kept = np.flatnonzero(keep)
+    kept = kept[np.argsort(first[kept], kind="stable")]
+    lut = np.zeros(n + 1, np.int32)
+    lut[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
+    if not np.array_equal(lut, np.arange(n + 1)):
+        flat[fg] = lut[lab]
+    return labels

@@ -39,6 +39,8 @@ References
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -51,7 +53,8 @@ from katimage.table import Table
 
 __all__ = ["Measure", "ml_weights"]
 
-_CORNERS = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5], [0.5, 0.5]], np.float32)
+_CORNERS2 = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.int32)  # pixel corners, doubled
+_ROWS_PER_STRIP = 512  # the whole-image pass works in row strips (bounded temporaries)
 
 
 def ml_weights(bbox_w_px, bbox_h_px, image_w_px, image_h_px, edge) -> np.ndarray:
@@ -84,18 +87,116 @@ def ml_weights(bbox_w_px, bbox_h_px, image_w_px, image_h_px, edge) -> np.ndarray
     return out
 
 
-def _shape(own_u8: np.ndarray) -> tuple[float, float, float, float, float]:
-    """(feret_max, feret_min, hull_area, perimeter, n_pixels) of one mask, in px."""
-    contours, _ = cv2.findContours(own_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float32)
-    perim = float(sum(cv2.arcLength(c, True) for c in contours))
-    hull = cv2.convexHull(pts).reshape(-1, 2)
-    corners = (hull[:, None, :] + _CORNERS[None]).reshape(-1, 2)
-    hull = cv2.convexHull(corners).reshape(-1, 2)
-    diff = hull[:, None, :] - hull[None, :, :]
-    feret_max = float(np.sqrt((diff**2).sum(-1).max()))
-    feret_min = float(min(cv2.minAreaRect(hull)[1]))
-    return feret_max, feret_min, float(cv2.contourArea(hull)), perim
+def shapes(outlines, bbox_w_px, bbox_h_px) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Feret max, Feret min, hull area and perimeter [px] of particles from their outlines.
+
+    Parameters
+    ----------
+    outlines : list of list of (k, 1, 2) int32 ndarray
+        The external contours (pixel centres, ``cv2.CHAIN_APPROX_NONE``) of each particle.
+    bbox_w_px, bbox_h_px : (n,) array-like
+        Bounding-box extents of the particles [px].
+
+    Returns
+    -------
+    feret_max, feret_min, hull_area, perimeter : (n,) ndarray
+        Over the pixel corners (ImageJ): the corner hull is the hull ``P`` of the pixel
+        centres plus the unit square, so its Feret max is ``max sqrt((|dx| + 1)^2 +
+        (|dy| + 1)^2)`` over pairs of vertices of ``P`` (computed for all particles with
+        the same vertex count at once) and its area ``area(P) + w + h - 1``; the
+        perimeter is that of the pixel-centre contour.
+    """
+    n = len(outlines)
+    fmax, fmin, area, perim = (np.zeros(n) for _ in range(4))
+    hulls = []
+    for i, cs in enumerate(outlines):
+        pts = cs[0] if len(cs) == 1 else np.concatenate(cs)
+        perim[i] = sum(cv2.arcLength(c, True) for c in cs)
+        h = cv2.convexHull(pts)
+        area[i] = cv2.contourArea(h)
+        fmin[i] = min(cv2.minAreaRect((2 * h + _CORNERS2).reshape(-1, 2))[1]) / 2
+        hulls.append(h)
+    area += np.asarray(bbox_w_px, float) + np.asarray(bbox_h_px, float) - 1.0
+    size = np.array([len(h) for h in hulls], np.int64)
+    for k in np.unique(size):
+        sel = np.flatnonzero(size == k)
+        pts = np.stack([hulls[i] for i in sel.tolist()]).reshape(sel.size, k, 2).astype(np.float32)
+        d = np.abs(pts[:, :, None, :] - pts[:, None, :, :]) + 1.0
+        fmax[sel] = np.sqrt((d * d).sum(-1).max(axis=(1, 2)))
+    return fmax, fmin, area, perim
+
+
+def _outlines(own_u8: np.ndarray) -> list:
+    """External contours of one (h, w) uint8 particle mask."""
+    return list(cv2.findContours(own_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
+
+
+def _disc(radius_px: float, strict: bool = False) -> np.ndarray:
+    """uint8 structuring element of the offsets at distance <= radius (< radius if strict)."""
+    k = int(np.floor(radius_px))
+    yy, xx = np.mgrid[-k : k + 1, -k : k + 1]
+    r2 = yy * yy + xx * xx
+    return ((r2 < radius_px**2) if strict else (r2 <= radius_px**2)).astype(np.uint8)
+
+
+def crowded(y0, y1, x0, x1, reach_px: int) -> np.ndarray:
+    """(n,) bool: particles whose bounding box grown by ``reach_px`` meets another grown box.
+
+    A particle that is not crowded has no other particle within ``reach_px`` (Chebyshev) of
+    any pixel of its grown box, so every background pixel in that box is nearest to it.
+    Sort-and-sweep on the top edges: O(n log n + pairs overlapping in y).
+    """
+    ey0, ey1, ex0, ex1 = (np.asarray(v, np.int64) + s * reach_px for v, s in ((y0, -1), (y1, 1), (x0, -1), (x1, 1)))
+    n = ey0.size
+    out = np.zeros(n, bool)
+    if n < 2:
+        return out
+    order = np.argsort(ey0, kind="stable")
+    top = ey0[order]
+    end = np.searchsorted(top, ey1[order], side="left")  # boxes starting above my bottom
+    cnt = np.maximum(end - np.arange(n) - 1, 0)
+    i = np.repeat(np.arange(n), cnt)
+    j = i + 1 + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    a, b = order[i], order[j]
+    hit = (ex0[a] < ex1[b]) & (ex0[b] < ex1[a])
+    out[a[hit]] = True
+    out[b[hit]] = True
+    return out
+
+
+def grouped_median(group: np.ndarray, values: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
+    """Median of ``values`` per group id 0..n_groups-1 (as :func:`numpy.median`), and counts.
+
+    One sort by (group, value) for all groups; groups without values get NaN.
+    """
+    order = np.lexsort((values, group))
+    v = values[order].astype(np.float64)
+    cnt = np.bincount(group, minlength=n_groups)
+    start = np.cumsum(cnt) - cnt
+    med = np.full(n_groups, np.nan)
+    ok = cnt > 0
+    lo = start[ok] + (cnt[ok] - 1) // 2
+    hi = start[ok] + cnt[ok] // 2
+    med[ok] = 0.5 * (v[lo] + v[hi])
+    return med, cnt
+
+
+def _hist_median(hist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-row median of grey values 0..255 from (n, 256) counts (as :func:`numpy.median`), and counts."""
+    cnt = hist.sum(1)
+    cum = np.cumsum(hist, axis=1)
+    lo = np.argmax(cum >= ((cnt + 1) // 2)[:, None], axis=1)
+    hi = np.argmax(cum >= (cnt // 2 + 1)[:, None], axis=1)
+    med = np.where(cnt > 0, 0.5 * (lo + hi), np.nan)
+    return med, cnt
+
+
+def _levels(parts: list, u8: bool, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-label median and count of grey samples: summed (n * 256) histograms (uint8) or (label, grey) lists."""
+    if u8:
+        return _hist_median(sum(parts).reshape(n, 256))
+    lab = np.concatenate([p[0] for p in parts])
+    return grouped_median(lab, np.concatenate([p[1] for p in parts]), n)
 
 
 @register
@@ -131,59 +232,183 @@ class Measure(MeasureStage):
             The particle table of :mod:`katimage.table`, plus ``feret_max_um,
             feret_min_um, circularity, solidity, bbox_w_px, bbox_h_px, bg_grey, fg_grey,
             fg_local``.
+
+        Notes
+        -----
+        Particles with no other particle within ``margin_px + bg_width_px`` of their
+        bounding box (the usual case) are measured together in whole-image passes over
+        row strips (one erosion and two disc dilations of the particle mask give the
+        core, zone and annulus exactly; ``np.bincount`` sums and per-label medians): their zone and annulus need no nearest-label partition.
+        Crowded particles (touching or close neighbours) are measured one by one in
+        their window with the nearest-label partition of the module notes. Both paths
+        compute the same quantities.
         """
         from katimage._validate import positive
 
         px_um = positive("px_um", px_um, fix="give the pixel size [um/px]")
+        labels = np.ascontiguousarray(labels, dtype=np.int32)
         H, W = labels.shape
         slices = ndimage.find_objects(labels)
         ids = np.array([i + 1 for i, s in enumerate(slices) if s is not None], dtype=np.int64)
         n = ids.size
+        box = np.array([(s[0].start, s[0].stop, s[1].start, s[1].stop) for s in slices if s is not None],
+                       dtype=np.int64).reshape(n, 4)
+        y0, y1, x0, x1 = box.T
+        reach = int(np.ceil(max(self.margin_px + self.bg_width_px, self.core_depth_px))) + 1
+        crowd = crowded(y0, y1, x0, x1, reach)
         cols = {k: np.zeros(n) for k in (
-            "cy", "cx", "count", "zsum", "znum", "bg", "fg", "fmax", "fmin", "hull", "perim", "bw", "bh")}
+            "cy", "cx", "count", "zsum", "znum", "bg", "fg", "fmax", "fmin", "hull", "perim")}
+        cols["bh"], cols["bw"] = (y1 - y0).astype(float), (x1 - x0).astype(float)
         fg_ok = np.zeros(n, bool)
         bg_ok = np.zeros(n, bool)
-        edge = np.zeros(n, bool)
-        reach = int(np.ceil(self.margin_px + self.bg_width_px)) + 1
-        m, bw_px, depth = self.margin_px, self.margin_px + self.bg_width_px, self.core_depth_px
-        for j, lab in enumerate(ids):
-            sy, sx = slices[lab - 1]
-            y0, y1, x0, x1 = max(sy.start - reach, 0), min(sy.stop + reach, H), max(sx.start - reach, 0), min(sx.stop + reach, W)
-            L = labels[y0:y1, x0:x1]
-            own = L == lab
-            own_u8 = own.view(np.uint8)
-            grey = image[y0:y1, x0:x1]
-            d_own = cv2.distanceTransform(1 - own_u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-            bgpix = L == 0
-            other = ~bgpix & ~own
-            if other.any():
-                d_other = cv2.distanceTransform((~other).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-                zone = own | (bgpix & (d_own <= m) & (d_own <= d_other))
-                ann = bgpix & (d_own > m) & (d_own <= bw_px) & (d_other > m)
-            else:
-                zone = own | (bgpix & (d_own <= m))
-                ann = bgpix & (d_own > m) & (d_own <= bw_px)
-            # the window reaches past the particle except at the image border
-            core = cv2.distanceTransform(own_u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) >= depth
-            ys, xs = np.nonzero(own)
-            cols["count"][j] = ys.size
-            cols["cy"][j] = ys.sum() / ys.size + y0
-            cols["cx"][j] = xs.sum() / xs.size + x0
-            zvals = grey[zone]
-            cols["zsum"][j] = zvals.sum(dtype=np.float64)
-            cols["znum"][j] = zvals.size
-            if ann.any():
-                cols["bg"][j] = np.median(grey[ann])
-                bg_ok[j] = True
-            if core.any():
-                cols["fg"][j] = np.median(grey[core])
-                fg_ok[j] = True
-            cols["bh"][j] = sy.stop - sy.start
-            cols["bw"][j] = sx.stop - sx.start
-            edge[j] = sy.start == 0 or sx.start == 0 or sy.stop == H or sx.stop == W
-            if self.shape:
-                (cols["fmax"][j], cols["fmin"][j], cols["hull"][j], cols["perim"][j]) = _shape(own_u8[sy.start - y0 : sy.stop - y0, sx.start - x0 : sx.stop - x0].copy())
+        edge = (y0 == 0) | (x0 == 0) | (y1 == H) | (x1 == W)
+        outlines: list = [None] * n
+        if n:
+            self._isolated(image, labels, ids, box, ~crowd, reach, cols, fg_ok, bg_ok, outlines)
+        for j in np.flatnonzero(crowd).tolist():
+            self._crowded_one(image, labels, int(ids[j]), slices[ids[j] - 1], reach, cols, j, fg_ok, bg_ok, outlines)
+        if self.shape and crowd.any():
+            j = np.flatnonzero(crowd)
+            shaped = shapes([outlines[i] for i in j.tolist()], cols["bw"][j], cols["bh"][j])
+            for key, v in zip(("fmax", "fmin", "hull", "perim"), shaped):
+                cols[key][j] = v
         return self._table(cols, ids, fg_ok, bg_ok, edge, px_um, image_name, H, W)
+
+    def _isolated(self, image, labels, ids, box, iso, reach, cols, fg_ok, bg_ok, outlines) -> None:
+        """Whole-image pass (row strips) for the particles ``iso``; fills their rows of ``cols``."""
+        H, W = labels.shape
+        top = int(ids[-1])
+        is_iso = np.zeros(top + 1, bool)
+        is_iso[ids[iso]] = True
+        row = np.zeros(top + 1, np.int64)
+        row[ids] = np.arange(ids.size)
+        m, R = self.margin_px, self.margin_px + self.bg_width_px
+        kernel = _disc(self.core_depth_px, strict=True)  # distance >= depth <=> erosion by the open disc
+        near_k, far_k = _disc(m), _disc(R)  # distance <= m, <= R <=> dilation by the closed disc
+        y0, y1, x0, x1 = box.T
+        ey0, ey1 = np.maximum(y0 - reach, 0), np.minimum(y1 + reach, H)
+        ex0, ex1 = np.maximum(x0 - reach, 0), np.minimum(x1 + reach, W)
+        pad = reach + 1
+        u8 = image.dtype == np.uint8
+
+        def strip(r0: int):
+            r1 = min(r0 + _ROWS_PER_STRIP, H)
+            a, b = max(r0 - pad, 0), min(r1 + pad, H)
+            fgmask = cv2.compare(labels[a:b], 0, cv2.CMP_NE)  # 255 = particle
+            inner = slice(r0 - a, r1 - a)
+            # bit 1 core, 2 particle, 4 within m of a particle (zone), 8 within R
+            code = cv2.dilate(fgmask, far_k)[inner] & 8
+            code |= cv2.dilate(fgmask, near_k)[inner] & 4
+            code |= cv2.erode(fgmask, kernel)[inner] & 1
+            code |= fgmask[inner] & 2
+            del fgmask
+            # owner = the isolated particle whose grown box holds the pixel (0: none)
+            owner = np.zeros((r1 - r0, W), np.int32)
+            sel = iso & (ey0 < r1) & (ey1 > r0)
+            for oy0, oy1, ox0, ox1, k in zip((np.maximum(ey0[sel], r0) - r0).tolist(), (np.minimum(ey1[sel], r1) - r0).tolist(),
+                                             ex0[sel].tolist(), ex1[sel].tolist(), ids[sel].tolist()):
+                owner[oy0:oy1, ox0:ox1] = k
+            px = np.flatnonzero(code.ravel())
+            own = owner.ravel()[px]
+            del owner
+            keep = own > 0
+            px, own = px[keep], own[keep]
+            cv = code.ravel()[px]
+            g = image[r0:r1].ravel()[px]
+            part = (cv & 2) > 0  # particle pixels: count, centroid
+            lab, f = own[part], px[part]
+            zone = (cv & 4) > 0  # particle and background within m
+            out = [np.bincount(lab, minlength=top + 1),
+                   np.bincount(lab, weights=f // W + r0, minlength=top + 1),
+                   np.bincount(lab, weights=f % W, minlength=top + 1),
+                   np.bincount(own[zone], weights=g[zone], minlength=top + 1),
+                   np.bincount(own[zone], minlength=top + 1)]
+            lo = int(own.min(initial=0))
+            for sel in ((cv & 1) > 0, (cv & 12) == 8):  # core; m < distance <= R
+                # uint8: histograms of the labels lo..max of this strip (labels are in raster order)
+                out.append((lo, np.bincount((own[sel] - lo) * 256 + g[sel])) if u8 else (own[sel], g[sel]))
+            return out
+
+        shape_job = None
+        if self.shape:
+            fgmask = cv2.compare(labels, 0, cv2.CMP_NE)
+            contours, hier = cv2.findContours(fgmask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+            del fgmask
+            if contours:
+                start = np.array([c[0, 0] for c in contours]).reshape(-1, 2)
+                k = labels[start[:, 1], start[:, 0]]
+                take = np.flatnonzero((hier[0][:, 3] == -1) & is_iso[k])  # outer outlines of isolated particles
+                for i, jj in zip(take.tolist(), row[k[take]].tolist()):
+                    outlines[jj] = [contours[i]]
+            for jj in np.flatnonzero(iso).tolist():
+                if outlines[jj] is None:  # pragma: no cover - every particle has an outer outline
+                    sy, sx = slice(*box[jj, :2]), slice(*box[jj, 2:])
+                    outlines[jj] = _outlines((labels[sy, sx] == ids[jj]).view(np.uint8).copy())
+
+        sums = {k: np.zeros(top + 1) for k in ("count", "sy", "sx", "zsum", "znum")}
+        levels: list[list] = [[], []]
+        if u8:
+            levels = [[np.zeros((top + 1) * 256, np.int32)], [np.zeros((top + 1) * 256, np.int32)]]
+        with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:  # numpy and cv2 release the GIL
+            if self.shape:
+                jobs = np.flatnonzero(iso)
+                shape_job = pool.submit(shapes, [outlines[i] for i in jobs.tolist()], cols["bw"][jobs], cols["bh"][jobs])
+            for part in pool.map(strip, range(0, H, _ROWS_PER_STRIP)):
+                for k, v in zip(sums, part):
+                    sums[k] += v
+                for acc, v in zip(levels, part[5:]):
+                    if u8:
+                        win = acc[0][v[0] * 256 : v[0] * 256 + v[1].size]
+                        np.add(win, v[1], out=win, casting="unsafe")  # counts < 2^31
+                    else:
+                        acc.append(v)
+            if shape_job is not None:
+                for key, v in zip(("fmax", "fmin", "hull", "perim"), shape_job.result()):
+                    cols[key][jobs] = v
+        core, ann = (_levels(acc, u8, top + 1) for acc in levels)
+        j = np.flatnonzero(iso)
+        lab = ids[j]
+        cnt = sums["count"][lab]
+        cols["count"][j] = cnt
+        cols["cy"][j] = sums["sy"][lab] / cnt
+        cols["cx"][j] = sums["sx"][lab] / cnt
+        cols["zsum"][j] = sums["zsum"][lab]
+        cols["znum"][j] = sums["znum"][lab]
+        for (med, num), key, ok in ((ann, "bg", bg_ok), (core, "fg", fg_ok)):
+            ok[j] = num[lab] > 0
+            cols[key][j] = np.where(ok[j], med[lab], 0.0)
+    def _crowded_one(self, image, labels, lab, sl, reach, cols, j, fg_ok, bg_ok, outlines) -> None:
+        """One crowded particle in its window, with the nearest-label partition (module notes)."""
+        H, W = labels.shape
+        m, bw_px, depth = self.margin_px, self.margin_px + self.bg_width_px, self.core_depth_px
+        sy, sx = sl
+        y0, y1, x0, x1 = max(sy.start - reach, 0), min(sy.stop + reach, H), max(sx.start - reach, 0), min(sx.stop + reach, W)
+        L = labels[y0:y1, x0:x1]
+        own = L == lab
+        own_u8 = own.view(np.uint8)
+        grey = image[y0:y1, x0:x1]
+        d_own = cv2.distanceTransform(1 - own_u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        bgpix = L == 0
+        other = ~bgpix & ~own
+        d_other = cv2.distanceTransform((~other).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        zone = own | (bgpix & (d_own <= m) & (d_own <= d_other))
+        ann = bgpix & (d_own > m) & (d_own <= bw_px) & (d_other > m)
+        core = cv2.distanceTransform(own_u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) >= depth
+        ys, xs = np.nonzero(own)
+        cols["count"][j] = ys.size
+        cols["cy"][j] = ys.sum() / ys.size + y0
+        cols["cx"][j] = xs.sum() / xs.size + x0
+        zvals = grey[zone]
+        cols["zsum"][j] = zvals.sum(dtype=np.float64)
+        cols["znum"][j] = zvals.size
+        if ann.any():
+            cols["bg"][j] = np.median(grey[ann])
+            bg_ok[j] = True
+        if core.any():
+            cols["fg"][j] = np.median(grey[core])
+            fg_ok[j] = True
+        if self.shape:
+            outlines[j] = _outlines(own_u8[sy.start - y0 : sy.stop - y0, sx.start - x0 : sx.stop - x0].copy())
 
     def _table(self, c, ids, fg_ok, bg_ok, edge, px_um, image_name, H, W) -> Table:
         n = ids.size

@@ -1,11 +1,24 @@
 """Built-in split stages: distance-transform watershed, and none.
 
-The watershed works component by component: one exact Euclidean distance transform
-of the whole mask finds the components with more than one 3 x 3 maximum of the
-distance (cheap, vectorised); only those are cut, each in its own bounding box, with
-the h-maxima of the distance as markers. A single convex particle has one h-maximum
-and is never cut; two touching disks of radius r joined by a neck of half-width w
-are cut when ``r - w >= h_px``.
+The watershed works component by component. One pass over the outer contours of the
+mask gives every connected component's bounding box and pixel area; a component can
+hold touching particles only if it is elongated or fills its box poorly
+(``candidate``: aspect ratio > 1.15 or fill < 0.70; a digital disc has aspect 1 and
+fill pi / 4, two touching disks at any angle have aspect >= 1.24 or fill <= 0.64).
+Only those candidates are cut, each in its own bounding box:
+
+1. the exact Euclidean distance transform ``D`` of the component;
+2. its regional maxima (plateaus count once) seed a watershed of ``-D``;
+3. neighbouring basins are merged in order of decreasing saddle height ``s`` (the
+   highest ``min(D)`` across their common boundary) unless the neck is real: two
+   basins with peaks ``p_lo <= p_hi`` stay apart only when ``p_lo - s >= h_px``
+   (depth) **and** ``s <= neck_ratio * p_lo`` (scale-aware: the neck is narrower than
+   a fraction of the smaller inscribed radius).
+
+For two touching disks of radius r the saddle is the half-width of the neck (near 0
+for a point contact, about 0.9 r when blur and threshold fill the contact); for the
+spurious maxima of pixelisation on a single round or elongated particle the saddle
+lies within a few tenths of a pixel of the peak, so they are merged.
 """
 
 from __future__ import annotations
@@ -19,41 +32,108 @@ from scipy import ndimage
 from katimage.registry import param, register
 from katimage.segment.stages import SplitStage
 
-__all__ = ["Watershed", "NoSplit", "peak_candidates"]
-
-_ROWS_PER_TILE = 1024
+__all__ = ["Watershed", "NoSplit", "candidate", "split_component"]
 
 
-def peak_candidates(dist: np.ndarray) -> np.ndarray:
-    """(M, N) bool: pixels equal to the maximum of their 3 x 3 neighbourhood, dist > 0.
+def candidate(area_px, bbox_w_px, bbox_h_px) -> np.ndarray:
+    """(n,) bool: components that may hold several touching particles (see module notes)."""
+    w, h, a = (np.asarray(v, np.float64) for v in (bbox_w_px, bbox_h_px, area_px))
+    aspect = np.maximum(w, h) / np.maximum(np.minimum(w, h), 1.0)
+    return (aspect > 1.15) | (a < 0.70 * w * h)
 
-    Computed in row tiles so that the temporary stays small on large fields.
+
+def _saddles(basins: np.ndarray, dist: np.ndarray, connectivity: int):
+    """Edges (u, v, s) between neighbouring basins: s = max over their boundary of min(D)."""
+    steps = ((0, 1), (1, 0)) if connectivity == 1 else ((0, 1), (1, 0), (1, 1), (1, -1))
+    H, W = basins.shape
+    us, vs, ss = [], [], []
+    for dy, dx in steps:
+        ya, yb = slice(0, H - dy), slice(dy, H)
+        xa, xb = (slice(0, W - dx), slice(dx, W)) if dx >= 0 else (slice(-dx, W), slice(0, W + dx))
+        a, b = basins[ya, xa], basins[yb, xb]
+        m = (a != b) & (a > 0) & (b > 0)
+        if m.any():
+            us.append(np.minimum(a[m], b[m]))
+            vs.append(np.maximum(a[m], b[m]))
+            ss.append(np.minimum(dist[ya, xa][m], dist[yb, xb][m]))
+    if not us:
+        return np.zeros((0, 2), np.int64), np.zeros(0)
+    u, v, s = np.concatenate(us), np.concatenate(vs), np.concatenate(ss)
+    key = u.astype(np.int64) * (int(basins.max()) + 1) + v
+    order = np.lexsort((-s, key))
+    first = np.r_[True, key[order][1:] != key[order][:-1]]
+    sel = order[first]  # highest saddle of each pair
+    return np.c_[u[sel], v[sel]], s[sel]
+
+
+def split_component(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2) -> tuple[np.ndarray, int]:
+    """Cut one component at its real necks.
+
+    Parameters
+    ----------
+    own : (h, w) bool ndarray
+        The component, with at least a 1-px background frame.
+    h_px : float
+        Minimum depth ``p_lo - s`` of a neck [px].
+    neck_ratio : float
+        Maximum ``s / p_lo`` of a neck.
+    connectivity : {1, 2}
+
+    Returns
+    -------
+    parts : (h, w) int32 ndarray
+        1..k inside ``own`` (0 outside).
+    k : int
+        Number of parts.
     """
-    out = np.zeros(dist.shape, dtype=bool)
-    kernel = np.ones((3, 3), np.uint8)
-    for r0 in range(0, dist.shape[0], _ROWS_PER_TILE):
-        a, b = max(r0 - 1, 0), min(r0 + _ROWS_PER_TILE + 1, dist.shape[0])
-        tile = dist[a:b]
-        dil = cv2.dilate(tile, kernel, borderType=cv2.BORDER_REPLICATE)
-        peak = (tile >= dil) & (tile > 0)
-        out[r0 : min(r0 + _ROWS_PER_TILE, dist.shape[0])] = peak[r0 - a : r0 - a + min(_ROWS_PER_TILE, dist.shape[0] - r0)]
-    return out
+    from skimage.morphology import local_maxima
+    from skimage.segmentation import watershed
 
+    dist = cv2.distanceTransform(own.view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    footprint = ndimage.generate_binary_structure(2, 2)
+    peaks = local_maxima(dist, footprint=footprint, allow_borders=True) & own
+    markers, nm = ndimage.label(peaks, structure=footprint)
+    if nm < 2:
+        return own.astype(np.int32), 1
+    basins = watershed(-dist, markers, mask=own, connectivity=connectivity).astype(np.int32)
+    height = np.zeros(nm + 1)
+    np.maximum.at(height, markers.ravel(), dist.ravel())
+    edges, sad = _saddles(basins, dist, connectivity)
+    parent = np.arange(nm + 1)
 
-def _component_labels(mask_u8: np.ndarray, connectivity: int) -> tuple[int, np.ndarray]:
-    n, lab = cv2.connectedComponents(mask_u8, connectivity=8 if connectivity == 2 else 4, ltype=cv2.CV_32S)
-    return n - 1, lab
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for (u, v), s in sorted(zip(edges.tolist(), sad.tolist()), key=lambda e: -e[1]):
+        ru, rv = root(u), root(v)
+        if ru == rv:
+            continue
+        lo, hi = (ru, rv) if height[ru] <= height[rv] else (rv, ru)
+        if height[lo] - s >= h_px and s <= neck_ratio * height[lo]:
+            continue  # a real neck: keep both
+        parent[lo] = hi
+    roots = np.array([root(i) for i in range(nm + 1)])
+    uniq, lut = np.unique(roots[1:], return_inverse=True)
+    lut = np.r_[0, lut + 1].astype(np.int32)
+    return lut[basins], int(uniq.size)
 
 
 @register
 @dataclass(frozen=True)
 class Watershed(SplitStage):
-    """Cut touching particles: watershed of the distance transform from its h-maxima."""
+    """Cut touching particles: watershed of the distance transform, kept only at real necks."""
 
     name = "watershed"
     h_px: float = param(
-        1.0, unit="px", min=0.0, max=1000.0,
-        help="strength: a distance maximum must stand h_px above the saddle to its neighbour to become a particle",
+        0.4, unit="px", min=0.0, max=1000.0,
+        help="minimum neck depth: the smaller distance maximum must stand h_px above the saddle",
+    )
+    neck_ratio: float = param(
+        0.9, min=0.0, max=1.0,
+        help="maximum saddle / smaller maximum of a neck (scale-aware; 1 = depth test only)",
     )
 
     def apply(self, mask: np.ndarray, connectivity: int) -> np.ndarray:
@@ -64,50 +144,39 @@ class Watershed(SplitStage):
         mask : (M, N) bool ndarray
         connectivity : {1, 2}
             1 = 4-connected, 2 = 8-connected components.
-        """
-        from skimage.morphology import h_maxima
-        from skimage.segmentation import watershed
 
+        Notes
+        -----
+        With ``connectivity = 1`` the candidate test runs on 8-connected components and
+        the component cut is the 4-connected one at the first pixel of the outline.
+        """
         mask_u8 = mask.view(np.uint8) if mask.dtype == bool else (mask > 0).astype(np.uint8)
-        dist = cv2.distanceTransform(mask_u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        peaks = peak_candidates(dist)
-        del dist
-        n, labels = _component_labels(mask_u8, connectivity)
-        py, px = np.nonzero(peaks)
-        del peaks
-        comp = labels[py, px]
-        # components whose 3 x 3 maxima do not all sit in one 2 x 2 plateau
-        spread = np.zeros(n + 1, bool)
-        for coord in (py, px):
-            hi = np.full(n + 1, -1)
-            lo = np.full(n + 1, np.iinfo(np.int64).max)
-            np.maximum.at(hi, comp, coord)
-            np.minimum.at(lo, comp, coord)
-            spread |= (hi - lo) > 1
-        candidates = np.flatnonzero(spread)
-        if candidates.size == 0:
+        n, labels = cv2.connectedComponents(mask_u8, connectivity=8 if connectivity == 2 else 4, ltype=cv2.CV_32S)
+        contours, hier = cv2.findContours(mask_u8, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+        if not contours:
             return labels
-        slices = ndimage.find_objects(labels)
-        next_label = n + 1
-        footprint = ndimage.generate_binary_structure(2, connectivity)
-        for lab in candidates:
-            sl = slices[lab - 1]
-            sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
-            own = labels[sl] == lab
-            d = cv2.distanceTransform(own.view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-            if self.h_px > 0:
-                markers_mask = h_maxima(d, self.h_px, footprint=footprint).astype(bool)
-            else:
-                markers_mask = ndimage.maximum_filter(d, footprint=footprint) == d
-            markers_mask &= own
-            markers, nm = ndimage.label(markers_mask, structure=footprint)
-            if nm < 2:
-                continue
-            parts = watershed(-d, markers, mask=own, connectivity=connectivity)
+        outer = [c for c, h in zip(contours, hier[0]) if h[3] == -1]
+        rect = np.array([cv2.boundingRect(c) for c in outer], np.int64).reshape(-1, 4)
+        area = np.array([cv2.contourArea(c) for c in outer])
+        # contour area is that of the pixel-centre polygon: add the half-pixel rim
+        perim = np.array([cv2.arcLength(c, True) for c in outer])
+        cand = np.flatnonzero(candidate(area + perim / 2 + 1, rect[:, 2], rect[:, 3]))
+        H, W = labels.shape
+        next_label = n
+        for j in cand:
+            x, y, w, h = rect[j]
+            lab = labels[outer[j][0, 0, 1], outer[j][0, 0, 0]]
+            sl = (slice(max(y - 1, 0), min(y + h + 1, H)), slice(max(x - 1, 0), min(x + w + 1, W)))
             win = labels[sl]
-            new = parts > 1  # region 1 keeps the component label
+            own = np.zeros((h + 2, w + 2), bool)
+            own[1 - (y > 0) : 1 - (y > 0) + win.shape[0], 1 - (x > 0) : 1 - (x > 0) + win.shape[1]] = win == lab
+            parts, k = split_component(own, self.h_px, self.neck_ratio, connectivity)
+            if k < 2:
+                continue
+            parts = parts[1 - (y > 0) : 1 - (y > 0) + win.shape[0], 1 - (x > 0) : 1 - (x > 0) + win.shape[1]]
+            new = parts > 1  # part 1 keeps the component label
             win[new] = parts[new] - 2 + next_label
-            next_label += nm - 1
+            next_label += k - 1
         return labels
 
 

@@ -52,6 +52,11 @@ def histogram256(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         [min, max] otherwise (ImageJ's 16-bit and float histogram).
     """
     image = np.asarray(image)
+    if image.dtype == np.uint8 and image.size < 2**24:  # calcHist counts in float32: exact below 2^24
+        import cv2
+
+        counts = cv2.calcHist([np.ascontiguousarray(image)], [0], None, [256], [0, 256]).ravel()
+        return counts.astype(np.float64), np.arange(256.0)
     if image.dtype == np.uint8:
         return np.bincount(image.ravel(), minlength=256).astype(np.float64), np.arange(256.0)
     lo, hi = float(np.min(image)), float(np.max(image))
