@@ -1,5 +1,6 @@
 """Accuracy and coverage of the d_C estimators on synthetic KAT populations.
 
+Populations from ``katimage.synth.kat`` (scene in ``tests/_dc_scenes.py``).
 Run: ``python benchmarks/bench_dc.py [--seeds 20] [--fields same|other|both]``.
 
 For each scenario and estimator, over seeds: the median and worst relative error of
@@ -19,9 +20,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from _populations import PAIR, V, kat_population  # noqa: E402
+from _dc_scenes import V, kat_case  # noqa: E402
 
 from katimage.dc import detect  # noqa: E402
+from katimage.physics import ContactPair, material  # noqa: E402
+
+PAIR = ContactPair(material("316L"), material("UPVC"))
 
 ESTIMATORS = {
     "survival_fit": "survival_fit",
@@ -32,7 +36,7 @@ ESTIMATORS = {
 
 
 def run_case(seed, same, est, **pop):
-    b, a, truth = kat_population(seed, same_fields=same, **pop)
+    b, a, truth = kat_case(seed, same_fields=same, **pop)
     t0 = time.perf_counter()
     r = detect(b, a, pair=PAIR, v_m_s=V, estimator=est, match=same, seed=seed)
     return r, truth, time.perf_counter() - t0
@@ -67,13 +71,13 @@ def scenario(name, seeds, same, **pop):
 
 
 def nuisances(seeds, same):
-    print(f"\n## nuisances: 5 dust specks after + 2 % of large particles stuck ({'same' if same else 'other'} fields)")
+    print(f"\n## nuisances: 1 dust speck per after field + 2 % of large particles stuck ({'same' if same else 'other'} fields)")
     print(f"{'estimator':24s} {'med shift %':>11s} {'max shift %':>11s}")
     for label, est in ESTIMATORS.items():
         shifts = []
         for seed in seeds:
             r0, _, _ = run_case(seed, same, est)
-            r1, _, _ = run_case(seed, same, est, dust=5, stuck_frac=0.02)
+            r1, _, _ = run_case(seed, same, est, dust_per_field=1, stuck_fraction=0.02)
             if r0.ok and r1.ok:
                 shifts.append(abs(r1.d_c_um / r0.d_c_um - 1) * 100)
         print(f"{label:24s} {statistics.median(shifts):11.2f} {max(shifts):11.2f}")

@@ -176,9 +176,14 @@ class SurvivalFit(Estimator):
                 "floor": curve.floor, "nll": nll, "spread_at_lower_bound": bool(curve.s <= self.s_min * 1.0001)}
         est = Estimate(curve.d50_um, curve=curve, diagnostics=diag)
         if self.interval == "profile":
-            mu_lo, mu_hi = profile_interval(model, theta, nll, 0, confidence)
+            (mu_lo, mu_hi), notes = profile_interval(model, theta, nll, 0, confidence)
             est.interval_um = (None if mu_lo is None else math.exp(mu_lo), None if mu_hi is None else math.exp(mu_hi))
-            ls_lo, ls_hi = profile_interval(model, theta, nll, 1, confidence)
+            if notes:
+                est.diagnostics["interval_open"] = notes
+                est.warnings.append(f"the {100 * confidence:g} % interval of d_C is one-sided: " + "; ".join(notes))
+            (ls_lo, ls_hi), s_notes = profile_interval(model, theta, nll, 1, confidence)
+            if s_notes:
+                est.diagnostics["spread_interval_open"] = s_notes
             s_lo = self.s_min if ls_lo is None else math.exp(ls_lo)
             s_hi = None if ls_hi is None else math.exp(ls_hi)
             est.spread_interval_log = (self._spread(s_lo), self._spread(s_hi))

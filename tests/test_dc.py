@@ -9,7 +9,7 @@ import statistics
 import numpy as np
 import pytest
 
-from _populations import GAMMA, PAIR, V, field_area_mm2, kat_population
+from _dc_scenes import GAMMA, V, kat_case
 from katimage.dc import (
     DcData,
     Estimator,
@@ -23,9 +23,11 @@ from katimage.dc import (
     sample_from_table,
 )
 from katimage.errors import ConfigError, InputError
+from katimage.physics import ContactPair, material
 from katimage.registry import available, create
 from katimage.table import Table
 
+PAIR = ContactPair(material("316L"), material("UPVC"))
 FAST_R50 = {"use": "removal_50", "n_boot": 60}
 FAST_LA = {"use": "largest_attached", "n_boot": 60}
 
@@ -38,7 +40,7 @@ def rel_err(r, truth=GAMMA):
 
 @pytest.mark.parametrize("same", [False, True], ids=["other_fields", "same_fields"])
 def test_zero_scatter_gamma_within_2_percent(same):
-    b, a, truth = kat_population(3, same_fields=same)
+    b, a, truth = kat_case(3, same_fields=same)
     assert 900 < len(b) < 1100
     # 10 px per diameter at the cut or better
     assert truth["d_c_um"] / b["px_um"][0] >= 10
@@ -58,7 +60,7 @@ def test_zero_scatter_gamma_within_2_percent(same):
 
 def test_sharp_cut_without_noise_is_stable():
     """s -> 0: the fit stays finite (no RuntimeWarning, which pytest turns into an error)."""
-    b, a, truth = kat_population(5, noise_rel=0.0, same_fields=True)
+    b, a, truth = kat_case(5, d_rel_sd=0.0, same_fields=True)
     r = detect(b, a, pair=PAIR, v_m_s=V, match=True)
     assert r.ok and rel_err(r) < 0.01
     assert r.diagnostics["spread_at_lower_bound"]
@@ -73,7 +75,7 @@ def test_sharp_cut_without_noise_is_stable():
 def test_scatter_coverage_and_cv(same):
     errs, cover, cvs = [], 0, []
     for seed in range(20):
-        b, a, truth = kat_population(100 + seed, cv=0.2, same_fields=same)
+        b, a, truth = kat_case(100 + seed, cv=0.2, same_fields=same)
         r = detect(b, a, pair=PAIR, v_m_s=V, match=same)
         assert r.ok, r.reason
         errs.append(rel_err(r))
@@ -91,7 +93,7 @@ def test_scatter_coverage_and_cv(same):
 def test_removal_50_median_under_scatter():
     errs = []
     for seed in range(6):
-        b, a, _ = kat_population(200 + seed, cv=0.2, same_fields=True)
+        b, a, _ = kat_case(200 + seed, cv=0.2, same_fields=True)
         r = detect(b, a, pair=PAIR, v_m_s=V, estimator=FAST_R50, match=True)
         errs.append(rel_err(r))
     assert statistics.median(errs) <= 0.05
@@ -109,8 +111,8 @@ def test_nuisances_move_robust_estimators_little_and_break_the_naive_rule(same):
     """
     naive = {"use": "largest_attached", "k": 1, "n_boot": 0}
     for seed in (11, 12):
-        clean = kat_population(seed, same_fields=same)
-        dirty = kat_population(seed, same_fields=same, dust=5, stuck_frac=0.02)
+        clean = kat_case(seed, same_fields=same)
+        dirty = kat_case(seed, same_fields=same, dust_per_field=1, stuck_fraction=0.02)
         moves = {}
         for est in ("survival_fit", FAST_R50, naive):
             r0 = detect(*clean[:2], pair=PAIR, v_m_s=V, estimator=est, match=same)
@@ -126,7 +128,7 @@ def test_nuisances_move_robust_estimators_little_and_break_the_naive_rule(same):
 # --- verdicts ------------------------------------------------------------------------------
 
 def test_verdict_no_truncation():
-    b, a, _ = kat_population(21, gamma=60.0)  # d_C ~ 160 um, above every particle
+    b, a, _ = kat_case(21, gamma=60.0)  # d_C ~ 160 um, above every particle
     r = detect(b, a, pair=PAIR, v_m_s=V)
     assert r.status == "no_truncation"
     assert r.d_c_um is None and r.gamma_J_m2 is None and r.gamma_interval_J_m2 is None
@@ -135,16 +137,16 @@ def test_verdict_no_truncation():
     json.dumps(r.to_dict(), allow_nan=False)
 
 
-@pytest.mark.parametrize("dust", [0, 3])
+@pytest.mark.parametrize("dust", [0, 1])
 def test_verdict_all_detached(dust):
-    b, a, _ = kat_population(22, gamma=4.0, dust=dust)  # d_C ~ 11 um, below every particle
+    b, a, truth = kat_case(22, gamma=4.0, dust_per_field=dust)  # d_C ~ 11 um, below every particle
     if dust == 0:
         # an empty after table carries no image sizes: the area must be given, never guessed
         assert len(a) == 0
         with pytest.raises(InputError, match="area"):
             detect(b, a, pair=PAIR, v_m_s=V)
     for est in ("survival_fit", FAST_R50, FAST_LA):
-        r = detect(b, a, pair=PAIR, v_m_s=V, estimator=est, area_after_mm2=field_area_mm2(10))
+        r = detect(b, a, pair=PAIR, v_m_s=V, estimator=est, area_after_mm2=truth["area_after_mm2"])
         assert r.status == "all_detached", (est, r.status, r.reason)
         assert r.d_c_um is None
         assert r.diagnostics["gamma_upper_bound_J_m2"] < GAMMA
@@ -154,7 +156,7 @@ def test_verdict_all_detached(dust):
 def test_verdict_too_few_above():
     # cut at 76 um: only a handful of the before particles are larger
     gamma = GAMMA * 76.0 / (PAIR.dc_from_gamma(GAMMA, V) * 1e6)
-    b, a, _ = kat_population(23, gamma=gamma, same_fields=True)
+    b, a, _ = kat_case(23, gamma=gamma, same_fields=True)
     n_above = int(np.sum(b["d_um"] > 76.5))
     assert 1 <= n_above < 10
     r = detect(b, a, pair=PAIR, v_m_s=V, match=True)
@@ -167,10 +169,11 @@ def test_verdict_too_few_above():
 
 
 def test_warning_when_after_is_not_a_truncated_before():
-    b, a, _ = kat_population(24, after_scale=1.10)  # a 10 % calibration mismatch
+    b, a, _ = kat_case(24)
+    a = a.with_column("d_um", 1.10 * a["d_um"])  # a 10 % calibration mismatch
     r = detect(b, a, pair=PAIR, v_m_s=V)
     assert any("not a truncated version" in w for w in r.warnings), r.warnings
-    b, a, _ = kat_population(24)
+    b, a, _ = kat_case(24)
     r = detect(b, a, pair=PAIR, v_m_s=V)
     assert not any("not a truncated version" in w for w in r.warnings), r.warnings
 
@@ -185,7 +188,7 @@ def test_no_particles_before():
 # --- Gamma, intervals, impacts ----------------------------------------------------------
 
 def test_gamma_interval_exact_in_dc_and_widened_by_velocity():
-    b, a, _ = kat_population(31, same_fields=True)
+    b, a, _ = kat_case(31, same_fields=True)
     r0 = detect(b, a, pair=PAIR, v_m_s=V, match=True)
     lo, hi = r0.d_c_interval_um
     g_lo, g_hi = r0.gamma_interval_J_m2
@@ -200,10 +203,9 @@ def test_gamma_interval_exact_in_dc_and_widened_by_velocity():
 def test_several_impacts_gamma_per_impact():
     vs = (1.4, 1.8, 2.2)  # d_C ~ 47, 35, 27 um
     rng_seed = 40
-    before, _, _ = kat_population(rng_seed, n_before=1500)
     afters = []
-    for i, v in enumerate(vs):
-        _, a, _ = kat_population(rng_seed + 1 + i, n_before=1500, v_m_s=v)
+    for name in "ABC":  # other fields, impacts in order A, B, C
+        before, a, _ = kat_case(rng_seed, per_field=150, velocities=vs, impact=name)
         afters.append(a)
     res = detect_impacts(before, afters, pair=PAIR, velocities_m_s=vs, estimator=FAST_R50)
     assert [r.label for r in res] == ["impact1", "impact2", "impact3"]
@@ -219,9 +221,9 @@ def test_several_impacts_gamma_per_impact():
 # --- inputs ---------------------------------------------------------------------------------
 
 def test_areas_from_image_sizes_or_explicit_never_guessed():
-    b, a, _ = kat_population(50)
+    b, a, truth = kat_case(50)
     s = sample_from_table(b)
-    assert s.area_mm2 == pytest.approx(field_area_mm2(10), rel=1e-9)
+    assert s.area_mm2 == pytest.approx(truth["area_before_mm2"], rel=1e-9)
     assert s.area_source == "image sizes"
     bare = Table({"d_um": b["d_um"]})
     with pytest.raises(InputError, match="area"):
@@ -235,14 +237,15 @@ def test_areas_from_image_sizes_or_explicit_never_guessed():
 
 def test_density_not_counts():
     """Twice the imaged area after (same deposit): no spurious retention of 2."""
-    b, a, truth = kat_population(51, after_density=2.0)
-    r = detect(b, a, pair=PAIR, v_m_s=V, area_after_mm2=2 * field_area_mm2(10), estimator=FAST_R50)
+    b, a, truth = kat_case(51, after_fields=20)
+    assert truth["area_after_mm2"] == pytest.approx(2 * truth["area_before_mm2"])
+    r = detect(b, a, pair=PAIR, v_m_s=V, area_after_mm2=truth["area_after_mm2"], estimator=FAST_R50)
     assert r.ok and rel_err(r) < 0.02
     assert r.diagnostics["plateau"] == pytest.approx(1.0, abs=0.15)
 
 
 def test_matching_recovers_labels_under_drift():
-    b, a, _ = kat_population(52, same_fields=True)
+    b, a, _ = kat_case(52, same_fields=True)
     a2 = a.with_column("y_um", a["y_um"] + 7.0).with_column("x_um", a["x_um"] - 4.0)
     sb, sa = sample_from_table(b), sample_from_table(a2, name="after")
     data = match_fields(sb, sa)
@@ -275,7 +278,7 @@ def test_gamma_distribution_matches_monte_carlo():
 
 
 def test_result_json_has_no_nan_and_keys():
-    b, a, _ = kat_population(53)
+    b, a, _ = kat_case(53)
     d = detect(b, a, pair=PAIR, v_m_s=V).to_dict()
     text = json.dumps(d, allow_nan=False)
     for key in ("status", "estimator", "d_c_um", "d_c_interval_um", "gamma_J_m2", "gamma_interval_J_m2",
@@ -285,19 +288,19 @@ def test_result_json_has_no_nan_and_keys():
 
 
 def test_plot_dc_writes_png(tmp_path):
-    b, a, _ = kat_population(54)
+    b, a, _ = kat_case(54)
     r = detect(b, a, pair=PAIR, v_m_s=V)
     out = plot_dc(r, b, a, tmp_path / "dc.png")
     data = (tmp_path / "dc.png").read_bytes()
     assert out.endswith("dc.png") and data[:8] == b"\x89PNG\r\n\x1a\n"
     # a verdict plots too (no d_C marked)
-    bb, aa, _ = kat_population(55, gamma=60.0)
+    bb, aa, _ = kat_case(55, gamma=60.0)
     plot_dc(detect(bb, aa, pair=PAIR, v_m_s=V), make_data(bb, aa), None, tmp_path / "nt.png")
     assert (tmp_path / "nt.png").stat().st_size > 0
 
 
 def test_detect_validates_inputs():
-    b, a, _ = kat_population(56)
+    b, a, _ = kat_case(56)
     with pytest.raises(ConfigError, match="confidence"):
         detect(b, a, pair=PAIR, v_m_s=V, confidence=1.5)
     with pytest.raises(InputError, match="v_m_s"):
@@ -305,3 +308,23 @@ def test_detect_validates_inputs():
     with pytest.raises(ConfigError, match="Available"):
         detect(b, a, pair=PAIR, v_m_s=V, estimator="nope")
     assert isinstance(make_data(b, a), DcData)
+
+
+def test_profile_interval_open_side_instead_of_a_crash():
+    """The cut at the bottom of the measured range (the batch's impact B): the lower side is open, no brentq crash."""
+    from katimage.synth import load_scene
+    from katimage.synth.kat import kat_tables
+
+    spec = load_scene({
+        "scene": {"type": "kat", "shape_px": [512, 512], "px_um": 1.05, "seed": 7, "fields": 1},
+        "population": {"distribution": "lognormal", "median_um": 20.0, "gsd": 1.35, "min_um": 11.0, "coverage": 0.25},
+        "particle": {"material": "316L"}, "substrate": {"material": "UPVC"}, "adhesion": {"gamma_J_m2": 8.0},
+        "impact": [{"name": "A", "velocity_m_s": 1.4}, {"name": "B", "velocity_m_s": 2.2}]})
+    t = kat_tables(spec, d_rel_sd=0.02)
+    r = detect(t.before, t.after["B"], pair=spec.pair, v_m_s=2.2, estimator="survival_fit")
+    assert r.ok and abs(r.d_c_um / t.populations.dc_um["B"] - 1) < 0.05
+    lo, hi = r.d_c_interval_um
+    assert lo is None and r.gamma_interval_J_m2[0] is None  # not bounded below by the data
+    assert hi is not None and math.isfinite(hi) and hi > r.d_c_um
+    assert r.diagnostics["interval_open"] and any("one-sided" in w for w in r.warnings)
+    json.dumps(r.to_dict(), allow_nan=False)

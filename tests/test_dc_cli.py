@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from _populations import GAMMA, kat_population
+from _dc_scenes import GAMMA, kat_case
 from katimage.cli.main import main
 from katimage.table import Table
 
@@ -16,14 +16,14 @@ MATS = ["--particle", "316L", "--substrate", "UPVC"]
 @pytest.fixture(scope="module")
 def csvs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("dc")
-    b, a, truth = kat_population(7)
+    b, a, truth = kat_case(7)
     b.to_csv(tmp / "before.csv")
     a.to_csv(tmp / "after.csv")
-    _, a2, _ = kat_population(8, v_m_s=1.8)
+    _, a2, _ = kat_case(8, velocities=(1.8,))
     a2.to_csv(tmp / "after2.csv")
     Table({"d_um": b["d_um"]}).to_csv(tmp / "bare_before.csv")
     Table({"d_um": a["d_um"]}).to_csv(tmp / "bare_after.csv")
-    _, nt, _ = kat_population(9, gamma=60.0)
+    _, nt, _ = kat_case(9, gamma=60.0)
     nt.to_csv(tmp / "after_nt.csv")
     return tmp, truth
 
@@ -93,3 +93,28 @@ def test_dc_text_output_and_errors(csvs, capsys):
     assert "--velocity" in capsys.readouterr().err
     assert main(["dc", str(tmp / "before.csv"), str(tmp / "after.csv"), "--velocity", "1.4", *MATS, "--estimator", "nope"]) == 2
     assert "unknown estimator" in capsys.readouterr().err
+
+
+def test_dc_counts_images_without_particles_from_the_sidecar(csvs, capsys, tmp_path):
+    """An after field where nothing is left has no particle row: only the images sidecar knows its area."""
+    import numpy as np
+
+    from katimage.cli.measure import write_images_sidecar
+    from katimage.table import read_csv
+
+    tmp, truth = csvs
+    a = read_csv(tmp / "after.csv")
+    keep = a["image"] != "field_09.tif"  # nothing left in the last field
+    a.filter(keep).to_csv(tmp_path / "after.csv")
+    argv = ["dc", str(tmp / "before.csv"), str(tmp_path / "after.csv"), "--velocity", "1.4", *MATS, "--json"]
+    d = run_json(capsys, argv)  # no sidecar: the area is too small, and the result says so
+    assert d["area_after_mm2"] == pytest.approx(0.9 * truth["area_after_mm2"], rel=1e-9)
+    assert any(w.startswith("after: no after.images.csv") and "--area-after-mm2" in w for w in d["warnings"]), d["warnings"]
+    rows = [(f"field_{f:02d}.tif", 2048, 2048, 0.93, int(np.sum(a["image"][keep] == f"field_{f:02d}.tif")),
+             "ok" if f < 9 else "empty") for f in range(10)] + [("broken.tif", 0, 0, 0.0, 0, "failed")]
+    write_images_sidecar(tmp_path / "after.csv", rows)
+    assert (tmp_path / "after.images.csv").is_file()
+    d = run_json(capsys, argv)
+    assert d["area_after_mm2"] == pytest.approx(truth["area_after_mm2"], rel=1e-9)
+    assert not any(w.startswith("after: no") for w in d["warnings"]), d["warnings"]
+    assert any("failed" in w for w in d["warnings"])

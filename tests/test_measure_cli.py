@@ -37,3 +37,24 @@ def test_measure_uncalibrated_fails_clearly(tmp_path, capsys):
     rc = main(["measure", str(p), "--csv", str(tmp_path / "o.csv")])
     assert rc == 1 and "--px-um" in capsys.readouterr().err
     assert main(["measure", str(p), "--csv", str(tmp_path / "o.csv"), "--pipeline", str(tmp_path / "none.toml")]) == 2
+
+
+def test_measure_writes_an_images_sidecar_with_empty_images(tmp_path, capsys):
+    rng = np.random.default_rng(1)
+    y, x, d, shape = grid_disks(rng, 3, 14.0, 40.0)
+    img, _ = render(y, x, d, shape, rng)
+    write_tiff(tmp_path / "full.tif", np.clip(img, 0, 255).astype(np.uint8), 0.5)
+    blank = np.full(img.shape, np.median(img))
+    write_tiff(tmp_path / "blank.tif", np.clip(blank, 0, 255).astype(np.uint8), 0.5)
+    out = tmp_path / "p.csv"
+    assert main(["measure", str(tmp_path / "full.tif"), str(tmp_path / "blank.tif"), "--csv", str(out)]) == 0
+    capsys.readouterr()
+    t = read_csv(out)
+    assert set(t["image"]) == {"full.tif"}  # the blank field has no particle row ...
+    side = read_csv(tmp_path / "p.images.csv", required=["image", "image_h_px", "image_w_px", "px_um", "n_particles",
+                                                          "status"])
+    rows = {r["image"]: r for r in side.rows()}  # ... but the sidecar lists it
+    assert set(rows) == {"full.tif", "blank.tif"}
+    assert rows["blank.tif"]["status"] == "empty" and rows["blank.tif"]["n_particles"] == 0
+    assert rows["full.tif"]["status"] == "ok" and rows["full.tif"]["n_particles"] == len(t) == 9
+    assert rows["blank.tif"]["image_h_px"] == img.shape[0] and rows["blank.tif"]["px_um"] == 0.5

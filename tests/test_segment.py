@@ -167,7 +167,6 @@ def test_subpixel_diameter_accuracy(d_px, tol_med, tol_p95, tilt):
         assert np.median(np.abs(t["d_count_um"] / d[i] - 1)) > 2 * np.median(err)
 
 
-@pytest.mark.xfail(strict=False, reason="measured precision 98.6 % < 99 % target (recall 97.2 %): open gap of issue 4")
 def test_touching_pairs_are_split():
     rng = np.random.default_rng(7)
     n = 12

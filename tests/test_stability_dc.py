@@ -43,9 +43,6 @@ def _cases():
     yield "tiny_and_huge", np.r_[np.full(50, 1e-3), np.full(50, 1e4)], np.full(50, 1e-3)
 
 
-_SINGULAR = pytest.mark.xfail(
-    strict=True, reason="katimage/dc/detect.py _subcut_slope: np.linalg.inv raises LinAlgError (singular) "
-    "when every particle below the cut has the same diameter")
 CASES = list(_cases())
 
 
@@ -66,9 +63,7 @@ def _check(res):
 
 @pytest.mark.parametrize("estimator", ESTIMATORS)
 @pytest.mark.parametrize("name,before,after", CASES, ids=[c[0] for c in CASES])
-def test_degenerate_psds_end_in_a_number_or_a_verdict(request, estimator, name, before, after):
-    if name == "tiny_and_huge" and estimator != "largest_attached":  # the verdict path runs the sub-cut slope
-        request.applymarker(_SINGULAR)
+def test_degenerate_psds_end_in_a_number_or_a_verdict(estimator, name, before, after):
     data = DcData(_sample(before, "before"), _sample(after, "after"))
     spec = {"use": estimator}
     if "n_boot" in {s.name for s in registry.get("estimator", estimator).param_specs()}:

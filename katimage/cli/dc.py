@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 from katimage.cli._common import add_material_args, materials_from_args, positive_float, print_json
 
@@ -29,7 +30,8 @@ def add_parser(sub) -> None:
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="estimator parameter (repeatable), e.g. --param k=3")
     p.add_argument("--area-before-mm2", type=positive_float, metavar="MM2",
-                   help="imaged area before [mm2] (default: from the CSV's image sizes)")
+                   help="imaged area before [mm2] (default: from BEFORE.images.csv beside the CSV, which "
+                        "'katimage measure' writes, else from the CSV's image-size columns)")
     p.add_argument("--area-after-mm2", type=positive_float, nargs="+", metavar="MM2",
                    help="imaged area after [mm2] (one for all, or one per AFTER.csv)")
     p.add_argument("--match", action="store_true", help="the after fields are the before fields: match particles by position")
@@ -72,8 +74,29 @@ def _per_impact(values, n: int, flag: str) -> list:
     return list(values)
 
 
+def _sample(path: str, table, area_mm2, name: str):
+    """A Sample with its area: given, else the images sidecar, else the particle rows (with a warning)."""
+    from katimage.dc.sample import area_from_images_csv, images_sidecar_path, sample_from_table
+
+    if area_mm2 is not None:
+        return sample_from_table(table, area_mm2=area_mm2, name=name)
+    side = images_sidecar_path(path)
+    if side.is_file():
+        area, counts = area_from_images_csv(side)
+        s = sample_from_table(table, area_mm2=area, name=name, area_source=f"{side.name}")
+        if counts["failed"]:
+            s = replace(s, notes=(*s.notes, f"{name}: {counts['failed']} image(s) in {side.name} failed and are not "
+                                            "counted in the area"))
+        return s
+    s = sample_from_table(table, name=name)
+    flag = "--area-before-mm2" if name == "before" else "--area-after-mm2"
+    return replace(s, notes=(*s.notes, f"{name}: no {side.name} beside {path}: the area comes from the images that "
+                                       f"have particle rows; images without particles cannot be counted (density "
+                                       f"too high if there were any); give {flag}"))
+
+
 def compute(args: argparse.Namespace) -> tuple:
-    """(list of DcResult, one per impact; the before table; the after tables)."""
+    """(list of DcResult, one per impact; the before Sample; the after Samples)."""
     from katimage.dc import detect_impacts
     from katimage.errors import ConfigError
     from katimage.table import read_csv
@@ -90,10 +113,11 @@ def compute(args: argparse.Namespace) -> tuple:
     before = read_csv(args.before, required=("d_um",))
     afters = [read_csv(path, required=("d_um",)) for path in args.after]
     labels = [str(p) for p in args.after] if n > 1 else [""]
-    return detect_impacts(before, afters, pair=pair, velocities_m_s=velocities, sigma_v_m_s=args.sigma_velocity,
-                          labels=labels, areas_after_mm2=areas, area_before_mm2=args.area_before_mm2,
-                          estimator=estimator, match=args.match, match_tol_um=args.match_tol_um,
-                          confidence=args.confidence, min_above=args.min_above, seed=args.seed), before, afters
+    s_before = _sample(args.before, before, args.area_before_mm2, "before")
+    s_afters = [_sample(path, t, ar, lab or "after") for path, t, ar, lab in zip(args.after, afters, areas, labels)]
+    return detect_impacts(s_before, s_afters, pair=pair, velocities_m_s=velocities, sigma_v_m_s=args.sigma_velocity,
+                          labels=labels, estimator=estimator, match=args.match, match_tol_um=args.match_tol_um,
+                          confidence=args.confidence, min_above=args.min_above, seed=args.seed), s_before, s_afters
 
 
 def _fmt_iv(iv, unit: str) -> str:

@@ -86,8 +86,12 @@ def _gamma_interval(pair, d_c_um, interval_um, v_m_s, sigma_v_m_s, confidence):
     return tuple(out)
 
 
-def _subcut_slope(data: DcData, d_cut_um: float) -> dict | None:
-    """Weighted logistic regression of set membership (or retention) on ln d below the cut."""
+def _subcut_slope(data: DcData, d_cut_um: float) -> dict | str:
+    """Weighted logistic regression of set membership (or retention) on ln d below the cut.
+
+    Returns the slope, its z score and the implied change over the sub-cut size span,
+    or a string saying why there is no test (too few particles, a single size).
+    """
     from scipy.optimize import minimize
 
     b = data.before
@@ -100,9 +104,11 @@ def _subcut_slope(data: DcData, d_cut_um: float) -> dict | None:
     sel = x < math.log(d_cut_um)
     n1, n0 = int(np.sum(y[sel] == 1)), int(np.sum(y[sel] == 0))
     if n1 < 30 or n0 < 30:
-        return None
+        return "not enough particles below the cut"
     x, w, y = x[sel], w[sel], y[sel]
     xc = x - np.average(x, weights=w)
+    if np.average(xc * xc, weights=w) < 1e-12:  # one size below the cut: no slope to estimate
+        return "every particle below the cut has the same size: no slope to test"
 
     def nll(t):
         eta = t[0] + t[1] * xc
@@ -112,7 +118,10 @@ def _subcut_slope(data: DcData, d_cut_um: float) -> dict | None:
     p = 1 / (1 + np.exp(-(t[0] + t[1] * xc)))
     info = np.array([[np.sum(w * p * (1 - p)), np.sum(w * p * (1 - p) * xc)],
                      [np.sum(w * p * (1 - p) * xc), np.sum(w * p * (1 - p) * xc * xc)]])
-    se = math.sqrt(max(np.linalg.inv(info)[1, 1], 1e-300))
+    det = float(info[0, 0] * info[1, 1] - info[0, 1] ** 2)
+    if not det > 1e-12 * max(float(info[0, 0] * info[1, 1]), 1e-300):  # p(1 - p) ~ 0: the fit separates the sets
+        return "the before and after sets separate completely below the cut: no slope to test"
+    se = math.sqrt(info[0, 0] / det)  # [info^-1]_11 of the 2 x 2 Fisher information
     span = float(np.quantile(x, 0.95) - np.quantile(x, 0.05))
     return {"slope": float(t[1]), "z": float(t[1] / se), "span_log": span,
             "change": math.expm1(abs(t[1]) * span), "d_max_um": d_cut_um}
@@ -293,8 +302,8 @@ def _bounds(diag, status, data, d_a, pair, v_m_s, min_above):
 def _mismatch_warnings(data: DcData, est: Estimate, diag: dict, warnings: list) -> None:
     s = max(diag.get("fit_s_log", 0.0), 0.02)
     sub = _subcut_slope(data, est.d_c_um * math.exp(-2.5 * s))
-    if sub is None:
-        diag["subcut_test"] = "not enough particles below the cut"
+    if isinstance(sub, str):
+        diag["subcut_test"] = sub
         return
     diag["subcut_test"] = sub
     if abs(sub["z"]) > 3.5 and sub["change"] > 0.15:

@@ -160,6 +160,23 @@ class RetentionModel:
                 theta, val = t, v
         return theta, val
 
+    def nuisance_at_limit(self, theta, index: int) -> str | None:
+        """Name of a free parameter sitting on an arbitrary box limit (not a physical one), or None.
+
+        Physical limits: ``s`` at ``s_min`` (size resolution), ``r0 = 1`` on matched fields,
+        the floor at 0 or ``floor_max``.
+        """
+        checks = [(0, "ln d50", True, True), (1, "ln s", False, True),
+                  (2, "ln r0", True, not self.matched)]
+        for i, name, at_lo, at_hi in checks:
+            if i == index:
+                continue
+            lo, hi = self.bounds[i]
+            tol = 1e-6 * max(hi - lo, 1.0)
+            if (at_lo and theta[i] <= lo + tol) or (at_hi and theta[i] >= hi - tol):
+                return name
+        return None
+
     def profile(self, index: int, value: float, start: np.ndarray) -> tuple[float, np.ndarray]:
         """Minimum nll with parameter ``index`` fixed at ``value``."""
         free = [i for i in range(len(start)) if i != index]
@@ -185,37 +202,78 @@ def fit_retention(data: DcData, **kwargs) -> tuple[RetentionModel, np.ndarray, f
 
 
 def profile_interval(model: RetentionModel, theta: np.ndarray, nll_min: float, index: int,
-                     confidence: float) -> tuple[float | None, float | None]:
-    """Profile-likelihood interval of one parameter (None for a side that hits its bound).
+                     confidence: float, *, xtol: float = 1e-4) -> tuple[tuple[float | None, float | None], list[str]]:
+    """Profile-likelihood interval of one parameter, with an open side when the data do not bound it.
 
     The interval is where 2 (profile nll - nll_min) <= chi2_1(confidence).
+
+    Parameters
+    ----------
+    model : RetentionModel
+    theta : (p,) ndarray
+        Maximum-likelihood parameters; ``nll_min`` the minimum.
+    index : int
+        Parameter of the interval (0: mu = ln d50, 1: ln s).
+    confidence : float
+    xtol : float
+        Tolerance of the bound (in the parameter).
+
+    Returns
+    -------
+    (lo, hi) : tuple of float or None
+        None for an open side: the profile does not rise above the critical level
+        before the parameter's bound, or it does so only because a nuisance parameter
+        sits on its (arbitrary) box limit.
+    notes : list of str
+        Why a side is open.
+
+    Notes
+    -----
+    Each side is scanned outwards with growing steps until the profile exceeds the
+    critical level, then bisected between the last point below and the first above.
+    The signs of the bracket are the recorded ones (each profile is a local
+    minimisation warm-started from its neighbour, so re-evaluating an end point may
+    differ slightly; the bisection never relies on re-evaluation and cannot lose
+    its bracket).
     """
     crit = 0.5 * float(special.ndtri(0.5 + confidence / 2)) ** 2  # chi2_1 quantile / 2
     lo_b, hi_b = model.bounds[index]
     step0 = max(math.exp(theta[1]), 0.005) if index == 0 else 0.05
-    out = []
-    for sign, bound in ((-1, lo_b), (1, hi_b)):
-        warm = theta
-        prev = float(theta[index])
-
-        def g(v):
-            nonlocal warm
-            val, th = model.profile(index, v, warm)
-            warm = th
-            return val - nll_min - crit
-
-        found = None
+    names = {0: "ln d50", 1: "ln s"}
+    out, notes = [], []
+    for sign, bound, side in ((-1, lo_b, "lower"), (1, hi_b, "upper")):
+        below = (float(theta[index]), np.asarray(theta, dtype=np.float64))  # (value, profile theta) inside
+        above = None
         step = step0
         for _ in range(40):
-            v = prev + sign * step
+            v = below[0] + sign * step
             if (v - bound) * sign >= 0:
                 v = bound
-            if g(v) > 0:
-                found = optimize.brentq(g, min(prev, v), max(prev, v), xtol=1e-5)
+            val, th = model.profile(index, v, below[1])
+            if val - nll_min > crit:
+                above = (v, th)
                 break
+            below = (v, th)
             if v == bound:
                 break
-            prev = v
             step *= 1.6
-        out.append(found)
-    return out[0], out[1]
+        if above is None:
+            out.append(None)
+            notes.append(f"{side} side of {names.get(index, index)} open: the profile likelihood stays within the "
+                         f"{100 * confidence:g} % level up to the parameter limit {bound:.4g} (the data do not bound it)")
+            continue
+        while abs(above[0] - below[0]) > xtol:
+            m = 0.5 * (above[0] + below[0])
+            val, th = model.profile(index, m, below[1])
+            if val - nll_min > crit:
+                above = (m, th)
+            else:
+                below = (m, th)
+        stuck = model.nuisance_at_limit(below[1], index)
+        if stuck:
+            out.append(None)
+            notes.append(f"{side} side of {names.get(index, index)} open: the profile likelihood rises only where "
+                         f"{stuck} reaches its limit (the data do not bound it)")
+            continue
+        out.append(0.5 * (above[0] + below[0]))
+    return (out[0], out[1]), notes

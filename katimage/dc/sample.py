@@ -10,6 +10,7 @@ match of the same particles (when the after fields are the before fields).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -17,7 +18,8 @@ from katimage._validate import positive
 from katimage.errors import InputError
 from katimage.table import Table
 
-__all__ = ["Sample", "DcData", "sample_from_table", "area_from_table_mm2", "match_fields"]
+__all__ = ["Sample", "DcData", "sample_from_table", "area_from_table_mm2", "area_from_images_csv",
+           "images_sidecar_path", "match_fields"]
 
 
 @dataclass(frozen=True)
@@ -163,12 +165,54 @@ def area_from_table_mm2(table: Table, where: str = "table") -> float | None:
     return positive(f"{where} image area", area_um2) * 1e-6
 
 
+def images_sidecar_path(csv_path) -> Path:
+    """``OUT.images.csv`` beside ``OUT.csv``: the per-image sidecar ``katimage measure`` writes."""
+    p = Path(csv_path)
+    return p.with_name(p.stem + ".images.csv")
+
+
+def area_from_images_csv(path) -> tuple[float, dict]:
+    """Imaged area [mm2] of every measured image (with or without particles) from an images sidecar.
+
+    Parameters
+    ----------
+    path : path-like
+        ``OUT.images.csv`` (columns ``image, image_h_px, image_w_px, px_um, status``).
+
+    Returns
+    -------
+    area_mm2 : float
+        Sum over the images with status ``ok`` or ``empty`` (failed ones were not measured).
+    counts : dict
+        ``{"ok": n, "empty": n, "failed": n}``.
+
+    Raises
+    ------
+    InputError
+        No measured image, or a non-positive size.
+    """
+    from katimage.table import read_csv
+
+    t = read_csv(path, required=("image", "image_h_px", "image_w_px", "px_um", "status"))
+    status = np.asarray(t["status"]).astype(str)
+    use = np.isin(status, ("ok", "empty"))
+    counts = {k: int(np.sum(status == k)) for k in ("ok", "empty", "failed")}
+    if not use.any():
+        raise InputError(f"{path}: no measured image (statuses {counts}); give the imaged area explicitly")
+    a_um2 = (np.asarray(t["image_h_px"], float) * np.asarray(t["image_w_px"], float)
+             * np.asarray(t["px_um"], float) ** 2)[use]
+    if not np.all(np.isfinite(a_um2) & (a_um2 > 0)):
+        raise InputError(f"{path}: an image row has a non-positive size or pixel size; fix the file or give the area")
+    return float(a_um2.sum()) * 1e-6, counts
+
+
 def sample_from_table(
     table: Table,
     *,
     area_mm2: float | None = None,
     name: str = "before",
     resolved_only: bool = True,
+    area_source: str = "given",
 ) -> Sample:
     """Build a :class:`Sample` from a particle table (``katimage measure`` schema).
 
@@ -185,6 +229,8 @@ def sample_from_table(
         Label for messages.
     resolved_only : bool
         Drop rows with ``resolved == False``.
+    area_source : str
+        Where a given ``area_mm2`` comes from (recorded in the Sample and the notes).
 
     Returns
     -------
@@ -208,9 +254,10 @@ def sample_from_table(
             )
         area, source = from_images, "image sizes"
     else:
-        area, source = positive(f"area_{name}_mm2", area_mm2), "given"
+        area, source = positive(f"area_{name}_mm2", area_mm2), area_source
         if from_images is not None and not np.isclose(area, from_images, rtol=0.01):
-            notes.append(f"{name}: given area {area:.4g} mm2 differs from the image sizes' {from_images:.4g} mm2 (given value used)")
+            notes.append(f"{name}: area {area:.4g} mm2 ({source}) differs from the {from_images:.4g} mm2 of the images "
+                         f"with particle rows ({source} used)")
     keep = np.ones(len(table), dtype=bool)
     if resolved_only and "resolved" in table:
         keep &= np.asarray(table["resolved"], dtype=bool)

@@ -59,7 +59,8 @@ def folder_table(folder: str | os.PathLike, *, pipeline=None, px_um: float | Non
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{where}: {folder} is not a folder")
-    csvs = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".csv")
+    # particle CSVs only: not the per-image sidecars (OUT.images.csv) katimage measure writes
+    csvs = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".csv" and not p.name.endswith(".images.csv"))
     if csvs:
         return Table.concat(read_csv(p, required=("d_um", "edge", "resolved")) for p in csvs)
     images = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)

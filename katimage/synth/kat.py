@@ -54,10 +54,12 @@ from katimage.synth.scene import FieldScene, check_number, check_keys, table_to
 from katimage.synth.shapes import ParticleSet, random_harmonics
 from katimage.table import Table
 
-__all__ = ["Impact", "Nuisance", "KatScene", "KatPopulations", "KatExperiment", "kat_populations",
-           "simulate_kat_experiment", "load", "render", "write"]
+__all__ = ["Impact", "Nuisance", "KatScene", "KatPopulations", "KatExperiment", "KatTables", "kat_populations",
+           "kat_tables", "simulate_kat_experiment", "load", "render", "write"]
 
 FATES = ("stays", "stuck", "moved", "detached", "gone")
+#: stream id of the table-level measurement (positions, size noise); beside those of katimage.synth.particles
+_TABLES = 9
 
 
 @dataclass(frozen=True)
@@ -176,6 +178,11 @@ class KatScene:
 
         return ContactPair(material_from_table(self.particle, where="particle"),
                            material_from_table(self.substrate, where="substrate"))
+
+    @property
+    def gamma_median_J_m2(self) -> float:
+        """Median of the per-particle Gamma [J/m2]: ``gamma_J_m2 / sqrt(1 + gamma_cv**2)`` (lognormal, mean gamma_J_m2)."""
+        return self.gamma_J_m2 / float(np.sqrt(1.0 + self.gamma_cv**2))
 
     def dc_um(self, impact: Impact) -> float:
         """True critical diameter of an impact [um]: Eq. 12 for the scene Gamma."""
@@ -324,6 +331,153 @@ def kat_populations(spec: KatScene, *, seed: int | None = None, n_particles: int
         dust_d[imp.name] = rng.uniform(nz.dust_min_um, nz.dust_max_um, nz.dust_per_field * nf)
         dust_f[imp.name] = np.repeat(np.arange(nf), nz.dust_per_field)
     return KatPopulations(d, fld, g, fate, dc, v, dust_d, dust_f)
+
+
+@dataclass
+class KatTables:
+    """Particle tables of a KAT experiment as ``katimage measure`` writes them, without images.
+
+    Attributes
+    ----------
+    before : Table
+        Particles of the before fields (``katimage.table`` schema).
+    after : dict of str to Table
+        Per impact name, the particles of its after fields (dust specks included).
+    populations, after_populations : KatPopulations
+        Truth of the before fields and of the after fields (the same object for the same fields).
+    area_before_mm2, area_after_mm2 : float
+        Imaged area of the before and of the after fields [mm2].
+    same_fields : bool
+        The after fields are the before fields (particles can be matched by position).
+    """
+
+    before: Table
+    after: dict[str, Table]
+    populations: KatPopulations
+    after_populations: KatPopulations
+    area_before_mm2: float
+    area_after_mm2: float
+    same_fields: bool
+
+
+def _measured_table(d_um, fld, y_um, x_um, spec: KatScene, rng, d_rel_sd: float, min_px_per_d: float) -> Table:
+    """Measure-schema rows of round particles at given centroids (size noise, edge flags, ML weights)."""
+    from katimage.plugins.stages.measure import ml_weights
+
+    H, W = spec.field.shape_px
+    px = spec.field.px_um
+    n = d_um.size
+    d = d_um * np.maximum(1.0 + d_rel_sd * rng.standard_normal(n), 0.05)
+    r = d / 2
+    edge = (y_um < r) | (x_um < r) | (y_um > H * px - r) | (x_um > W * px - r)
+    ext_px = np.minimum(d / px, min(H, W) - 1.0)
+    return Table({
+        "image": np.array([f"field_{f:02d}.tif" for f in fld], dtype=object),
+        "label": np.arange(1, n + 1), "y_um": y_um, "x_um": x_um, "d_um": d, "d_count_um": d,
+        "area_um2": np.pi / 4 * d * d, "px_per_d": d / px, "edge": edge, "resolved": d / px >= min_px_per_d,
+        "ml_weight": ml_weights(ext_px, ext_px, W, H, edge),
+        "px_um": np.full(n, px), "image_h_px": np.full(n, H, dtype=np.int64), "image_w_px": np.full(n, W, dtype=np.int64),
+    })
+
+
+def _uniform_positions(fld: np.ndarray, spec: KatScene, rng) -> tuple[np.ndarray, np.ndarray]:
+    H, W = spec.field.shape_px
+    return rng.uniform(0, H * spec.field.px_um, fld.size), rng.uniform(0, W * spec.field.px_um, fld.size)
+
+
+def _after_table(pops: KatPopulations, spec: KatScene, name: str, pos, rng, d_rel_sd, min_px_per_d):
+    """After-impact table of ``pops``: staying particles in place, moved ones elsewhere, dust specks."""
+    y, x = pos
+    fate = pops.fate[name]
+    here = pops.present(name)
+    y, x = y.copy(), x.copy()
+    jitter = d_rel_sd * pops.d_um  # re-measured centroids scatter like the sizes
+    y += jitter * rng.standard_normal(y.size)
+    x += jitter * rng.standard_normal(x.size)
+    mv = fate == "moved"
+    y[mv], x[mv] = _uniform_positions(pops.field[mv], spec, rng)
+    dd, df = pops.dust_d_um[name], pops.dust_field[name]
+    dy, dx = _uniform_positions(df, spec, rng)
+    return _measured_table(np.concatenate([pops.d_um[here], dd]), np.concatenate([pops.field[here], df]),
+                           np.concatenate([y[here], dy]), np.concatenate([x[here], dx]), spec, rng,
+                           d_rel_sd, min_px_per_d)
+
+
+def kat_tables(
+    spec: KatScene,
+    *,
+    seed: int | None = None,
+    d_rel_sd: float = 0.0,
+    after_seed: int | None = None,
+    after_spec: KatScene | None = None,
+    min_px_per_d: float = 10.0,
+) -> KatTables:
+    """Particle tables before and after each impact, as a measurement of :func:`kat_populations` (no images).
+
+    Parameters
+    ----------
+    spec : KatScene
+    seed : int, optional
+        Overrides the scene's seed.
+    d_rel_sd : float
+        Relative sd of the measured diameter (drawn anew for every image set; the fate
+        is decided on the true diameter); re-measured centroids scatter by ``d_rel_sd * d``.
+    after_seed : int, optional
+        The after images show *other* fields of the same powder: their populations are
+        :func:`kat_populations` of ``after_spec`` (default ``spec``) with this seed.
+        Default: the after images show the before fields (same positions).
+    after_spec : KatScene, optional
+        Scene of the other after fields (e.g. more fields); needs ``after_seed``.
+    min_px_per_d : float
+        ``resolved`` is ``d / px_um >= min_px_per_d``.
+
+    Returns
+    -------
+    KatTables
+
+    Notes
+    -----
+    Particles are round, at uniform centroids in their field (no overlap check); a
+    particle whose disk crosses the border is an edge particle (``ml_weight = 0``), the
+    others carry their Miles-Lantuejoul weight. Images are named ``field_NN.tif`` in
+    every set, as :func:`write` names them. A field where nothing is left has no row:
+    give its area (``area_after_mm2``) when reading the tables.
+
+    Examples
+    --------
+    >>> from katimage.synth import load_scene
+    >>> from katimage.synth.kat import kat_tables
+    >>> spec = load_scene({"scene": {"type": "kat", "shape_px": [512, 512], "px_um": 1.0, "seed": 1},
+    ...     "population": {"median_um": 20.0, "gsd": 1.3, "min_um": 10.0, "count": 50},
+    ...     "particle": {"material": "316L"}, "substrate": {"material": "UPVC"},
+    ...     "adhesion": {"gamma_J_m2": 10.0}, "impact": [{"name": "A", "velocity_m_s": 1.4}]})
+    >>> t = kat_tables(spec, d_rel_sd=0.01)
+    >>> len(t.before), len(t.after["A"]) < len(t.before)
+    (50, True)
+    """
+    if not (np.isfinite(d_rel_sd) and 0 <= d_rel_sd < 1):
+        raise ConfigError(f"d_rel_sd = {d_rel_sd!r} must lie in [0, 1)")
+    if after_spec is not None and after_seed is None:
+        raise ConfigError("after_spec describes other after fields: give after_seed too")
+    seed = spec.field.seed if seed is None else int(seed)
+    pops = kat_populations(spec, seed=seed)
+    pos = _uniform_positions(pops.field, spec, P.stream(seed, _TABLES, 0))
+    before = _measured_table(pops.d_um, pops.field, *pos, spec, P.stream(seed, _TABLES, 1), d_rel_sd, min_px_per_d)
+    a_spec = spec if after_spec is None else after_spec
+    if after_seed is None:
+        a_pops, a_pos, a_seed = pops, pos, seed
+    else:
+        a_seed = int(after_seed)
+        a_pops = kat_populations(a_spec, seed=a_seed)
+        a_pos = _uniform_positions(a_pops.field, a_spec, P.stream(a_seed, _TABLES, 0))
+    after = {imp.name: _after_table(a_pops, a_spec, imp.name, a_pos, P.stream(a_seed, _TABLES, 2 + j),
+                                    d_rel_sd, min_px_per_d)
+             for j, imp in enumerate(a_spec.impacts)}
+
+    def area(s):
+        return s.fields * s.field.shape_px[0] * s.field.shape_px[1] * s.field.px_um**2 * 1e-6
+
+    return KatTables(before, after, pops, a_pops, area(spec), area(a_spec), after_seed is None)
 
 
 @dataclass
