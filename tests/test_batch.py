@@ -268,7 +268,8 @@ def test_interrupt_leaves_no_partial_output_and_resumes(kat, tmp_path, sig, work
     cache = out / ".cache"
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     proc = subprocess.Popen([sys.executable, "-m", "katimage.cli.main", str(folder), "--workers", workers],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                            cwd=tmp_path)  # the installed package, not the source folder
     deadline = time.time() + 60
     while time.time() < deadline and not (cache.is_dir() and list(cache.glob("*.json"))):
         time.sleep(0.02)

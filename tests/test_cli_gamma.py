@@ -76,9 +76,14 @@ BAD = [
 
 
 @pytest.mark.parametrize("args, needle", BAD)
-def test_bad_input_exit_2_one_line(args, needle):
-    """Subprocess: exit code 2, a one-line message naming the value, no traceback."""
-    p = subprocess.run([sys.executable, "-m", "katimage.cli.main", "gamma", *args], capture_output=True, text=True)
+def test_bad_input_exit_2_one_line(args, needle, tmp_path):
+    """Subprocess: exit code 2, a one-line message naming the value, no traceback.
+
+    Run outside the checkout (cwd=tmp_path) so that the installed package is imported,
+    not the source folder: ``plugins/`` becomes ``katimage.plugins`` only when installed.
+    """
+    p = subprocess.run([sys.executable, "-m", "katimage.cli.main", "gamma", *args], capture_output=True, text=True,
+                       cwd=tmp_path)
     assert p.returncode == 2, p.stderr
     assert "Traceback" not in p.stderr
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]

@@ -97,7 +97,8 @@ def test_cli_help_and_subcommands_without_qt(tmp_path):
 
 def test_console_script_help_runs(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "katimage.cli.main", "--help"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "katimage.cli.main", "--help"], capture_output=True, text=True, timeout=120,
+        cwd=tmp_path,  # the installed package, not the source folder
     )
     assert proc.returncode == 0, proc.stderr
     assert "katimage" in proc.stdout
