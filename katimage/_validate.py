@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from katimage.errors import InputError
+from katimage.errors import ConfigError, InputError
 
 
 def positive(name: str, value, *, allow_zero: bool = False, fix: str = "") -> np.ndarray | float:
@@ -50,3 +52,19 @@ def finite_exp(name: str, log_value):
         )
     out = np.exp(log_value)
     return float(out) if out.ndim == 0 else out
+
+
+def check_number(name: str, value, *, lo=None, hi=None, lo_open=False, integer=False):
+    """Check a configuration number (finite; optional bounds; whole) -> float or int.
+
+    Raises :class:`ConfigError` naming the key and the value (for TOML tables).
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{name} = {value!r}: expected a finite number")
+    if integer and not float(value).is_integer():
+        raise ConfigError(f"{name} = {value!r}: expected a whole number")
+    if lo is not None and (value <= lo if lo_open else value < lo):
+        raise ConfigError(f"{name} = {value!r} must be {'>' if lo_open else '>='} {lo}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"{name} = {value!r} must be <= {hi}")
+    return int(value) if integer else float(value)

@@ -31,10 +31,10 @@ fix. :meth:`to_dict` writes a scene back (``load(scene.to_dict())`` gives an equ
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
+from katimage._validate import check_number
 from katimage.errors import ConfigError
 
 __all__ = ["Population", "Placement", "FieldScene", "parse_effects", "table_to", "check_keys", "check_number"]
@@ -57,18 +57,6 @@ def table_to(cls, table: Mapping[str, Any] | None, where: str):
         return cls(**kwargs)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
-
-
-def check_number(name: str, value, *, lo=None, hi=None, lo_open=False, integer=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{name} = {value!r}: expected a finite number")
-    if integer and not float(value).is_integer():
-        raise ConfigError(f"{name} = {value!r}: expected a whole number")
-    if lo is not None and (value <= lo if lo_open else value < lo):
-        raise ConfigError(f"{name} = {value!r} must be {'>' if lo_open else '>='} {lo}")
-    if hi is not None and value > hi:
-        raise ConfigError(f"{name} = {value!r} must be <= {hi}")
-    return int(value) if integer else float(value)
 
 
 def _dict(obj) -> dict[str, Any]:
