@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import tempfile
-import warnings as _warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path

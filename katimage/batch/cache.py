@@ -84,8 +84,7 @@ def load_entry(cache_dir: Path, key: str) -> dict[str, Any] | None:
 
 def store_meta(cache_dir: Path, key: str, meta: dict[str, Any]) -> None:
     """Commit an entry: write its JSON (after its CSV/PNG files), atomically."""
-    from katimage.imageio import atomic_write
+    from katimage.jsonio import write_json
 
     meta = dict(meta, key=key)
-    with atomic_write(cache_dir / f"{key}.json", "w", encoding="utf-8") as fh:
-        json.dump(meta, fh, indent=1, sort_keys=True, allow_nan=False)
+    write_json(cache_dir / f"{key}.json", meta, sort_keys=True)

@@ -36,6 +36,7 @@ from katimage.batch.cache import CACHE_DIR, entry_paths
 from katimage.batch.experiment import Experiment, load_experiment
 from katimage.batch.images import make_tasks, run_tasks
 from katimage.batch.overlay import flag_of
+from katimage.jsonio import json_safe, write_json
 from katimage.table import Table, read_csv
 
 __all__ = ["RESULTS_DIR", "BatchResult", "run_batch", "read_truth"]
@@ -289,12 +290,10 @@ def run_batch(
     }
     t1 = time.time()
     report["run"].update(finished_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t1)), duration_s=round(t1 - t0, 3))
-    report = _finite(report)
+    report = json_safe(report)
     from katimage.batch.html import write_html
 
-    with atomic_write(out_dir / "report.json", "w", encoding="utf-8") as fh:
-        json.dump(report, fh, indent=2, allow_nan=False)
-        fh.write("\n")
+    write_json(out_dir / "report.json", report, indent=2)
     write_html(report, out_dir, out_dir / "report.html")
     return BatchResult(report, out_dir, exit_code)
 
@@ -333,19 +332,6 @@ def _counts(exp: Experiment, images, frames_by_set, particles: Table) -> dict[st
     return {"images": len(images), "ok": sum(1 for im in images if im["status"] == "ok"),
             "empty": sum(1 for im in images if im["status"] == "empty"),
             "failed": sum(1 for im in images if im["status"] == "failed"), "sets": sets}
-
-
-def _finite(obj: Any) -> Any:
-    """Replace NaN/inf by None (JSON has neither) and numpy scalars by Python ones."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
 
 
 #: the estimator run when kat.toml names none (the dc module's default)

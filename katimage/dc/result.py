@@ -6,7 +6,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
+
+from katimage.jsonio import json_safe
 
 __all__ = ["DcResult", "STATUSES", "gamma_distribution", "json_safe"]
 
@@ -85,22 +86,6 @@ class DcResult:
         """JSON-ready dict (no NaN: undefined numbers are None)."""
         out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "curve"}
         return json_safe(out)
-
-
-def json_safe(obj: Any) -> Any:
-    """Convert numpy scalars/arrays and tuples to JSON types; NaN/inf become None."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    return obj
 
 
 def gamma_distribution(gamma50_J_m2: float, s: float, link: str = "probit",

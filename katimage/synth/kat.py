@@ -49,6 +49,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from katimage.errors import ConfigError
+from katimage.jsonio import write_json
 from katimage.synth import particles as P
 from katimage.synth.scene import FieldScene, check_number, check_keys, table_to
 from katimage.synth.shapes import ParticleSet, random_harmonics
@@ -688,5 +689,5 @@ def write(exp: KatExperiment, outdir: Path) -> list[Path]:
             written.append(path)
     with atomic_write(outdir / "kat.toml", "w", encoding="utf-8") as fh:
         fh.write(kat_toml_text(spec))
-    P.write_json(outdir / "truth.json", truth_dict(exp))
+    write_json(outdir / "truth.json", truth_dict(exp))
     return written + [outdir / "kat.toml", outdir / "truth.json"]

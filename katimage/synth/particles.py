@@ -9,7 +9,6 @@ change the particle positions, and the same seed gives byte-identical images.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -17,6 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from katimage.errors import ConfigError
+from katimage.jsonio import write_json
 from katimage.synth.effects import EffectContext, apply_effects, apply_geometry
 from katimage.synth.scene import FieldScene, Placement, Population
 from katimage.synth.shapes import ParticleSet, rasterize
@@ -285,15 +285,6 @@ def render_particle_field(scene: FieldScene) -> tuple[np.ndarray, Table]:
 def truth_rows(table: Table) -> list[dict[str, Any]]:
     """JSON-ready rows of a truth table."""
     return list(table.rows())
-
-
-def write_json(path: Path, obj: Any) -> None:
-    """Write a JSON file atomically (NaN refused)."""
-    from katimage.imageio import atomic_write
-
-    with atomic_write(path, "w", encoding="utf-8") as fh:
-        json.dump(obj, fh, indent=1, allow_nan=False)
-        fh.write("\n")
 
 
 # -- scene-type protocol (see katimage.synth) ---------------------------------

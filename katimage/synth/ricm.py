@@ -69,7 +69,8 @@ from katimage.errors import ConfigError
 from katimage.ricm.optics import GAPS, Optics, first_ring_radius_um, gap_um, reflectance
 from katimage.ricm.radial import n_sub_for, pixel_average, sub_offsets
 from katimage.synth.effects import EffectContext, apply_effects
-from katimage.synth.particles import stream, to_output, truth_rows, write_json
+from katimage.jsonio import write_json
+from katimage.synth.particles import stream, to_output, truth_rows
 from katimage.synth.scene import check_keys, parse_effects
 from katimage.table import Table
 
