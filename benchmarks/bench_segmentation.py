@@ -205,7 +205,7 @@ def main() -> None:
 
     env = {k: os.environ.get(k, "unset") for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
     print(f"threads: cv2.getNumThreads() = {cv2.getNumThreads()}, {env}, os.cpu_count() = {os.cpu_count()}, "
-          f"katimage measure stage: 2 worker threads; ImageJ default (multi-threaded filters)")
+          f"katimage measure stage: row strips in the calling thread + Feret/hull in 1 worker thread; ImageJ default (multi-threaded filters)")
     img, truth = make_field(args.size)
     print(f"field {img.shape} uint8, {truth[2].size} particles, d 12-30 px")
     run_katimage(img[:512, :512])  # warm-up (imports, registry)

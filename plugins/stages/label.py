@@ -13,17 +13,25 @@ from katimage.segment.stages import LabelStage
 __all__ = ["Label", "fill_holes", "edge_labels"]
 
 
+def _flood_outside(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """(M + 2, N + 2) uint8 and the count of its 2s: 2 = background reached from the border, 1 = mask, 0 = hole.
+
+    One 4-connected flood fill from a 1-px frame around the image.
+    """
+    h, w = mask.shape
+    pad = np.zeros((h + 2, w + 2), np.uint8)
+    pad[1:-1, 1:-1] = mask
+    outside = cv2.floodFill(pad, None, (0, 0), 2, flags=4)[0]
+    return pad, int(outside)
+
+
 def fill_holes(mask: np.ndarray) -> np.ndarray:
     """(M, N) bool: ``mask`` with every background region not connected to the border filled.
 
     Background connectivity is 4 (the dual of 8-connected particles), as ImageJ's
     "Fill Holes". One flood fill from a 1-px frame around the image.
     """
-    h, w = mask.shape
-    pad = np.zeros((h + 2, w + 2), np.uint8)
-    pad[1:-1, 1:-1] = mask
-    cv2.floodFill(pad, None, (0, 0), 2, flags=4)
-    return pad[1:-1, 1:-1] != 2
+    return _flood_outside(mask)[0][1:-1, 1:-1] != 2
 
 
 def edge_labels(labels: np.ndarray) -> np.ndarray:
@@ -72,21 +80,25 @@ class Label(LabelStage):
             int32; None labels ``mask``.
         """
         mask = np.ascontiguousarray(mask, dtype=bool)
+        ctype = 8 if self.connectivity == 2 else 4
+        pad = None
         if self.fill_holes:
-            filled = fill_holes(mask)
-        else:
-            filled = mask
+            pad, outside = _flood_outside(mask)
+            n_filled = pad.size - outside  # particle + hole pixels
         if partition is None:
-            _, labels = cv2.connectedComponents(
-                filled.view(np.uint8), connectivity=8 if self.connectivity == 2 else 4, ltype=cv2.CV_32S
-            )
+            src = mask.view(np.uint8) if pad is None else np.not_equal(pad[1:-1, 1:-1], 2).view(np.uint8)
+            del pad
+            _, labels = cv2.connectedComponents(src, connectivity=ctype, ltype=cv2.CV_32S)
+            del src
         else:
             labels = np.ascontiguousarray(partition, dtype=np.int32)
-            if self.fill_holes and np.count_nonzero(filled) != np.count_nonzero(labels):
-                holes = filled & (labels == 0)
-                if holes.any():
-                    _assign_holes(labels, holes)
-        del filled
+            holes = None
+            if pad is not None and n_filled != cv2.countNonZero(labels):
+                holes = (pad[1:-1, 1:-1] != 2) & (labels == 0)
+            del pad
+            if holes is not None:
+                _assign_holes(labels, holes)
+                del holes
         return _sequential(labels, self.min_size_px, self.exclude_edge)
 
 

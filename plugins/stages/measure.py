@@ -39,7 +39,6 @@ References
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -93,7 +92,8 @@ def shapes(outlines, bbox_w_px, bbox_h_px) -> tuple[np.ndarray, np.ndarray, np.n
     Parameters
     ----------
     outlines : list of list of (k, 1, 2) int32 ndarray
-        The external contours (pixel centres, ``cv2.CHAIN_APPROX_NONE``) of each particle.
+        The external contours (pixel centres, ``cv2.CHAIN_APPROX_SIMPLE``: it keeps the ends of
+        every straight run, so hull and perimeter equal those of the full chain) of each particle.
     bbox_w_px, bbox_h_px : (n,) array-like
         Bounding-box extents of the particles [px].
 
@@ -120,15 +120,22 @@ def shapes(outlines, bbox_w_px, bbox_h_px) -> tuple[np.ndarray, np.ndarray, np.n
     size = np.array([len(h) for h in hulls], np.int64)
     for k in np.unique(size):
         sel = np.flatnonzero(size == k)
-        pts = np.stack([hulls[i] for i in sel.tolist()]).reshape(sel.size, k, 2).astype(np.float32)
-        d = np.abs(pts[:, :, None, :] - pts[:, None, :, :]) + 1.0
-        fmax[sel] = np.sqrt((d * d).sum(-1).max(axis=(1, 2)))
+        pts = np.stack([hulls[i] for i in sel.tolist()]).reshape(sel.size, k, 2).astype(np.int32)
+        x, y = pts[..., 0], pts[..., 1]
+        dx = np.abs(x[:, :, None] - x[:, None, :])  # exact integer arithmetic, in place
+        dy = np.abs(y[:, :, None] - y[:, None, :])
+        dx += 1
+        dy += 1
+        dx *= dx
+        dy *= dy
+        dx += dy
+        fmax[sel] = np.sqrt(dx.max(axis=(1, 2)).astype(np.float64))
     return fmax, fmin, area, perim
 
 
 def _outlines(own_u8: np.ndarray) -> list:
     """External contours of one (h, w) uint8 particle mask."""
-    return list(cv2.findContours(own_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
+    return list(cv2.findContours(own_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0])
 
 
 def _disc(radius_px: float, strict: bool = False) -> np.ndarray:
@@ -332,7 +339,7 @@ class Measure(MeasureStage):
         shape_job = None
         if self.shape:
             fgmask = cv2.compare(labels, 0, cv2.CMP_NE)
-            contours, hier = cv2.findContours(fgmask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+            contours, hier = cv2.findContours(fgmask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
             del fgmask
             if contours:
                 start = np.array([c[0, 0] for c in contours]).reshape(-1, 2)
@@ -349,11 +356,14 @@ class Measure(MeasureStage):
         levels: list[list] = [[], []]
         if u8:
             levels = [[np.zeros((top + 1) * 256, np.int32)], [np.zeros((top + 1) * 256, np.int32)]]
-        with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:  # numpy and cv2 release the GIL
+        # Feret/hull in one worker thread (cv2 releases the GIL) while the strips run in this
+        # thread: their temporaries reuse this thread's freed heap (a worker thread's malloc
+        # arena would add to the peak RSS); cv2's morphology is itself multi-threaded.
+        with ThreadPoolExecutor(max_workers=1) as pool:
             if self.shape:
                 jobs = np.flatnonzero(iso)
                 shape_job = pool.submit(shapes, [outlines[i] for i in jobs.tolist()], cols["bw"][jobs], cols["bh"][jobs])
-            for part in pool.map(strip, range(0, H, _ROWS_PER_STRIP)):
+            for part in map(strip, range(0, H, _ROWS_PER_STRIP)):
                 for k, v in zip(sums, part):
                     sums[k] += v
                 for acc, v in zip(levels, part[5:]):

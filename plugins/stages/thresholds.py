@@ -52,11 +52,16 @@ def histogram256(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         [min, max] otherwise (ImageJ's 16-bit and float histogram).
     """
     image = np.asarray(image)
-    if image.dtype == np.uint8 and image.size < 2**24:  # calcHist counts in float32: exact below 2^24
+    if image.dtype == np.uint8 and image.ndim == 2 and image.shape[1] < 2**24:
         import cv2
 
-        counts = cv2.calcHist([np.ascontiguousarray(image)], [0], None, [256], [0, 256]).ravel()
-        return counts.astype(np.float64), np.arange(256.0)
+        # calcHist counts in float32 (exact below 2^24): row blocks of < 2^24 pixels, summed in float64
+        rows = max(1, (2**24 - 1) // max(image.shape[1], 1))
+        counts = np.zeros(256)
+        for r0 in range(0, image.shape[0], rows):
+            block = np.ascontiguousarray(image[r0 : r0 + rows])
+            counts += cv2.calcHist([block], [0], None, [256], [0, 256]).ravel()
+        return counts, np.arange(256.0)
     if image.dtype == np.uint8:
         return np.bincount(image.ravel(), minlength=256).astype(np.float64), np.arange(256.0)
     lo, hi = float(np.min(image)), float(np.max(image))
