@@ -1,7 +1,12 @@
 """Accuracy and coverage of the d_C estimators on synthetic KAT populations.
 
 Populations from ``katimage.synth.kat`` (scene in ``tests/_dc_scenes.py``).
-Run: ``python benchmarks/bench_dc.py [--seeds 20] [--fields same|other|both]``.
+Run: ``python benchmarks/bench_dc.py [--seeds 20] [--fields same|other|both]``;
+``--study N`` instead runs the coverage study of survival_fit's profile interval
+(20 % scatter, same fields, N seeds from 100), one simulator layer at a time: ``ideal``
+(the scene's diameters, labels drawn from the exact probit), ``truth`` (the simulator's
+own sizes and fates), ``measured`` (particle tables: size noise, edge particles dropped,
+ML weights, one-to-one matching) and ``detect`` (the full detector, floor test included).
 
 For each scenario and estimator, over seeds: the median and worst relative error of
 Gamma (against the median Gamma of the population), the coverage of the 90 % interval,
@@ -20,7 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from _dc_scenes import V, kat_case  # noqa: E402
+from _dc_scenes import GAMMA, V, kat_case, scene  # noqa: E402
 
 from katimage.dc import detect  # noqa: E402
 from katimage.physics import ContactPair, material  # noqa: E402
@@ -83,11 +88,53 @@ def nuisances(seeds, same):
         print(f"{label:24s} {statistics.median(shifts):11.2f} {max(shifts):11.2f}")
 
 
+def coverage_study(seeds):
+    import math
+
+    import numpy as np
+    from scipy.special import ndtr
+
+    from katimage.dc import DcData, Sample, make_data
+    from katimage.dc.model import fit_retention, profile_interval
+    from katimage.synth.kat import kat_populations
+
+    d_c, s = PAIR.dc_from_gamma(GAMMA, V) * 1e6, math.sqrt(math.log1p(0.2**2))
+
+    def fit(d, kept, w=None):
+        b = Sample(d, np.ones_like(d) if w is None else w, 1.0, name="before")
+        m, th, nll = fit_retention(DcData(b, b.take(kept), retained=kept), floor_max=0.0)
+        (lo, hi), _ = profile_interval(m, th, nll, 0, 0.9)
+        return math.exp(th[0]), math.exp(lo), math.exp(hi)
+
+    rows = {k: [] for k in ("ideal", "truth", "measured", "detect")}
+    for seed in seeds:
+        pops = kat_populations(scene(seed=seed, cv=0.2), seed=seed)
+        rng = np.random.default_rng(seed + 555)
+        rows["ideal"].append(fit(pops.d_um, rng.random(pops.d_um.size) < ndtr(-np.log(pops.d_um / d_c) / s)))
+        rows["truth"].append(fit(pops.d_um, pops.stays("A")))
+        data = make_data(*kat_case(seed, cv=0.2, same_fields=True)[:2], match=True)
+        rows["measured"].append(fit(data.before.d_um, data.retained, data.before.weight))
+        r = detect(data, pair=PAIR, v_m_s=V)
+        rows["detect"].append((r.d_c_um, *r.d_c_interval_um))
+    print(f"\n## coverage study: survival_fit profile interval, 20 % scatter, same fields, {len(seeds)} seeds")
+    print(f"{'layer':10s} {'cover90':>8s} {'med err %':>9s} {'sd %':>6s} {'half-w %':>8s} {'half-w/sd':>9s}")
+    for k, v in rows.items():
+        est, lo, hi = np.array(v).T
+        err = np.log(est / d_c)
+        hw = float(np.median(np.log(hi / lo) / 2))
+        print(f"{k:10s} {np.mean((lo <= d_c) & (d_c <= hi)):8.3f} {100 * np.median(err):+9.2f} {100 * err.std():6.2f} "
+              f"{100 * hw:8.2f} {hw / err.std():9.2f}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--fields", choices=("same", "other", "both"), default="both")
+    p.add_argument("--study", type=int, default=0, metavar="N", help="Run the coverage study over N seeds instead.")
     args = p.parse_args(argv)
+    if args.study:
+        coverage_study(range(100, 100 + args.study))
+        return
     seeds = range(args.seeds)
     for same in {"same": [True], "other": [False], "both": [True, False]}[args.fields]:
         scenario("zero Gamma scatter, ~1000 particles", seeds, same)

@@ -68,8 +68,13 @@ class Removal50(Estimator):
 
     r_k = density after / density before in log-spaced classes, made monotone
     (non-increasing) by weighted isotonic regression; d_C is where it crosses half its
-    plateau (the pooled ratio of the classes below the cut; 1 with ``normalize = false``), interpolated
-    linearly in ln d between class centres. Bootstrap percentile interval.
+    plateau, interpolated linearly in ln d between the classes, each placed at the
+    weighted mean ln d of its before particles (not at its centre: a PSD falling with
+    size crowds the lower part of a class). The plateau (1 with ``normalize = false``)
+    is the pooled ratio of the classes where retention has not yet started to fall:
+    below the crossing by twice the width of the upper half of the step (measured on
+    the curve itself), so that a gradual, scattered cut does not pull the plateau,
+    hence the half level, down and the crossing up. Bootstrap percentile interval.
     """
 
     name = "removal_50"
@@ -84,31 +89,46 @@ class Removal50(Estimator):
         edges = class_edges_um(data.before.d_um, self.class_width_log, fd_fraction=0.5)
         rc = retention_classes(data, edges)
         ok = rc.n_before > 0
-        r = rc.retention[ok]
-        iso = isotonic_regression(r, weights=rc.n_before[ok], increasing=False).x
         nb, db, da = rc.n_before[ok], rc.density_before[ok], rc.density_after[ok]
-        # plateau: pooled ratio of the smallest classes (a quarter of the particles to start
-        # with, then every class clearly below the crossing), iterated to a fixed point
+        iso = isotonic_regression(rc.retention[ok], weights=nb, increasing=False).x
+        x = rc.log_d_mean[ok]  # each class at its particles' mean ln d, not at its centre
+        top = np.log(edges[1:][ok])
+        width = float(np.log(edges[1] / edges[0]))
+        # plateau: pooled ratio of the classes where retention has not started to fall, i.e.
+        # whose upper edge lies 2 w below the crossing, w = x50 - x84 the width of the upper
+        # half of the step (84 % -> 50 % of the plateau: one s for a probit); a quarter of the
+        # particles to start with; iterated to a fixed point
         low = int(np.searchsorted(np.cumsum(nb) / nb.sum(), 0.25)) + 1
-        k = None
-        for _ in range(6 if self.normalize else 1):
+        for _ in range(8 if self.normalize else 1):
             plateau = float(da[:low].sum() / db[:low].sum()) if self.normalize else 1.0
             if plateau <= 0:
                 raise NoCut("all_detached", "no retention in the smallest size classes")
-            half = 0.5 * plateau
-            below = np.flatnonzero(iso < half)
-            if len(below) == 0:
-                raise NoCut("no_truncation", "retention never falls below half its plateau in the measured range")
-            if below[0] == k:
+            x50 = _crossing(iso, x, 0.5 * plateau)
+            w = max(x50 - _crossing(iso, x, 0.84 * plateau, first=float(x[0])), width)
+            new = max(int(np.sum(top <= x50 - 2.0 * w)), 1)
+            if new == low:
                 break
-            k = int(below[0])
-            low = max(k - 1, 1)
-        if k == 0:
-            raise NoCut("all_detached", "retention is below half already in the smallest size class")
-        x = np.log(rc.centers_um[ok])
-        t = (iso[k - 1] - half) / (iso[k - 1] - iso[k])
-        d_c = math.exp(x[k - 1] + t * (x[k] - x[k - 1]))
-        return d_c, {"plateau": plateau, "n_classes": int(ok.sum()), "class_width_log": float(np.log(edges[1] / edges[0]))}
+            low = new
+        return math.exp(x50), {"plateau": plateau, "n_classes": int(ok.sum()), "class_width_log": width,
+                               "n_classes_plateau": low}
+
+
+def _crossing(iso: np.ndarray, x: np.ndarray, level: float, first: float | None = None) -> float:
+    """Where a non-increasing class curve ``iso`` (at ln d ``x``) first falls below ``level``, linear in ln d.
+
+    Raises :class:`NoCut` when it never does (no truncation) or does so in the first
+    class (everything detached), unless ``first`` is given: the value returned then.
+    """
+    below = np.flatnonzero(iso < level)
+    if len(below) == 0:
+        raise NoCut("no_truncation", "retention never falls below half its plateau in the measured range")
+    k = int(below[0])
+    if k == 0:
+        if first is not None:
+            return first
+        raise NoCut("all_detached", "retention is below half already in the smallest size class")
+    t = (iso[k - 1] - level) / (iso[k - 1] - iso[k])
+    return float(x[k - 1] + t * (x[k] - x[k - 1]))
 
 
 @register
@@ -123,7 +143,12 @@ class SurvivalFit(Estimator):
     ``s`` is bounded below by ``s_min`` (size-measurement resolution), so a sharp cut
     stays numerically stable. The floor f (stuck particles, dust) enters only when a
     likelihood-ratio test at ``floor_alpha`` asks for it (a free floor otherwise soaks
-    up the upper tail of the curve and biases d50 and s low). Profile-likelihood
+    up the upper tail of the curve and biases d50 and s low). The level is strict
+    (0.01, as :func:`katimage.dc.detect`'s truncation test): without any stuck particle
+    the test still keeps a floor in a fraction ``floor_alpha`` of experiments, each time
+    pulling d50 down by about its own standard error (the lognormal tail is taken for a
+    floor) while the interval, computed within the chosen model, ignores the choice;
+    real floors (dust, stuck particles) are far more significant. Profile-likelihood
     interval (or bootstrap).
     """
 
@@ -134,7 +159,7 @@ class SurvivalFit(Estimator):
     s_min: float = param(0.01, min=1e-4, max=0.5, help="Lower bound of the log-spread s (~ relative size error).")
     floor_max: float = param(0.2, min=0.0, max=0.5,
                              help="Largest fraction of particles that never detach (dust, stuck); 0 disables the floor.")
-    floor_alpha: float = param(0.05, min=0.0, max=0.5,
+    floor_alpha: float = param(0.01, min=0.0, max=0.5,
                                help="Keep the floor only when it improves the fit at this level (0.5: always).")
     meas_rel_sd: float = param(0.0, min=0.0, max=0.5,
                                help="Known relative sd of the diameter measurement, removed from s in quadrature.")

@@ -49,6 +49,11 @@ class RetentionClasses:
         Weighted counts (after: kept particles when matched).
     density_before, density_after : (k,) ndarray
         Per mm2 (matched: both relative to the before area).
+    log_d_mean : (k,) ndarray, optional
+        Weighted mean ln(d / 1 um) of the before particles in each class (NaN where
+        empty): where the class's retention belongs on the size axis. Inside a class
+        the particles are not spread evenly (a PSD falling with size puts more of them
+        in its lower part), so the class centre would misplace r_k.
     """
 
     edges_um: np.ndarray
@@ -56,6 +61,7 @@ class RetentionClasses:
     n_after: np.ndarray
     density_before: np.ndarray
     density_after: np.ndarray
+    log_d_mean: np.ndarray | None = None
 
     @property
     def centers_um(self) -> np.ndarray:
@@ -72,7 +78,10 @@ def retention_classes(data: DcData, edges_um: np.ndarray) -> RetentionClasses:
     """Weighted counts and densities of before and after particles in each class."""
     b = data.before
     nb = np.histogram(b.d_um, edges_um, weights=b.weight)[0]
+    sx = np.histogram(b.d_um, edges_um, weights=b.weight * np.log(b.d_um))[0]
     d_a, w_a = data.after_sizes()
     na = np.histogram(d_a, edges_um, weights=w_a)[0]
     area_after = b.area_mm2 if data.matched else data.after.area_mm2
-    return RetentionClasses(edges_um, nb, na, nb / b.area_mm2, na / area_after)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        log_d_mean = np.where(nb > 0, sx / np.where(nb > 0, nb, 1.0), np.nan)
+    return RetentionClasses(edges_um, nb, na, nb / b.area_mm2, na / area_after, log_d_mean)
