@@ -396,6 +396,7 @@ def run_ricm(quick: bool, repeats: int) -> tuple[list[Row], str]:
     pair = ContactPair(material("borosilicate"), material("borosilicate"))
     rows = []
     for px in pixel_sizes:
+        psf_sigma_um = max(0.5, 0.2 / px) * px  # the scene's blur below, given to the model fit
         cases = []
         for a0 in radii:
             for seed in seeds:
@@ -403,12 +404,16 @@ def run_ricm(quick: bool, repeats: int) -> tuple[list[Row], str]:
                 sc = load({
                     "scene": {"shape_px": [side, side], "px_um": px, "seed": seed},
                     "contacts": [{"y_um": 25.0 + 0.37 * seed, "x_um": 25.0 - 0.21 * seed, "R_um": R_um, "a0_um": a0}],
-                    "effects": [{"use": "blur", "sigma_px": max(0.5, 0.2 / px)}, {"use": "shot_noise", "photons": 3000.0},
+                    "effects": [{"use": "blur", "sigma_px": psf_sigma_um / px}, {"use": "shot_noise", "photons": 3000.0},
                                 {"use": "bit_depth", "bits": 12, "full_scale": 2.0}],
                 }, where="benchmark RICM scene")
                 image, truth = render(sc)
                 cases.append((image, (float(truth["y_px"][0]), float(truth["x_px"][0])), a0))
-        for method in registry.available("edge_method"):
+        for name, cls in registry.available("edge_method").items():
+            # the forward-model fit is told the PSF (as a user who measured it would); the
+            # edge rules have no PSF parameter
+            has_psf = any(sp.name == "psf_sigma_um" for sp in cls.param_specs())
+            method = cls(psf_sigma_um=psf_sigma_um) if has_psf else cls()
             errs, gerrs, times, unresolved = [], [], [], 0
             for image, centre, a0 in cases:
                 t, (res, _, _) = timed(lambda: measure_contact(image, centre, px, R_um=R_um, method=method), repeats)
@@ -421,10 +426,11 @@ def run_ricm(quick: bool, repeats: int) -> tuple[list[Row], str]:
             med, p95, bias = rel_stats(np.array(errs))
             g = np.array(gerrs)
             gmed, _, _ = rel_stats(g)
-            rows.append(Row("ricm", method, f"{px:g} um/px", None, med, p95, bias, float(np.median(times)), "s/contact",
+            rows.append(Row("ricm", name, f"{px:g} um/px", None, med, p95, bias, float(np.median(times)), "s/contact",
                             {"gamma_err_median": gmed, "unresolved": unresolved, "n": len(cases)}))
     note = (f"Glass sphere (R = {R_um:g} um) on glass in air, 546 nm, INA 0.5 (defaults of katimage.synth.ricm), "
-            f"a0 = {', '.join(f'{a:g}' for a in radii)} um, centre known, R known; PSF blur, shot noise, 12-bit. "
+            f"a0 = {', '.join(f'{a:g}' for a in radii)} um, centre known, R known; PSF blur (sigma max(0.5 px, 0.2 um), "
+            "given to jkr_fit as psf_sigma_um: the fit does not estimate the PSF), shot noise, 12-bit. "
             "Gamma by Eq. 14 (error about 3x that of a0).")
     return rows, note
 
