@@ -39,6 +39,7 @@ References
 
 from __future__ import annotations
 
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -54,6 +55,7 @@ __all__ = ["Measure", "ml_weights"]
 
 _CORNERS2 = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.int32)  # pixel corners, doubled
 _ROWS_PER_STRIP = 512  # the whole-image pass works in row strips (bounded temporaries)
+_OWNERS_PER_HIST = 4095  # particles per (owner, grey) histogram of a strip: <= 4 MB of bins
 
 
 def ml_weights(bbox_w_px, bbox_h_px, image_w_px, image_h_px, edge) -> np.ndarray:
@@ -206,6 +208,68 @@ def _levels(parts: list, u8: bool, n: int) -> tuple[np.ndarray, np.ndarray]:
     return grouped_median(lab, np.concatenate([p[1] for p in parts]), n)
 
 
+def _box_moments(integral: np.ndarray, by0, by1, bx0, bx1) -> list[np.ndarray]:
+    """Count and first moments (sums of row and column indices) of a 0/1 mask over boxes.
+
+    ``integral`` is the mask's (h + 1, w + 1) integral image; the boxes are ``[by0, by1) x
+    [bx0, bx1)``. The moments are ``sum_t t * (count of line t)`` over the box's rows
+    (columns), each line count a difference of the integral: exact integers.
+    """
+    I = integral
+    out = [(I[by1, bx1] - I[by0, bx1] - I[by1, bx0] + I[by0, bx0]).astype(np.float64)]
+    for lo, hi, a, b, along_rows in ((by0, by1, bx0, bx1, True), (bx0, bx1, by0, by1, False)):
+        size = hi - lo
+        k = np.repeat(np.arange(size.size), size)
+        t = np.arange(k.size) - np.repeat(np.cumsum(size) - size, size) + lo[k]  # row (column) index
+        if along_rows:  # pixels of row t inside the box
+            line = I[t + 1, b[k]] - I[t, b[k]] - I[t + 1, a[k]] + I[t, a[k]]
+        else:
+            line = I[b[k], t + 1] - I[b[k], t] - I[a[k], t + 1] + I[a[k], t]
+        out.append(np.bincount(k, weights=(t * line).astype(np.float64), minlength=size.size))
+    return out
+
+
+def _owned_samples(grey, cls, ey0, ey1, ex0, ex1, r0):
+    """Grey samples of the pixel classes ``cls`` (1..3, 0 = none) of a strip in each owner's box.
+
+    ``grey`` and ``cls`` are (h, w) strips whose first row is image row ``r0``; the owner
+    boxes ``[ey0, ey1) x [ex0, ex1)`` (image rows) are disjoint.
+
+    Returns
+    -------
+    (k, 4, 256) int32 ndarray (uint8 ``grey``)
+        Grey histograms per owner and class (cv2.calcHist over (owner * 4 + class, grey),
+        the index split in bytes).
+    (owner, class, grey) tuple of 1-D arrays (other dtypes)
+        The samples of class > 0, ``owner`` 0..k-1.
+    """
+    h, w = grey.shape
+    oy0, oy1 = (np.clip(v - r0, 0, h).tolist() for v in (ey0, ey1))
+    k = len(oy0)
+    if grey.dtype != np.uint8:
+        owner = np.zeros((h, w), np.int32)
+        for i, (a, b, c, d) in enumerate(zip(oy0, oy1, ex0.tolist(), ex1.tolist()), 1):
+            owner[a:b, c:d] = i
+        px = np.flatnonzero(cls.view(bool) & (owner > 0))
+        return owner.ravel()[px] - 1, cls.ravel()[px], grey.ravel()[px]
+    out = np.zeros((k, 4, 256), np.int32)
+    owner = np.zeros((h, w), np.uint16)
+    byte = (1, 0) if sys.byteorder == "little" else (0, 1)  # (high, low) byte of the index
+    for c0 in range(0, k, _OWNERS_PER_HIST):
+        c1 = min(c0 + _OWNERS_PER_HIST, k)
+        if c0:
+            owner[:] = 0
+        for i, (a, b, c, d) in enumerate(zip(oy0[c0:c1], oy1[c0:c1], ex0[c0:c1].tolist(), ex1[c0:c1].tolist()), 1):
+            owner[a:b, c:d] = i
+        owner <<= 2
+        owner |= cls
+        nhi = 4 * (c1 - c0 + 1) + 255 >> 8
+        hist = cv2.calcHist([owner.view(np.uint8).reshape(h, w, 2), grey], [*byte, 2], cls,
+                            [nhi, 256, 256], [0, nhi, 0, 256, 0, 256])
+        out[c0:c1] = hist.reshape(nhi * 64, 4, 256)[1 : c1 - c0 + 1]  # float32 counts < 2^24: exact
+    return out
+
+
 @register
 @dataclass(frozen=True)
 class Measure(MeasureStage):
@@ -245,7 +309,11 @@ class Measure(MeasureStage):
         Particles with no other particle within ``margin_px + bg_width_px`` of their
         bounding box (the usual case) are measured together in whole-image passes over
         row strips (one erosion and two disc dilations of the particle mask give the
-        core, zone and annulus exactly; ``np.bincount`` sums and per-label medians): their zone and annulus need no nearest-label partition.
+        core, zone and annulus exactly; their zone and annulus need no nearest-label
+        partition). In a strip, counts and centroid sums come from box sums of the
+        particle mask's integral image, and zone sums and core/annulus medians from one
+        (particle, pixel class, grey) histogram (``cv2.calcHist``; uint8 images) or
+        from the gathered samples (other dtypes).
         Crowded particles (touching or close neighbours) are measured one by one in
         their window with the nearest-label partition of the module notes. Both paths
         compute the same quantities.
@@ -297,44 +365,39 @@ class Measure(MeasureStage):
         ex0, ex1 = np.maximum(x0 - reach, 0), np.minimum(x1 + reach, W)
         pad = reach + 1
         u8 = image.dtype == np.uint8
+        if u8:
+            image = np.ascontiguousarray(image)
 
         def strip(r0: int):
             r1 = min(r0 + _ROWS_PER_STRIP, H)
+            sel = np.flatnonzero(iso & (ey0 < r1) & (ey1 > r0))
+            if not sel.size:
+                return None
             a, b = max(r0 - pad, 0), min(r1 + pad, H)
-            fgmask = cv2.compare(labels[a:b], 0, cv2.CMP_NE)  # 255 = particle
+            fg = cv2.bitwise_and(cv2.compare(labels[a:b], 0, cv2.CMP_NE), 1)  # 1 = particle
             inner = slice(r0 - a, r1 - a)
-            # bit 1 core, 2 particle, 4 within m of a particle (zone), 8 within R
-            code = cv2.dilate(fgmask, far_k)[inner] & 8
-            code |= cv2.dilate(fgmask, near_k)[inner] & 4
-            code |= cv2.erode(fgmask, kernel)[inner] & 1
-            code |= fgmask[inner] & 2
-            del fgmask
-            # owner = the isolated particle whose grown box holds the pixel (0: none)
-            owner = np.zeros((r1 - r0, W), np.int32)
-            sel = iso & (ey0 < r1) & (ey1 > r0)
-            for oy0, oy1, ox0, ox1, k in zip((np.maximum(ey0[sel], r0) - r0).tolist(), (np.minimum(ey1[sel], r1) - r0).tolist(),
-                                             ex0[sel].tolist(), ex1[sel].tolist(), ids[sel].tolist()):
-                owner[oy0:oy1, ox0:ox1] = k
-            px = np.flatnonzero(code.ravel())
-            own = owner.ravel()[px]
-            del owner
-            keep = own > 0
-            px, own = px[keep], own[keep]
-            cv = code.ravel()[px]
-            g = image[r0:r1].ravel()[px]
-            part = (cv & 2) > 0  # particle pixels: count, centroid
-            lab, f = own[part], px[part]
-            zone = (cv & 4) > 0  # particle and background within m
-            out = [np.bincount(lab, minlength=top + 1),
-                   np.bincount(lab, weights=f // W + r0, minlength=top + 1),
-                   np.bincount(lab, weights=f % W, minlength=top + 1),
-                   np.bincount(own[zone], weights=g[zone], minlength=top + 1),
-                   np.bincount(own[zone], minlength=top + 1)]
-            lo = int(own.min(initial=0))
-            for sel in ((cv & 1) > 0, (cv & 12) == 8):  # core; m < distance <= R
-                # uint8: histograms of the labels lo..max of this strip (labels are in raster order)
-                out.append((lo, np.bincount((own[sel] - lo) * 256 + g[sel])) if u8 else (own[sel], g[sel]))
-            return out
+            near = cv2.dilate(fg, near_k)[inner]  # within m of a particle (zone)
+            ann = cv2.subtract(cv2.dilate(fg, far_k)[inner], near)  # m < distance <= R
+            cls = cv2.add(near, cv2.erode(fg, kernel)[inner])  # 1 zone, 2 core, 3 annulus
+            cls = cv2.scaleAdd(ann, 3.0, cls)
+            # A grown box holds no pixel within R of another particle: box sums of the
+            # particle mask's integral image give count and centroid sums exactly.
+            by0, by1 = np.maximum(ey0[sel], r0) - r0, np.minimum(ey1[sel], r1) - r0
+            count, sy, sx = _box_moments(cv2.integral(fg[inner], sdepth=cv2.CV_32S), by0, by1, ex0[sel], ex1[sel])
+            del fg, near, ann
+            sy += r0 * count
+            got = _owned_samples(image[r0:r1], cls, ey0[sel], ey1[sel], ex0[sel], ex1[sel], r0)
+            if u8:
+                zone = got[:, 1] + got[:, 2]
+                zsum, znum = zone @ np.arange(256.0), zone.sum(1).astype(np.float64)
+                levels = [got[:, 2], got[:, 3]]
+            else:
+                i, c, g = got
+                z = c <= 2
+                zsum = np.bincount(i[z], weights=g[z], minlength=sel.size)
+                znum = np.bincount(i[z], minlength=sel.size).astype(np.float64)
+                levels = [(sel[i[c == v]], g[c == v]) for v in (2, 3)]
+            return sel, (count, sy, sx, zsum, znum), levels
 
         shape_job = None
         if self.shape:
@@ -352,10 +415,11 @@ class Measure(MeasureStage):
                     sy, sx = slice(*box[jj, :2]), slice(*box[jj, 2:])
                     outlines[jj] = _outlines((labels[sy, sx] == ids[jj]).view(np.uint8).copy())
 
-        sums = {k: np.zeros(top + 1) for k in ("count", "sy", "sx", "zsum", "znum")}
-        levels: list[list] = [[], []]
+        n = ids.size
+        sums = [np.zeros(n) for _ in range(5)]  # count, sum y, sum x, zone grey sum, zone count
+        levels: list[list] = [[(np.zeros(0, np.int64), np.zeros(0))] for _ in range(2)]
         if u8:
-            levels = [[np.zeros((top + 1) * 256, np.int32)], [np.zeros((top + 1) * 256, np.int32)]]
+            levels = [[np.zeros((n, 256), np.int32)], [np.zeros((n, 256), np.int32)]]
         # Feret/hull in one worker thread (cv2 releases the GIL) while the strips run in this
         # thread: their temporaries reuse this thread's freed heap (a worker thread's malloc
         # arena would add to the peak RSS); cv2's morphology is itself multi-threaded.
@@ -363,30 +427,32 @@ class Measure(MeasureStage):
             if self.shape:
                 jobs = np.flatnonzero(iso)
                 shape_job = pool.submit(shapes, [outlines[i] for i in jobs.tolist()], cols["bw"][jobs], cols["bh"][jobs])
-            for part in map(strip, range(0, H, _ROWS_PER_STRIP)):
-                for k, v in zip(sums, part):
-                    sums[k] += v
-                for acc, v in zip(levels, part[5:]):
+            for out in map(strip, range(0, H, _ROWS_PER_STRIP)):
+                if out is None:
+                    continue
+                sel, part, lv = out
+                for acc, v in zip(sums, part):
+                    acc[sel] += v
+                for acc, v in zip(levels, lv):
                     if u8:
-                        win = acc[0][v[0] * 256 : v[0] * 256 + v[1].size]
-                        np.add(win, v[1], out=win, casting="unsafe")  # counts < 2^31
+                        acc[0][sel] += v  # counts < 2^31
                     else:
                         acc.append(v)
             if shape_job is not None:
                 for key, v in zip(("fmax", "fmin", "hull", "perim"), shape_job.result()):
                     cols[key][jobs] = v
-        core, ann = (_levels(acc, u8, top + 1) for acc in levels)
+        core, ann = (_levels(acc, u8, n) for acc in levels)
         j = np.flatnonzero(iso)
-        lab = ids[j]
-        cnt = sums["count"][lab]
+        cnt = sums[0][j]
         cols["count"][j] = cnt
-        cols["cy"][j] = sums["sy"][lab] / cnt
-        cols["cx"][j] = sums["sx"][lab] / cnt
-        cols["zsum"][j] = sums["zsum"][lab]
-        cols["znum"][j] = sums["znum"][lab]
+        cols["cy"][j] = sums[1][j] / cnt
+        cols["cx"][j] = sums[2][j] / cnt
+        cols["zsum"][j] = sums[3][j]
+        cols["znum"][j] = sums[4][j]
         for (med, num), key, ok in ((ann, "bg", bg_ok), (core, "fg", fg_ok)):
-            ok[j] = num[lab] > 0
-            cols[key][j] = np.where(ok[j], med[lab], 0.0)
+            ok[j] = num[j] > 0
+            cols[key][j] = np.where(ok[j], med[j], 0.0)
+
     def _crowded_one(self, image, labels, lab, sl, reach, cols, j, fg_ok, bg_ok, outlines) -> None:
         """One crowded particle in its window, with the nearest-label partition (module notes)."""
         H, W = labels.shape
