@@ -22,6 +22,12 @@ from katimage.synth.ricm import RicmScene, render
 CASES = {
     "dielectric 0.1 um/px": dict(px=0.1, a0=(2.0, 6.0), R=(15.0, 35.0), optics=Optics(), blur_um=0.2),
     "dielectric 0.93 um/px": dict(px=0.93, a0=(3.0, 4.0), R=(20.0, 26.0), optics=Optics(), blur_um=0.0),
+    # the paper's optics with the PSF given: an optical PSF (on the intensity, before the
+    # pixels), not the pixel-image 'blur' effect, which differs from it at sigma ~ 1 px
+    "dielectric 0.93 um/px, PSF 0.4 um": dict(px=0.93, a0=(3.0, 4.0), R=(20.0, 26.0), optics=Optics(), blur_um=0.0,
+                                              psf_um=0.4),
+    "316L on glass 0.93 um/px, PSF 0.4 um": dict(px=0.93, a0=(3.0, 4.0), R=(20.0, 26.0), optics=Optics(n_sphere="316L"),
+                                                 blur_um=0.0, psf_um=0.4),
     "316L on UPVC 0.1 um/px": dict(px=0.1, a0=(2.5, 5.0), R=(18.0, 30.0), optics=Optics(n_sphere="316L", n_substrate=1.54),
                                    blur_um=0.2),
 }
@@ -41,10 +47,11 @@ def run_case(case: dict, n: int, seed: int) -> dict:
             {"use": "shot_noise", "photons": 2000.0}, {"use": "bit_depth", "bits": 12}]
         cy, cx = npx * case["px"] / 2 + rng.uniform(-0.5, 0.5, 2) * case["px"]
         sc = RicmScene(shape_px=(npx, npx), px_um=case["px"], seed=seed + k, optics=case["optics"], effects=eff,
+                       psf_sigma_um=case.get("psf_um", 0.0),
                        contacts=[dict(y_um=float(cy), x_um=float(cx), R_um=float(R), a0_um=float(a0))])
         img, truth = render(sc)
         for m in METHODS:
-            spec = {"use": m, "psf_sigma_um": case["blur_um"]} if m == "jkr_fit" else m
+            spec = {"use": m, "psf_sigma_um": case["blur_um"] + case.get("psf_um", 0.0)} if m == "jkr_fit" else m
             t0 = time.perf_counter()
             res, _, _ = measure_contact(img, (truth["y_px"][0], truth["x_px"][0]), case["px"], R_um=R,
                                         optics=case["optics"], method=create("edge_method", spec))

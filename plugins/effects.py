@@ -181,7 +181,16 @@ class Halo(Effect):
 @register
 @dataclass(frozen=True)
 class Blur(Effect):
-    """Gaussian PSF (defocus / diffraction); conserves the total intensity (reflecting border)."""
+    """Gaussian PSF (defocus / diffraction); conserves the total intensity (reflecting border).
+
+    Notes
+    -----
+    The blur acts on the finished pixel image. That equals an optical PSF (blur before
+    pixel integration) only when ``sigma_px`` is a few pixels or more; below about one
+    pixel it passes too much contrast at the pixel limit (at 0.5 px: 0.57 instead of 0.29
+    of a fringe at the Nyquist period). For sub-pixel optical PSFs of RICM contacts use the
+    RICM scene's ``[render] psf_sigma_um``, which blurs before the pixels.
+    """
 
     kind = "effect"
     name = "blur"

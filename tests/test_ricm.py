@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -197,3 +198,15 @@ def test_cli_contact(tmp_path):
     ok = t.filter(t["status"] == "ok")
     assert len(ok) == 1 and abs(ok["a0_um"][0] / 3.0 - 1) < 0.01
     assert main(["contact", str(tmp_path / "c.tif"), "--csv", str(out)]) == 2  # no R: one-line error
+
+
+@pytest.mark.parametrize("optics", [Optics(), Optics(n_sphere="316L")], ids=["glass", "316L"])
+def test_given_psf_helps_at_one_micron_per_pixel(optics):
+    # PSF sigma ~ half a pixel wipes out the outer fringes and the higher harmonics; their
+    # free coefficients must stay physical (prior |A_m| <= 2 c0 ...) or a wrong fringe fits
+    # as well as the true one (before the prior: 'ambiguous fringe order' or a wrong a0)
+    sc = dataclasses.replace(scene(1.0, 3.5, 23.0, optics=optics, effects=NOISE), psf_sigma_um=0.5)
+    res, _ = fit_one(sc, psf_sigma_um=0.5)
+    assert res.resolved, res.status
+    assert abs(res.a0_um / 3.5 - 1) < 0.04
+    assert res.extras["fringe_snr"] < 100

@@ -127,3 +127,17 @@ def test_demo_ricm_images_are_what_their_scene_renders(tmp_path):
     assert kat["ricm"]["images"] == "ricm"
     truth = json.loads((folder / "truth.json").read_text())
     assert {c["R_um"] for c in truth["contacts"]} == {kat["ricm"]["diameter_um"] / 2}
+
+
+def test_optical_psf_is_applied_before_the_pixels_and_checked():
+    # [render] psf_sigma_um blurs the intensity, then the pixels integrate it: the same as an
+    # independent route (10x finer render, pixel-image Gaussian, 10x10 binning)
+    base = {"scene": {"shape_px": [40, 40], "px_um": 1.0, "seed": 1},
+            "contacts": [{"y_um": 20.37, "x_um": 19.79, "R_um": 23.0, "a0_um": 3.0}]}
+    img = render(load_scene({**base, "scene": {**base["scene"], "type": "ricm"}, "render": {"psf_sigma_um": 0.5}})).image
+    fine = load_scene({**base, "scene": {"type": "ricm", "shape_px": [400, 400], "px_um": 0.1, "seed": 1},
+                       "effects": [{"use": "blur", "sigma_px": 5.0}]})
+    ref = render(fine).image.reshape(40, 10, 40, 10).mean(axis=(1, 3))
+    assert np.abs(img - ref).max() < 1e-3 * np.ptp(ref)
+    with pytest.raises(ConfigError, match="psf_sigma_um"):
+        load_scene({**base, "scene": {**base["scene"], "type": "ricm"}, "render": {"psf_sigma_um": -1.0}})

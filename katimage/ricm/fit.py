@@ -109,6 +109,26 @@ class ForwardModel:
         self.counts_bins = np.bincount(inv, self.counts, minlength=len(ub))
         self.op_bins = np.ascontiguousarray((S @ self.op_groups).toarray() / self.counts_bins[:, None])
         self.y_bins = np.bincount(inv, self.counts * self.y_group, minlength=len(ub)) / self.counts_bins
+        self.prior = self.coef_prior()
+
+    def coef_prior(self) -> np.ndarray:
+        """(p,) ridge weights (prior precision in chi^2 units) of the linear coefficients.
+
+        A physical bound, not a tuning knob: a non-negative intensity with mean c0 has
+        Fourier amplitudes ``|A_m| <= 2 c0``, and the Airy series falls as ``|r01 r12|^(m-1)``
+        (allowed twice the nominal value). The prior ``A_m ~ N(0, sd_m^2)`` with
+        ``sd_m = 2 c0 (2 |r01 r12|)^(m-1)`` changes nothing while the data constrain the
+        fringes, and stops the coefficients of fringe terms the PSF and the pixels wipe out
+        from blowing up (which otherwise lets a wrong a0 fit as well as the true one).
+        The noise variance is the pixel scatter about the mean of each radial group.
+        """
+        e = self.values - self.y_group[self.group]
+        dof = len(e) - len(self.counts)
+        sigma2 = float((e * e).sum() / dof) if dof > 10 else float(np.var(self.values))
+        c0 = max(abs(float(np.average(self.y_bins, weights=self.counts_bins))), 1e-12)
+        q = min(2.0 * abs(self.optics.r01 * self.optics.r12), 1.0)
+        sd = [np.inf] + [2.0 * c0 * q ** (m - 1) for m in range(1, self.harmonics + 1) for _ in (0, 1)]
+        return max(sigma2, 1e-300) / np.square(np.asarray(sd))
 
     # ------------------------------------------------------------- model pieces
     def fine_basis(self, a0_um, R_um) -> np.ndarray:
@@ -125,25 +145,44 @@ class ForwardModel:
         return A.reshape(op.shape[0], n_a, p).transpose(1, 0, 2)
 
     @staticmethod
-    def profiled_chi2(A, y, w):
-        """Weighted linear least squares for every design in ``A`` (n_a, n, p): chi^2 and coefficients."""
+    def profiled_chi2(A, y, w, prior=None):
+        """Weighted linear least squares for every design in ``A`` (n_a, n, p): chi^2 and coefficients.
+
+        ``prior`` (p,): ridge weights of the coefficients (0 for the constant, first column);
+        the returned chi^2 then includes the penalty.
+        """
         ym = (w * y).sum() / w.sum()
         yc = y - ym
         AW = A * w[None, :, None]
         G = np.einsum("anp,anq->apq", AW, A)
         b = np.einsum("anp,n->ap", AW, yc)
         ridge = 1e-12 * np.trace(G, axis1=1, axis2=2)[:, None, None] * np.eye(G.shape[1])
+        if prior is not None:
+            ridge = ridge + np.diag(prior)
         c = np.linalg.solve(G + ridge, b[..., None])[..., 0]
         chi2 = (w * yc * yc).sum() - np.einsum("ap,ap->a", b, c)
         c[:, 0] += ym  # the first column is the constant
         return chi2, c
 
-    def residual(self, a0_um, R_um, op, y, w):
-        """Weighted residual vector and coefficients at one (a0, R)."""
+    def residual(self, a0_um, R_um, op, y, w, prior=None):
+        """Weighted residual vector and coefficients at one (a0, R).
+
+        With ``prior`` (see :meth:`profiled_chi2`) the penalty rows ``sqrt(prior) c`` are
+        appended to the residual.
+        """
         A = self.design(a0_um, R_um, op)[0]
         sw = np.sqrt(w)
-        c, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
-        return sw * (y - A @ c), c
+        if prior is None:
+            c, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
+            return sw * (y - A @ c), c
+        ym = (w * y).sum() / w.sum()
+        sp = np.sqrt(prior)
+        M = np.vstack([A * sw[:, None], np.diag(sp)])
+        c, *_ = np.linalg.lstsq(M, np.concatenate([(y - ym) * sw, np.zeros(len(sp))]), rcond=None)
+        c[0] += ym
+        d = c.copy()
+        d[0] = 0.0
+        return np.concatenate([sw * (y - A @ c), sp * d]), c
 
     def pixel_model(self, a0_um, R_um, coef) -> np.ndarray:
         """Model intensity of every analysed pixel (blurred, pixel-averaged)."""
@@ -171,26 +210,26 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
         R_grid = np.geomspace(lo, hi, n_R)
     else:
         R_grid = np.array([R_um], float)
-    yb, wb = model.y_bins, model.counts_bins
+    yb, wb, pr = model.y_bins, model.counts_bins, model.prior
     chi2 = np.empty((len(R_grid), len(grid)))
     for k, R in enumerate(R_grid):
-        chi2[k], _ = model.profiled_chi2(model.design(grid, R, model.op_bins), yb, wb)
+        chi2[k], _ = model.profiled_chi2(model.design(grid, R, model.op_bins), yb, wb, pr)
     kR, ka = np.unravel_index(np.argmin(chi2), chi2.shape)
     a_lo, a_hi = grid[max(ka - 1, 0)], grid[min(ka + 1, len(grid) - 1)]
     if fit_R:
         R_lo, R_hi = R_grid[max(kR - 1, 0)], R_grid[min(kR + 1, len(R_grid) - 1)]
         x0 = np.array([grid[ka], R_grid[kR]])
-        lsq = least_squares(lambda t: model.residual(t[0], t[1], model.op_bins, yb, wb)[0], x0,
+        lsq = least_squares(lambda t: model.residual(t[0], t[1], model.op_bins, yb, wb, pr)[0], x0,
                             bounds=([a_lo, R_lo], [a_hi, R_hi]), x_scale=[step_um, R_grid[kR] * 0.05],
                             diff_step=1e-5)
         a0, R = float(lsq.x[0]), float(lsq.x[1])
     else:
         R = float(R_grid[0])
         x0 = np.array([grid[ka]])
-        lsq = least_squares(lambda t: model.residual(t[0], R, model.op_bins, yb, wb)[0], x0,
+        lsq = least_squares(lambda t: model.residual(t[0], R, model.op_bins, yb, wb, pr)[0], x0,
                             bounds=([a_lo], [a_hi]), x_scale=[step_um], diff_step=1e-5)
         a0 = float(lsq.x[0])
-    res, coef = model.residual(a0, R, model.op_bins, yb, wb)
+    res, coef = model.residual(a0, R, model.op_bins, yb, wb, pr)
     # noise from the pixel scatter about the model within each group (radial misfit cancels)
     e = model.values - model.pixel_model(a0, R, coef)
     eg = np.bincount(model.group, e, minlength=len(model.counts)) / model.counts
@@ -219,7 +258,7 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
             if len(rows) < 3 * p:
                 continue
             op, y, w = model.op_groups[rows], model.y_group[rows], model.counts[rows]
-            r = minimize_scalar(lambda a: float((model.residual(a, R, op, y, w)[0] ** 2).sum()),
+            r = minimize_scalar(lambda a: float((model.residual(a, R, op, y, w, pr)[0] ** 2).sum()),
                                 bounds=(max(a0 - 0.15 * r1, 1e-3), a0 + 0.15 * r1), method="bounded",
                                 options={"xatol": 1e-4 * a0})
             sectors.append(float(r.x))

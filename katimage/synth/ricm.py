@@ -7,8 +7,10 @@ zero-load gap with its neck (or Hertz / rigid), Airy or two-beam reflectance for
 dielectric and metal spheres, fringes fading with h by the finite illumination aperture.
 The intensity is tabulated as a function of h, evaluated on a fine radial grid and
 averaged over each pixel by supersampling, so the truth holds at 0.1 and at 1 um/px.
-PSF blur, uneven illumination, noise and bit depth are *effects* (``[[effects]]``, see
-:mod:`katimage.plugins.effects`), applied in list order after rendering.
+An optical PSF is ``[render] psf_sigma_um`` (applied to the intensity before the pixels,
+as in a microscope); uneven illumination, noise, bit depth and a pixel-image ``blur`` are
+*effects* (``[[effects]]``, see :mod:`katimage.plugins.effects`), applied in list order after
+rendering. The ``blur`` effect equals an optical PSF only when sigma is several pixels.
 
 Scene file::
 
@@ -67,7 +69,7 @@ import numpy as np
 
 from katimage.errors import ConfigError
 from katimage.ricm.optics import GAPS, Optics, first_ring_radius_um, gap_um, reflectance
-from katimage.ricm.radial import n_sub_for, pixel_average, sub_offsets
+from katimage.ricm.radial import gaussian_blur_operator, n_sub_for, pixel_average, sub_offsets
 from katimage.synth.effects import EffectContext, apply_effects
 from katimage.jsonio import write_json
 from katimage.synth.particles import stream, to_output, truth_rows
@@ -131,6 +133,11 @@ class RicmScene:
         Gap at which a contact's fringes end [um].
     dr_um, sub_um : float
         Radial grid step and pixel sub-sample pitch [um].
+    psf_sigma_um : float
+        Gaussian PSF sigma of the optics [um], applied to the optical intensity on the
+        fine radial grid *before* pixel averaging (what a microscope does). The ``blur``
+        effect instead filters the pixel image, which is the same only for a PSF much
+        wider than a pixel; at ~1 um/px use this. Regular contacts only.
     effects : tuple of Effect
     """
 
@@ -147,6 +154,7 @@ class RicmScene:
     taper_h_um: float = 3.0
     dr_um: float = 0.004
     sub_um: float = 0.02
+    psf_sigma_um: float = 0.0
     effects: tuple = ()
 
     type = "ricm"
@@ -159,12 +167,18 @@ class RicmScene:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"ricm scene {name} = {v!r} must be a finite number > 0")
+        if not (isinstance(self.psf_sigma_um, (int, float)) and math.isfinite(self.psf_sigma_um)
+                and self.psf_sigma_um >= 0):
+            raise ConfigError(f"ricm scene psf_sigma_um = {self.psf_sigma_um!r} must be a finite number >= 0")
         if self.gap not in GAPS:
             raise ConfigError(f"ricm scene gap = {self.gap!r}: choose one of {', '.join(GAPS)}")
         if self.reflectance not in ("airy", "two_beam"):
             raise ConfigError(f"ricm scene reflectance = {self.reflectance!r}: choose 'airy' or 'two_beam'")
         cs = tuple(c if isinstance(c, RicmContact) else RicmContact(**c) for c in self.contacts)
         object.__setattr__(self, "contacts", cs)
+        if self.psf_sigma_um > 0 and any(c.irregularity > 0 for c in cs):
+            raise ConfigError("ricm scene [render] psf_sigma_um > 0 is applied on the radial grid and needs "
+                              "irregularity = 0 contacts: use the 'blur' effect for irregular ones")
         if any(c.gamma_J_m2 is not None for c in cs) and not (self.particle and self.substrate):
             raise ConfigError("contacts given by gamma_J_m2 need [materials] particle and substrate")
         object.__setattr__(self, "effects", parse_effects(self.effects, "scene"))
@@ -180,7 +194,7 @@ class RicmScene:
         mats = dict(data.get("materials", {}))
         check_keys(mats, ("particle", "substrate"), f"{where} [materials]")
         render_t = dict(data.get("render", {}))
-        check_keys(render_t, ("gap", "reflectance", "level", "taper_h_um", "dr_um", "sub_um"), f"{where} [render]")
+        check_keys(render_t, ("gap", "reflectance", "level", "taper_h_um", "dr_um", "sub_um", "psf_sigma_um"), f"{where} [render]")
         contacts = []
         for i, c in enumerate(data.get("contacts", [])):
             check_keys(c, [f.name for f in fields(RicmContact)], f"{where} [[contacts]] #{i + 1}")
@@ -201,6 +215,8 @@ class RicmScene:
                          for c in self.contacts],
             "effects": [e.to_dict() for e in self.effects],
         }
+        if self.psf_sigma_um > 0:  # only when set: older scene files and their outputs stay byte-identical
+            out["render"]["psf_sigma_um"] = self.psf_sigma_um
         if self.particle:
             out["materials"] = {"particle": self.particle, "substrate": self.substrate}
         return out
@@ -295,7 +311,7 @@ def render(scene: RicmScene) -> RicmResult:
     rows = []
     for i, (c, a0) in enumerate(zip(scene.contacts, a0s)):
         cy, cx = c.y_um / px - 0.5, c.x_um / px - 0.5
-        r_out = math.sqrt(2 * c.R_um * scene.taper_h_um + a0 * a0) + px
+        r_out = math.sqrt(2 * c.R_um * scene.taper_h_um + a0 * a0) + px + 6 * scene.psf_sigma_um
         y0, y1 = max(0, int(math.floor(cy - r_out / px))), min(H, int(math.ceil(cy + r_out / px)) + 1)
         x0, x1 = max(0, int(math.floor(cx - r_out / px))), min(W, int(math.ceil(cx + r_out / px)) + 1)
         if y0 < y1 and x0 < x1:
@@ -304,9 +320,11 @@ def render(scene: RicmScene) -> RicmResult:
             if c.irregularity > 0:
                 dev = _irregular(dy, dx, px, n_sub, a0, c, scene, rng, h_tab, dev_tab)
             else:
-                r_grid = np.arange(0.0, r_out + 2 * px, scene.dr_um)
+                r_grid = np.arange(0.0, r_out + 2 * px + 6 * scene.psf_sigma_um, scene.dr_um)
                 h = gap_um(r_grid, a0, c.R_um, scene.gap)
                 f = np.interp(h, h_tab, dev_tab, right=0.0)
+                if scene.psf_sigma_um > 0:
+                    f = gaussian_blur_operator(len(r_grid), scene.dr_um, scene.psf_sigma_um) @ f
                 dev = pixel_average(f, scene.dr_um, dy, dx, px, n_sub)
             image[y0:y1, x0:x1] += dev.reshape(y1 - y0, x1 - x0)
         gamma = 0.0 if c.gamma_J_m2 is None else float(c.gamma_J_m2)
