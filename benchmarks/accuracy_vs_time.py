@@ -404,7 +404,8 @@ def run_ricm(quick: bool, repeats: int) -> tuple[list[Row], str]:
                 sc = load({
                     "scene": {"shape_px": [side, side], "px_um": px, "seed": seed},
                     "contacts": [{"y_um": 25.0 + 0.37 * seed, "x_um": 25.0 - 0.21 * seed, "R_um": R_um, "a0_um": a0}],
-                    "effects": [{"use": "blur", "sigma_px": psf_sigma_um / px}, {"use": "shot_noise", "photons": 3000.0},
+                    "render": {"psf_sigma_um": psf_sigma_um},  # optical PSF, before the pixels
+                    "effects": [{"use": "shot_noise", "photons": 3000.0},
                                 {"use": "bit_depth", "bits": 12, "full_scale": 2.0}],
                 }, where="benchmark RICM scene")
                 image, truth = render(sc)
@@ -429,7 +430,7 @@ def run_ricm(quick: bool, repeats: int) -> tuple[list[Row], str]:
             rows.append(Row("ricm", name, f"{px:g} um/px", None, med, p95, bias, float(np.median(times)), "s/contact",
                             {"gamma_err_median": gmed, "unresolved": unresolved, "n": len(cases)}))
     note = (f"Glass sphere (R = {R_um:g} um) on glass in air, 546 nm, INA 0.5 (defaults of katimage.synth.ricm), "
-            f"a0 = {', '.join(f'{a:g}' for a in radii)} um, centre known, R known; PSF blur (sigma max(0.5 px, 0.2 um), "
+            f"a0 = {', '.join(f'{a:g}' for a in radii)} um, centre known, R known; optical PSF (sigma max(0.5 px, 0.2 um), "
             "given to jkr_fit as psf_sigma_um: the fit does not estimate the PSF), shot noise, 12-bit. "
             "Gamma by Eq. 14 (error about 3x that of a0).")
     return rows, note
