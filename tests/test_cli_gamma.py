@@ -96,3 +96,9 @@ def test_help_lists_subcommands(capsys):
         main(["--help"])
     assert exc.value.code == 0
     assert "gamma" in capsys.readouterr().out
+
+
+def test_mistyped_command_is_named(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["mesure", "x.tif"]) == 2
+    assert "did you mean 'katimage measure'" in capsys.readouterr().err

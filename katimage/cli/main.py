@@ -18,7 +18,9 @@ configuration error (one line, no traceback).
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
+import os
 import sys
 
 from katimage import __version__
@@ -72,6 +74,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # `katimage FOLDER ...` is `katimage run FOLDER ...`
     if argv and not argv[0].startswith("-") and argv[0] not in SUBCOMMANDS:
+        if not os.path.exists(argv[0]):
+            close = difflib.get_close_matches(argv[0], list(SUBCOMMANDS), n=1, cutoff=0.75)
+            if close:
+                print(f"katimage: error: no command or folder {argv[0]!r}; did you mean 'katimage {close[0]}'?",
+                      file=sys.stderr)
+                return 2
         argv.insert(0, "run")
     parser = build_parser()
     args = parser.parse_args(argv)
