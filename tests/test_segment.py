@@ -214,6 +214,53 @@ def test_label_stage_fill_holes_min_size_connectivity():
     assert create("stage", {"use": "label", "min_size_px": 3}).apply(m, None).max() == 1
 
 
+def test_label_stage_slices_are_find_objects_of_the_labels():
+    from scipy import ndimage
+
+    rng = np.random.default_rng(11)
+    stage = create("stage", {"use": "label", "min_size_px": 3})
+    for _ in range(40):
+        m = rng.random((23, 17)) < 0.4
+        m[5, -2:] = m[6, :2] = True  # one region through the row wrap of the raster index
+        part = rng.integers(1, 4, m.shape).astype(np.int32) * m  # split-stage-like partition
+        for p in (None, part):
+            lab, sl = stage.apply_with_slices(m, None if p is None else p.copy())
+            assert sl == ndimage.find_objects(lab)
+            assert np.array_equal(lab, stage.apply(m, None if p is None else p.copy()))
+            first = [np.flatnonzero(lab.ravel() == k)[0] for k in range(1, lab.max() + 1)]
+            assert first == sorted(first)  # raster order of each label's first pixel
+    img = rng.normal(100.0, 5.0, m.shape)
+    meas = create("stage", {"use": "measure"})
+    a, b = meas.apply(img, lab, 0.5, "x"), meas.apply(img, lab, 0.5, "x", slices=sl)
+    assert all(np.array_equal(a[k], b[k]) for k in a.columns)
+
+
+def test_subclass_overriding_only_apply_keeps_its_apply_in_the_pipeline():
+    from dataclasses import dataclass
+
+    from katimage.plugins.stages.label import Label
+    from katimage.plugins.stages.measure import Measure
+
+    calls = []
+
+    @dataclass(frozen=True)
+    class MyLabel(Label):
+        def apply(self, mask, partition):
+            calls.append("label")
+            return super().apply(mask, partition)
+
+    @dataclass(frozen=True)
+    class MyMeasure(Measure):
+        def apply(self, image, labels, px_um, image_name=""):  # no slices= keyword
+            calls.append("measure")
+            return super().apply(image, labels, px_um, image_name)
+
+    img = np.zeros((30, 30))
+    img[5:12, 5:12] = img[18:25, 16:24] = 100.0
+    r = Pipeline([create("stage", {"use": "otsu"}), MyLabel(), MyMeasure()]).run(img, 1.0)
+    assert calls == ["label", "measure"] and len(r.table) == 2
+
+
 def test_polarity_and_local_threshold():
     rng = np.random.default_rng(5)
     y, x, d, shape = grid_disks(rng, 4, 12.0, 40.0)

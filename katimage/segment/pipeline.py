@@ -104,6 +104,17 @@ class SegmentationResult:
     px_um: float
 
 
+def _with_apply(stage: Any, attr: str) -> bool:
+    """True when ``attr`` of ``stage`` comes from the class that defines its ``apply`` or a subclass.
+
+    A subclass that overrides only ``apply`` of a built-in stage keeps its ``apply`` in the
+    pipeline (its inherited ``apply_with_slices`` / ``accepts_slices`` are not trusted).
+    """
+    mro = type(stage).__mro__
+    owner = [next(c for c in mro if name in c.__dict__) for name in (attr, "apply")]
+    return issubclass(owner[0], owner[1])
+
+
 def _kind_of(stage: Any) -> str:
     kind = getattr(stage, "stage_kind", "")
     if not isinstance(stage, Stage) or kind not in STAGE_KINDS:
@@ -262,11 +273,17 @@ class Pipeline:
         if not keep_intermediates:
             filtered = None  # free it before the label image exists
         partition = self.split.apply(mask, self.label.connectivity) if self.split is not None else None
-        labels = self.label.apply(mask, partition)
+        if _with_apply(self.label, "apply_with_slices"):
+            labels, slices = self.label.apply_with_slices(mask, partition)
+        else:
+            labels, slices = self.label.apply(mask, partition), None
         del partition
         if not keep_intermediates:
             mask = None
-        table = self.measure.apply(image, labels, px_um, name)
+        if slices is not None and self.measure.accepts_slices and _with_apply(self.measure, "accepts_slices"):
+            table = self.measure.apply(image, labels, px_um, name, slices=slices)
+        else:
+            table = self.measure.apply(image, labels, px_um, name)
         return SegmentationResult(
             image=image,
             filtered=filtered if keep_intermediates else None,

@@ -112,11 +112,17 @@ class LabelStage(Stage):
     def apply(self, mask: np.ndarray, partition: np.ndarray | None) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
+    def apply_with_slices(self, mask: np.ndarray, partition: np.ndarray | None) -> tuple[np.ndarray, list | None]:
+        """:meth:`apply` and ``scipy.ndimage.find_objects`` of the labels, or None when not known."""
+        return self.apply(mask, partition), None
+
 
 class MeasureStage(Stage):
     """Labels + grey image -> particle table (um, with trust flags)."""
 
     stage_kind = "measure"
+    #: True when ``apply`` takes ``slices=`` (``find_objects`` of the labels, from the label stage)
+    accepts_slices: ClassVar[bool] = False
 
     def apply(self, image: np.ndarray, labels: np.ndarray, px_um: float, image_name: str = ""):  # pragma: no cover
         raise NotImplementedError

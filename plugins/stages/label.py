@@ -71,6 +71,13 @@ class Label(LabelStage):
     def apply(self, mask: np.ndarray, partition: np.ndarray | None) -> np.ndarray:
         """(M, N) int32 labels 1..n (0 = background), in raster order of first pixel.
 
+        See :meth:`apply_with_slices` (the same labels, without the boxes).
+        """
+        return self.apply_with_slices(mask, partition)[0]
+
+    def apply_with_slices(self, mask: np.ndarray, partition: np.ndarray | None) -> tuple[np.ndarray, list]:
+        """Labels as :meth:`apply`, and their bounding boxes.
+
         Parameters
         ----------
         mask : (M, N) bool ndarray
@@ -78,6 +85,14 @@ class Label(LabelStage):
         partition : (M, N) int ndarray or None
             Regions from a split stage (0 = background), relabelled in place when it is
             int32; None labels ``mask``.
+
+        Returns
+        -------
+        labels : (M, N) int32 ndarray
+            1..n (0 = background), in raster order of first pixel.
+        slices : list of n (slice, slice) tuples
+            ``scipy.ndimage.find_objects(labels)``, from the relabelling pass over the
+            particle pixels (no extra pass over the image).
         """
         mask = np.ascontiguousarray(mask, dtype=bool)
         ctype = 8 if self.connectivity == 2 else 4
@@ -102,23 +117,48 @@ class Label(LabelStage):
         return _sequential(labels, self.min_size_px, self.exclude_edge)
 
 
-def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> np.ndarray:
+def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> tuple[np.ndarray, list]:
     """Relabel ``labels`` in place to 1..n in raster order of each label's first pixel.
 
     Labels with fewer than ``min_size_px`` pixels (and edge labels if ``exclude_edge``)
-    are dropped. One pass over the particle pixels: ``np.minimum.at`` of the raster
-    index gives each label's first pixel; only particle pixels are rewritten.
+    are dropped. One pass over the particle pixels, cut into runs (consecutive raster
+    indices of one label): a label's first pixel is its first run's start, its size the
+    sum of its run lengths, its box the extent of its runs (a run that wraps to the next
+    row spans the full width). Only particle pixels are rewritten. Returns the labels and
+    ``scipy.ndimage.find_objects`` of them.
     """
+    W = labels.shape[1]
     fg = np.flatnonzero(cv2.compare(labels, 0, cv2.CMP_NE).view(bool))
     flat = labels.reshape(-1)
     lab = flat[fg]
     n = int(lab.max(initial=0))
-    first = np.full(n + 1, np.iinfo(np.int64).max)
-    np.minimum.at(first, lab, fg)
-    keep = first < np.iinfo(np.int64).max
+    if n == 0:
+        return labels, []
+    cut = np.not_equal(lab[1:], lab[:-1])
+    for i in range(0, cut.size, 1 << 18):  # in chunks: no (n,) int64 difference temporary
+        j = min(i + (1 << 18), cut.size)
+        cut[i:j] |= fg[i + 1 : j + 1] - fg[i:j] != 1
+    start = np.r_[0, np.flatnonzero(cut) + 1]
+    del cut
+    stop = np.r_[start[1:], fg.size]
+    run_lab = lab[start]
+    lo, hi = fg[start], fg[stop - 1]
+    ylo, xlo = np.divmod(lo, W)
+    yhi, xhi = np.divmod(hi, W)
+    wraps = ylo != yhi
+    xlo[wraps] = 0
+    xhi[wraps] = W - 1
+    big = np.iinfo(np.int64).max
+    first = np.full(n + 1, big)
+    np.minimum.at(first, run_lab, lo)
+    y1, x0, x1 = np.zeros(n + 1, np.int64), np.full(n + 1, big), np.zeros(n + 1, np.int64)
+    np.maximum.at(y1, run_lab, yhi)
+    np.minimum.at(x0, run_lab, xlo)
+    np.maximum.at(x1, run_lab, xhi)
+    keep = first < big
     keep[0] = False
     if min_size_px > 1:
-        keep &= np.bincount(lab, minlength=n + 1) >= min_size_px
+        keep &= np.bincount(run_lab, weights=stop - start, minlength=n + 1) >= min_size_px
     if exclude_edge:
         keep[edge_labels(labels)] = False
     kept = np.flatnonzero(keep)
@@ -127,4 +167,7 @@ def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> np.
     lut[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
     if not np.array_equal(lut, np.arange(n + 1)):
         flat[fg] = lut[lab]
-    return labels
+    y0 = (first[kept] // W).tolist()
+    slices = [(slice(a, b), slice(c, d))
+              for a, b, c, d in zip(y0, (y1[kept] + 1).tolist(), x0[kept].tolist(), (x1[kept] + 1).tolist())]
+    return labels, slices

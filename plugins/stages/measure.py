@@ -282,8 +282,10 @@ class Measure(MeasureStage):
     core_depth_px: float = param(3.0, unit="px", min=1.0, max=100.0, help="depth inside the label of the foreground core")
     diameter: str = param("subpixel", choices=("subpixel", "count"), help="which ECD is d_um")
     shape: bool = param(True, help="compute Feret, circularity, solidity")
+    accepts_slices = True
 
-    def apply(self, image: np.ndarray, labels: np.ndarray, px_um: float, image_name: str = "") -> Table:
+    def apply(self, image: np.ndarray, labels: np.ndarray, px_um: float, image_name: str = "", *,
+              slices: list | None = None) -> Table:
         """Measure every label.
 
         Parameters
@@ -296,6 +298,10 @@ class Measure(MeasureStage):
             Pixel size [um/px].
         image_name : str
             Value of the ``image`` column.
+        slices : list of (slice, slice) or None, optional
+            ``scipy.ndimage.find_objects(labels)`` when the caller has it (the label
+            stage's :meth:`~katimage.segment.stages.LabelStage.apply_with_slices`);
+            None computes it.
 
         Returns
         -------
@@ -323,7 +329,8 @@ class Measure(MeasureStage):
         px_um = positive("px_um", px_um, fix="give the pixel size [um/px]")
         labels = np.ascontiguousarray(labels, dtype=np.int32)
         H, W = labels.shape
-        slices = ndimage.find_objects(labels)
+        if slices is None:
+            slices = ndimage.find_objects(labels)
         ids = np.array([i + 1 for i, s in enumerate(slices) if s is not None], dtype=np.int64)
         n = ids.size
         box = np.array([(s[0].start, s[0].stop, s[1].start, s[1].stop) for s in slices if s is not None],
@@ -570,14 +577,17 @@ class ContourMeasure(Measure):
     """
 
     name = "measure_contour"
+    accepts_slices = True
 
-    def apply(self, image: np.ndarray, labels: np.ndarray, px_um: float, image_name: str = "") -> Table:
+    def apply(self, image: np.ndarray, labels: np.ndarray, px_um: float, image_name: str = "", *,
+              slices: list | None = None) -> Table:
         """The :class:`Measure` table with ``d_um``/``px_per_d``/``resolved`` from the contour ECD."""
-        table = super().apply(image, labels, px_um, image_name)
+        if slices is None:
+            slices = ndimage.find_objects(labels)
+        table = super().apply(image, labels, px_um, image_name, slices=slices)
         n = len(table)
         d_px = np.asarray(table["d_count_um"], dtype=np.float64) / px_um
         ok = np.zeros(n, bool)
-        slices = ndimage.find_objects(labels)
         reach = int(np.ceil(self.margin_px)) + 2
         H, W = labels.shape
         for j, (lab, bg, fg) in enumerate(zip(table["label"], table["bg_grey"], table["fg_grey"])):
