@@ -12,7 +12,7 @@ import numpy as np
 
 from katimage.dc.classes import class_edges_um, retention_classes
 from katimage.dc.result import DcResult
-from katimage.dc.sample import DcData, Sample
+from katimage.dc.sample import DcData
 from katimage.table import Table
 
 __all__ = ["plot_dc", "draw_psd", "draw_retention", "dc_figure"]
