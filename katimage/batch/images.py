@@ -7,8 +7,9 @@ so cache hits and fresh results follow the same path, and results do not depend 
 number of workers or on the order tasks finish in.
 
 Interrupts: workers ignore SIGINT (the parent handles it for the whole process group);
-on SIGINT/SIGTERM the parent cancels queued tasks and waits for the running ones, whose
-outputs are atomic; the next run resumes from the cache.
+on SIGINT/SIGTERM the parent records the signal, cancels queued tasks and waits for the
+running ones (in serial mode: the image being measured), whose outputs are atomic; the
+next run resumes from the cache.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -140,8 +141,20 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C for everyone
 
 
-def _on_sigterm(signum, frame):  # pragma: no cover - exercised by a subprocess test
-    raise KeyboardInterrupt(f"signal {signum}")
+#: the interrupting signal of the running run_tasks call, if one arrived
+_INTERRUPTED: list[int] = []
+
+
+def _on_signal(signum, frame):  # pragma: no cover - exercised by a subprocess test
+    # Only record: an exception raised here could surface inside a finalizer or weakref
+    # callback, where Python prints "Exception ignored ..." and drops it. The task loops
+    # poll the record and stop cleanly (after the image being measured in serial mode).
+    _INTERRUPTED.append(signum)
+
+
+def _check_interrupt() -> None:
+    if _INTERRUPTED:
+        raise KeyboardInterrupt(f"signal {_INTERRUPTED[0]}")
 
 
 def run_tasks(
@@ -188,10 +201,13 @@ def run_tasks(
                 progress(1)
     n_hits = len(tasks) - len(todo)
     workers = (os.cpu_count() or 1) if workers is None else workers
-    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
+    _INTERRUPTED.clear()
+    old = ({sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+           if _main_thread() else {})
     try:
         if workers <= 1 or len(todo) <= 1:
             for i in todo:
+                _check_interrupt()
                 metas[i] = measure_file(tasks[i], pipeline_toml, str(cache_dir), overlay_max_px)
                 if progress:
                     progress(1)
@@ -199,15 +215,20 @@ def run_tasks(
             pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_worker_init)
             try:
                 futures = {pool.submit(measure_file, tasks[i], pipeline_toml, str(cache_dir), overlay_max_px): i for i in todo}
-                for fut in as_completed(futures):
-                    metas[futures[fut]] = fut.result()
-                    if progress:
-                        progress(1)
+                pending = set(futures)
+                while pending:
+                    _check_interrupt()
+                    done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        metas[futures[fut]] = fut.result()
+                        if progress:
+                            progress(1)
             finally:
                 pool.shutdown(wait=True, cancel_futures=True)
+        _check_interrupt()
     finally:
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
     return [m for m in metas if m is not None], n_hits
 
 
