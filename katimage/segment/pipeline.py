@@ -49,7 +49,7 @@ micrographs (bright-field, about 10 px per diameter, sparse to touching spheres)
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
 import numpy as np
@@ -92,6 +92,11 @@ class SegmentationResult:
     polarity : str
         "bright" or "dark" (resolved when the stage said "auto").
     px_um : float
+    info : dict
+        What the stages measured about the image (threshold stage: ``polarity_confidence``,
+        ``background_mean``, ``background_sd``; filled by the stages, read by the checks).
+    findings : list of katimage.verdict.Finding
+        The image verdicts (empty: status "ok"); see :mod:`katimage.verdict`.
     """
 
     image: np.ndarray
@@ -102,6 +107,15 @@ class SegmentationResult:
     threshold: Any
     polarity: str
     px_um: float
+    info: dict = field(default_factory=dict)
+    findings: list = field(default_factory=list)
+
+    @property
+    def status(self) -> str:
+        """``"ok"``, ``"warning"`` or ``"refused"`` (the worst of :attr:`findings`)."""
+        from katimage.verdict import worst_status
+
+        return worst_status(self.findings)
 
 
 def _with_apply(stage: Any, attr: str) -> bool:
