@@ -1,0 +1,122 @@
+"""The noise floor of an image: robust background level and pixel noise.
+
+One place for the two estimates every threshold rule and every image check needs:
+
+- :func:`robust_stats`: median and MAD-based standard deviation of a set of values
+  (a Gaussian's sd is 1.4826 x its median absolute deviation); a minority of outliers
+  (particles, dust) moves neither.
+- :func:`pixel_noise_sd`: the sd of the pixel noise alone, from the image's second
+  differences (Immerkaer's operator), which cancel smooth structure (gradients, particle
+  interiors) so that the estimate does not need a mask. Edges inflate it a little; the
+  median of local estimates keeps that bias small on micrographs, where edges cover a
+  small share of the pixels.
+- :func:`background_stats`: the level and sd of the background, from the pixels outside a
+  foreground mask grown by a margin (so that blurred particle rims are not counted).
+
+References
+----------
+.. [1] J. Immerkaer, "Fast noise variance estimation", Computer Vision and Image
+   Understanding 64 (1996) 300-302.
+
+Examples
+--------
+>>> import numpy as np
+>>> rng = np.random.default_rng(0)
+>>> img = 100 + rng.normal(0, 5, (256, 256))
+>>> round(pixel_noise_sd(img))
+5
+>>> c, s = robust_stats(img.ravel())
+>>> round(c), round(s)
+(100, 5)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["robust_stats", "pixel_noise_sd", "background_stats"]
+
+_MAD_TO_SD = 1.482602218505602  # 1 / Phi^-1(3/4)
+
+
+def robust_stats(values) -> tuple[float, float]:
+    """Median and MAD-based sd of ``values`` (NaN-free 1-D array) -> ``(center, sd)``.
+
+    Returns ``(nan, nan)`` for an empty input.
+    """
+    v = np.asarray(values, dtype=np.float64).ravel()
+    if v.size == 0:
+        return float("nan"), float("nan")
+    c = float(np.median(v))
+    return c, float(_MAD_TO_SD * np.median(np.abs(v - c)))
+
+
+def pixel_noise_sd(image: np.ndarray, *, block_px: int = 32) -> float:
+    """Standard deviation of the pixel noise of a 2-D image, without a mask.
+
+    Parameters
+    ----------
+    image : (M, N) ndarray
+        Grey image.
+    block_px : int, optional
+        Side of the blocks whose local estimates are combined by their median.
+
+    Returns
+    -------
+    float
+        Noise sd in grey levels (0 for images smaller than 3 x 3).
+
+    Notes
+    -----
+    The operator ``[[1,-2,1],[-2,4,-2],[1,-2,1]]`` annihilates planes and quadratic
+    ramps; applied to white noise of sd s its output has sd 6 s. Per block, the mean
+    absolute response times sqrt(pi/2)/6 estimates s [1]_; the median over blocks rejects
+    the blocks that hold particle edges.
+    """
+    img = np.asarray(image, dtype=np.float64)
+    if img.ndim != 2 or min(img.shape) < 3:
+        return 0.0
+    r = (img[:-2, :-2] - 2 * img[:-2, 1:-1] + img[:-2, 2:]
+         - 2 * img[1:-1, :-2] + 4 * img[1:-1, 1:-1] - 2 * img[1:-1, 2:]
+         + img[2:, :-2] - 2 * img[2:, 1:-1] + img[2:, 2:])
+    a = np.abs(r)
+    b = int(max(4, block_px))
+    m, n = (a.shape[0] // b) * b, (a.shape[1] // b) * b
+    scale = np.sqrt(np.pi / 2.0) / 6.0
+    if m == 0 or n == 0:
+        return float(scale * a.mean())
+    local = a[:m, :n].reshape(m // b, b, n // b, b).mean(axis=(1, 3))
+    return float(scale * np.median(local))
+
+
+def background_stats(image: np.ndarray, mask: np.ndarray, *, margin_px: int = 2) -> tuple[float, float, int]:
+    """Level and sd of the background: the pixels outside ``mask`` grown by ``margin_px``.
+
+    Parameters
+    ----------
+    image : (M, N) ndarray
+    mask : (M, N) bool ndarray
+        Foreground (particles).
+    margin_px : int, optional
+        Dilation of the mask before the background is taken (excludes blurred rims).
+
+    Returns
+    -------
+    mean, sd : float
+        Robust centre and sd (:func:`robust_stats`) of the background pixels; NaN when no
+        pixel is left.
+    n : int
+        Number of background pixels used.
+    """
+    img = np.asarray(image)
+    fg = np.asarray(mask, dtype=bool)
+    if fg.shape != img.shape:
+        raise ValueError(f"mask shape {fg.shape} differs from image shape {img.shape}")
+    if margin_px > 0 and fg.any():
+        import cv2
+
+        k = 2 * int(margin_px) + 1
+        fg = cv2.dilate(fg.view(np.uint8), np.ones((k, k), np.uint8)).view(bool)
+    vals = img[~fg]
+    c, s = robust_stats(vals)
+    return c, s, int(vals.size)
