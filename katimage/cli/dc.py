@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
+from katimage.cli._budget import add_budget_args, attach_dc_budgets
 from katimage.cli._common import add_material_args, materials_from_args, positive_float, print_json
 
 
@@ -41,6 +42,7 @@ def add_parser(sub) -> None:
                    help="fewest particles above d_C for a located cut (default 10)")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
     add_material_args(p)
+    add_budget_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object (a list under 'impacts' for several)")
     p.add_argument("--plot", metavar="OUT.png", help="write the Q0/Q3 + retention figure (several impacts: OUT_1.png, ...)")
     p.set_defaults(func=run)
@@ -115,9 +117,11 @@ def compute(args: argparse.Namespace) -> tuple:
     labels = [str(p) for p in args.after] if n > 1 else [""]
     s_before = _sample(args.before, before, args.area_before_mm2, "before")
     s_afters = [_sample(path, t, ar, lab or "after") for path, t, ar, lab in zip(args.after, afters, areas, labels)]
-    return detect_impacts(s_before, s_afters, pair=pair, velocities_m_s=velocities, sigma_v_m_s=args.sigma_velocity,
-                          labels=labels, estimator=estimator, match=args.match, match_tol_um=args.match_tol_um,
-                          confidence=args.confidence, min_above=args.min_above, seed=args.seed), s_before, s_afters
+    results = detect_impacts(s_before, s_afters, pair=pair, velocities_m_s=velocities, sigma_v_m_s=args.sigma_velocity,
+                             labels=labels, estimator=estimator, match=args.match, match_tol_um=args.match_tol_um,
+                             confidence=args.confidence, min_above=args.min_above, seed=args.seed)
+    attach_dc_budgets(args, results, before, pair)
+    return results, s_before, s_afters
 
 
 def _fmt_iv(iv, unit: str) -> str:
@@ -149,10 +153,19 @@ def run(args: argparse.Namespace) -> int:
         if r.ok:
             pc = f"{100 * r.confidence:.0f} %"
             print(f"  d_C   = {r.d_c_um:.4g} um{_fmt_iv(r.d_c_interval_um, 'um')} ({pc})")
-            print(f"  Gamma = {r.gamma_J_m2:.4g} J/m2{_fmt_iv(r.gamma_interval_J_m2, 'J/m2')} at v = {r.v_m_s:.4g} m/s (Eq. 12)")
+            what = " (expanded, budget below)" if r.budget else ""
+            print(f"  Gamma = {r.gamma_J_m2:.4g} J/m2{_fmt_iv(r.gamma_interval_J_m2, 'J/m2')}{what} at v = {r.v_m_s:.4g} m/s (Eq. 12)")
+            if r.budget:
+                from katimage.physics.uncertainty import format_budget
+
+                print(f"  d_C statistics only: Gamma{_fmt_iv(r.gamma_interval_stat_J_m2, 'J/m2')}")
+                print(format_budget({**r.uncertainty, "budget": r.budget}))
             if r.gamma_cv is not None:
                 print(f"  Gamma across particles: CV = {r.gamma_cv:.3g}{_fmt_iv(r.gamma_cv_interval, '')}, "
                       f"mean = {r.gamma_mean_J_m2:.4g} J/m2, sd = {r.gamma_sd_J_m2:.3g} J/m2")
+        if r.uncertainty and not r.budget:
+            for n in r.uncertainty.get("notes", []):
+                print(f"  budget: {n}")
         for key in ("d_c_lower_bound_um", "d_c_upper_bound_um"):
             if key in r.diagnostics:
                 side = "above" if "lower" in key else "below"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from katimage.cli._budget import add_budget_args, gamma_budgets, print_gamma_budgets
 from katimage.cli._common import add_material_args, materials_from_args, positive_float, print_json
 
 
@@ -29,6 +30,7 @@ def add_parser(sub) -> None:
     p.add_argument("--sigma-a0-um", type=float, default=0.0, metavar="UM", help="standard uncertainty of a0 [um]")
     p.add_argument("--sigma-diameter-um", type=float, default=0.0, metavar="UM", help="standard uncertainty of the diameter [um]")
     add_material_args(p)
+    add_budget_args(p, standalone=True)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -78,6 +80,7 @@ def compute(args: argparse.Namespace) -> dict:
         g_a0 = pair.gamma_from_a0(a0_m, R_m)
         rel = gamma_a0_rel_uncertainty(a0_m, args.sigma_a0_um * 1e-6, R_m, args.sigma_diameter_um * 0.5e-6)
         out.update(a0_um=args.a0_um, diameter_um=args.diameter_um, gamma_a0_J_m2=g_a0, gamma_a0_err_J_m2=rel * g_a0)
+    gamma_budgets(args, pair, out)
     return out
 
 
@@ -97,4 +100,5 @@ def run(args: argparse.Namespace) -> int:
         err = f" +/- {out['gamma_a0_err_J_m2']:.3g}" if out["gamma_a0_err_J_m2"] > 0 else ""
         print(f"a0 = {out['a0_um']:.4g} um, d = {out['diameter_um']:.4g} um")
         print(f"Gamma (Eq. 14)     = {out['gamma_a0_J_m2']:.4g}{err} J/m2")
+    print_gamma_budgets(out)
     return 0

@@ -43,6 +43,13 @@ class DcResult:
         From the d_C interval and the velocity uncertainty.
     gamma_cv, gamma_mean_J_m2, gamma_sd_J_m2, gamma_quantiles_J_m2, gamma_cv_interval
         The distribution of Gamma across particles (survival_fit only).
+    gamma_interval_stat_J_m2 : (lo, hi) or None
+        The d_C-statistics-only interval, kept when an uncertainty budget replaced
+        ``gamma_interval_J_m2`` by the expanded interval (:func:`katimage.dc.budget.attach_budget`).
+    budget : list of dict or None
+        The budget rows (``input``, ``value``, ``u``, ``sensitivity``, ``contribution_J_m2``, ...).
+    uncertainty : dict or None
+        The rest of the budget: ``u_c_J_m2``, ``k``, ``dominant``, ``monte_carlo``, ``notes``.
     n_before, n_after : int
         Particles used (resolved, not on the image edge); after = kept ones when matched.
     area_before_mm2, area_after_mm2 : float
@@ -74,6 +81,9 @@ class DcResult:
     gamma_mean_J_m2: float | None = None
     gamma_sd_J_m2: float | None = None
     gamma_quantiles_J_m2: dict | None = None
+    gamma_interval_stat_J_m2: tuple | None = None
+    budget: list | None = None
+    uncertainty: dict | None = None
     diagnostics: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     curve: Any = field(default=None, repr=False, compare=False)
