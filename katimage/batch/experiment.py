@@ -18,6 +18,7 @@ the valid ones)::
     material = "UPVC"
     [calibration]                             # optional when the images carry their pixel size
     px_um = 1.05                              # every image (wins over the files' own)
+    u_px_rel = 0.007                          # optional: relative standard uncertainty of the pixel size
     [calibration.files]                       # optional, per file (wins over px_um)
     "before/field_07.png" = 0.93
     [before]
@@ -67,7 +68,7 @@ CONFIG_NAME = "kat.toml"
 
 _TOP_KEYS = ("title", "particle", "substrate", "calibration", "before", "impact", "pipeline", "dc", "ricm")
 _IMPACT_KEYS = ("name", "velocity_m_s", "drop_height_m", "sigma_velocity_m_s", "sigma_drop_height_m", "images", "reference")
-_CAL_KEYS = ("px_um", "files")
+_CAL_KEYS = ("px_um", "files", "u_px_rel")
 _SET_KEYS = ("images",)
 _PIPE_KEYS = ("file", "stages")
 #: [dc] keys of the detector (katimage.dc.detect); other keys are the estimator's parameters
@@ -141,6 +142,9 @@ class Experiment:
         ``{"estimator": name or None, "params": {...}, "compare": [...], "detect": {...}}``
         (``detect``: keyword arguments of :func:`katimage.dc.detect`).
     ricm : RicmConfig or None
+    u_px_rel : float or None
+        Relative standard uncertainty of the pixel size (``[calibration] u_px_rel``), for
+        the uncertainty budget of Gamma; None when not declared.
     """
 
     folder: Path
@@ -154,6 +158,7 @@ class Experiment:
     pipeline: dict[str, Any] | None
     dc: dict[str, Any]
     ricm: RicmConfig | None
+    u_px_rel: float | None = None
 
     @property
     def image_sets(self) -> tuple[ImageSet, ...]:
@@ -186,6 +191,8 @@ class Experiment:
         out["particle"] = self.pair.particle.to_dict()
         out["substrate"] = self.pair.substrate.to_dict()
         cal: dict[str, Any] = {} if self.px_um is None else {"px_um": self.px_um}
+        if self.u_px_rel is not None:
+            cal["u_px_rel"] = self.u_px_rel
         if self.px_um_files:
             cal["files"] = {os.path.relpath(p, self.folder).replace(os.sep, "/"): v for p, v in sorted(self.px_um_files.items())}
         if cal:
@@ -399,12 +406,16 @@ def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None 
             raise ConfigError(f"{where} [{role}]: {exc}") from None
     pair = ContactPair(*mats)
 
-    px_um, px_files = None, {}
+    px_um, px_files, u_px_rel = None, {}, None
     if "calibration" in raw:
         w = f"{where} [calibration]"
         cal = _check_keys(raw["calibration"], _CAL_KEYS, w)
         if "px_um" in cal:
             px_um = _number(cal["px_um"], f"{w} px_um")
+        if "u_px_rel" in cal:
+            u_px_rel = _number(cal["u_px_rel"], f"{w} u_px_rel", allow_zero=True)
+            if u_px_rel >= 0.5:
+                raise ConfigError(f"{w} u_px_rel = {u_px_rel!r}: a relative uncertainty (0.007 for 0.7 %), below 0.5")
         for rel, value in _check_keys(cal.get("files", {}), tuple(cal.get("files", {})), f"{w} files").items():
             path = (folder / rel).resolve()
             if not path.is_file():
@@ -453,7 +464,8 @@ def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None 
     title = raw.get("title", "")
     if not isinstance(title, str):
         raise ConfigError(f"{where} title = {title!r}: expected a string")
-    return Experiment(folder, cfg_path, title, pair, px_um, px_files, before, tuple(impacts), pipeline, dc, ricm)
+    return Experiment(folder, cfg_path, title, pair, px_um, px_files, before, tuple(impacts), pipeline, dc, ricm,
+                      u_px_rel=u_px_rel)
 
 
 def template(folder: str | os.PathLike | None = None) -> str:
@@ -486,6 +498,7 @@ def template(folder: str | os.PathLike | None = None) -> str:
         "",
         "[calibration]              # delete when the images carry their pixel size (ImageJ/OME TIFF)",
         "px_um = 1.05               # micrometres per pixel",
+        "# u_px_rel = 0.007         # relative standard uncertainty of the pixel size (stage micrometer)",
         "",
         "[before]",
         f"images = \"{before}\"",

@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from typing import Any, Sequence
 
-__all__ = ["new_figure", "save_figure", "plot_gamma_vs_velocity"]
+__all__ = ["new_figure", "save_figure", "plot_gamma_vs_velocity", "plot_gamma_routes"]
 
 
 def new_figure(width_in: float = 6.4, height_in: float = 4.2):
@@ -77,5 +77,68 @@ def plot_gamma_vs_velocity(impacts: Sequence[dict[str, Any]], path: str | os.Pat
     ax.set_title("Adhesive energy against impact velocity")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    save_figure(fig, path)
+    return True
+
+
+def plot_gamma_routes(impacts: Sequence[dict[str, Any]], ricm: dict[str, Any] | None, combined: dict[str, Any] | None,
+                      path: str | os.PathLike, *, truth_J_m2: float | None = None) -> bool:
+    """Gamma with its intervals per impact velocity (KAT) and per route (RICM), and the combined value.
+
+    Parameters
+    ----------
+    impacts : sequence of dict
+        Report rows of one estimator (``velocity_m_s``, ``gamma_J_m2``,
+        ``gamma_interval_J_m2`` (expanded), ``gamma_interval_stat_J_m2``).
+    ricm : dict or None
+        The RICM summary (``gamma_mean_J_m2``, ``gamma_expanded_interval_J_m2`` or
+        ``gamma_interval_J_m2``): a band across the plot.
+    combined : dict or None
+        :meth:`katimage.dc.combine.Combined.to_dict`: a dashed line and its interval.
+    path : path-like
+    truth_J_m2 : float, optional
+        A synthetic scene's true Gamma.
+
+    Returns
+    -------
+    bool
+        False (nothing written) without any impact with a Gamma.
+    """
+    rows = sorted((r for r in impacts if r.get("gamma_J_m2") is not None), key=lambda r: r["velocity_m_s"])
+    if not rows:
+        return False
+    fig = new_figure()
+    ax = fig.add_subplot(1, 1, 1)
+    for r in rows:
+        v, g = r["velocity_m_s"], r["gamma_J_m2"]
+        lo, hi = r.get("gamma_interval_J_m2") or (g, g)
+        ax.errorbar([v], [g], yerr=[[g - lo], [hi - g]], xerr=[r.get("sigma_velocity_m_s") or 0.0], fmt="o", color="C0",
+                    capsize=4, label="KAT (Eq. 12), expanded interval" if r is rows[0] else None)
+        st = r.get("gamma_interval_stat_J_m2")
+        if st and st[0] is not None and st[1] is not None:
+            ax.plot([v, v], st, color="C1", lw=5, alpha=0.7, solid_capstyle="butt",
+                    label="d_C statistics only" if r is rows[0] else None)
+        ax.annotate(str(r.get("name", "")), (v, g), textcoords="offset points", xytext=(6, 4), fontsize=8)
+    vmin, vmax = rows[0]["velocity_m_s"], rows[-1]["velocity_m_s"]
+    pad = max(0.15 * (vmax - vmin), 0.2)
+    x = [vmin - pad, vmax + pad]
+    if combined:
+        ax.plot(x, [combined["gamma_J_m2"]] * 2, "--", color="C0", lw=1,
+                label=f"combined KAT {combined['gamma_J_m2']:.4g} J/m$^2$ ({combined['status']})")
+        ax.fill_between(x, [combined["interval_J_m2"][0]] * 2, [combined["interval_J_m2"][1]] * 2, color="C0", alpha=0.08)
+    if ricm and ricm.get("gamma_mean_J_m2") is not None:
+        iv = ricm.get("gamma_expanded_interval_J_m2") or ricm.get("gamma_interval_J_m2")
+        ax.plot(x, [ricm["gamma_mean_J_m2"]] * 2, "-.", color="C2", lw=1,
+                label=f"RICM (Eq. 14) {ricm['gamma_mean_J_m2']:.4g} J/m$^2$")
+        if iv:
+            ax.fill_between(x, [iv[0]] * 2, [iv[1]] * 2, color="C2", alpha=0.12)
+    if truth_J_m2 is not None:
+        ax.axhline(truth_J_m2, ls=":", color="0.3", label=f"synthetic truth {truth_J_m2:.4g} J/m$^2$")
+    ax.set_xlim(*x)
+    ax.set_xlabel("impact velocity $v_i$ [m/s]")
+    ax.set_ylabel(r"$\Gamma$ [J/m$^2$]")
+    ax.set_title("Adhesive energy per impact and per route (90 % intervals)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
     save_figure(fig, path)
     return True

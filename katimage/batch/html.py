@@ -96,6 +96,9 @@ def write_html(report: dict[str, Any], out_dir: Path, path: Path, *, embed_budge
                      f"Gamma = {_fmt(truth.get('gamma_J_m2'))} J/m2"
                      + "".join(f"; impact {html.escape(str(t.get('name')))}: d_C = {_fmt(t.get('d_c_um'))} um"
                                for t in truth.get("impacts", []) if t.get("d_c_um") is not None) + "</p>")
+    from katimage.batch.consistency import html_section
+
+    parts.append(html_section(report))
     ricm = report.get("ricm")
     if ricm:
         parts.append("<h2>RICM contacts (Eq. 14)</h2>")

@@ -249,6 +249,11 @@ def run_batch(
         ricm, ricm_images, ricm_warns = analyse_ricm(exp, ricm_cfg, out_dir, force=force)
         images += ricm_images
         warnings += ricm_warns
+    from katimage.batch.consistency import consistency_section, ricm_budget
+
+    ricm_budget(exp, ricm, (ricm_cfg or {}).get("R_um"), seed=BOOTSTRAP_SEED)
+    consistency = consistency_section(impacts, ricm, out_dir, figures, truth_J_m2=(truth or {}).get("gamma_J_m2"))
+    warnings += [f"consistency: {f['message']}" for f in consistency["findings"]]
 
     # 5. PSD table, particles, config
     psd_written = _write_psd(exp, particles, counts, out_dir)
@@ -272,6 +277,7 @@ def run_batch(
         "materials": {"particle": exp.pair.particle.to_dict(), "substrate": exp.pair.substrate.to_dict(), "K_Pa": exp.pair.K_Pa},
         "impacts": impacts,
         "ricm": ricm,
+        "consistency": consistency,
         "synthetic_truth": truth,
         "counts": counts,
         "exclusions": {s: {"unresolved": c["unresolved"], "edge": c["edge"], "failed_images": c["failed_images"]}
@@ -412,12 +418,16 @@ def _analyse_impact(exp: Experiment, imp, particles: Table, counts: dict, estima
             results.append(None)
             warnings.append(f"impact {imp.name}: {reason}")
             continue
+        from katimage.batch.consistency import impact_budget
+
+        impact_budget(exp, res, _set_table(particles, ref), seed=BOOTSTRAP_SEED)
         results.append(res)
         d = res.to_dict()
         row = {**base, "estimator": est.name, "primary": i == 0,
                **{k: d.get(k) for k in ("status", "reason", "d_c_um", "d_c_interval_um", "gamma_J_m2", "gamma_interval_J_m2",
                                         "confidence", "n_before", "n_after", "area_before_mm2", "area_after_mm2", "gamma_cv",
-                                        "gamma_cv_interval", "gamma_mean_J_m2", "gamma_sd_J_m2", "gamma_quantiles_J_m2")},
+                                        "gamma_cv_interval", "gamma_mean_J_m2", "gamma_sd_J_m2", "gamma_quantiles_J_m2",
+                                        "gamma_interval_stat_J_m2", "budget", "uncertainty")},
                "estimator_params": d.get("estimator_params"), "diagnostics": d.get("diagnostics", {}),
                "warnings": d.get("warnings", [])}
         rows.append(row)

@@ -46,6 +46,27 @@ def _interval(iv) -> str:
     return f" [{'-inf' if lo is None else f'{lo:.4g}'}, {'inf' if hi is None else f'{hi:.4g}'}]"
 
 
+def _print_consistency(rep: dict) -> None:
+    """Dominant budget term per impact and the combined Gamma (issue 19)."""
+    for row in rep["impacts"]:
+        unc = row.get("uncertainty") or {}
+        if row["primary"] and unc.get("dominant"):
+            print(f"    budget: u(Gamma) = {unc['u_c_J_m2']:.3g} J/m2 ({100 * unc['u_rel']:.2g} %), dominant term: "
+                  f"{unc['dominant']}; d_C statistics only{_interval(row.get('gamma_interval_stat_J_m2'))}")
+    cons = rep.get("consistency") or {}
+    c = cons.get("combined")
+    if c:
+        test = f", chi2 = {c['chi2']:.3g}/{c['dof']} (p = {c['p_value']:.2g})" if c["dof"] > 0 else ""
+        print(f"combined Gamma (KAT, {c['n']} impact(s)) = {c['gamma_J_m2']:.4g} J/m2{_interval(c['interval_J_m2'])}"
+              f"{test}: {c['status']}")
+    if cons.get("routes"):
+        rt = cons["routes"]
+        print(f"RICM vs KAT: difference {rt['difference_J_m2']:+.3g} +/- {rt['u_difference_J_m2']:.3g} J/m2 "
+              f"(z = {rt['z']:.2f}): {rt['status']}")
+    for f in cons.get("findings", []):
+        print(f"{f['severity']} [{f['code']}]: {f['message']}; fix: {f['fix']}")
+
+
 def run(args: argparse.Namespace) -> int:
     from katimage.errors import ConfigError
 
@@ -82,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
             dc = true_dc.get(row["name"])
             print(f"    synthetic truth (truth.json of the generated scene): Gamma = {truth['gamma_J_m2']:.4g} J/m2"
                   + (f", d_C = {dc:.4g} um" if isinstance(dc, float) else ""))
+    _print_consistency(rep)
     if rep.get("ricm"):
         r = rep["ricm"]
         if r.get("gamma_mean_J_m2") is not None:
