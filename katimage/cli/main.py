@@ -10,6 +10,7 @@ subcommands run single steps::
     katimage synth     render synthetic scenes with exact truth
     katimage simulate  JKR impact of single particles (DEM-grade check of Eq. 12)
     katimage plugins   list the registered plugins and their parameters
+    katimage export    DEM material card (LAMMPS pair_style granular jkr, or JSON)
 
 Exit codes: 0 success, 1 some inputs failed (their reasons are reported), 2 usage or
 configuration error (one line, no traceback).
@@ -37,6 +38,7 @@ SUBCOMMANDS = {
     "simulate": "katimage.cli.simulate",
     "plugins": "katimage.cli.plugins",
     "bench": "katimage.cli.bench",
+    "export": "katimage.cli.export",
 }
 
 
