@@ -13,8 +13,8 @@ the analyst uses:
 - velocity: the true velocity differs from the measured one by N(0, 0.02 m/s)
   (declared as ``sigma_velocity``).
 
-The particles are drawn here with numpy (lognormal powder, per-particle critical diameter
-from Eq. 12 written out in this file with the paper's constant 1.0107, Eq. 4 likewise):
+The particles are drawn with numpy (tests/_budget_scenes.py) (lognormal powder, per-particle critical diameter
+from Eq. 12 written out there with the paper's constant 1.0107, Eq. 4 likewise):
 nothing of katimage.synth and nothing of katimage.physics makes the scene. katimage then
 runs its real d_C detector (survival_fit, bootstrap/profile interval) on the measured
 diameters, Eq. 12 at the nominal inputs, and :func:`katimage.dc.budget.attach_budget`.
@@ -31,76 +31,15 @@ Run: ``python benchmarks/bench_budget.py [--seeds 100] [--quick]``.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-GAMMA = 17.5  # true median Gamma [J/m2]
-CV = 0.10  # scatter of Gamma between particles
-V = 1.4  # measured impact velocity [m/s]
-SIGMA_V = 0.02
-U_PX = 0.007
-C_BARRIER = 1.0107  # the paper's printed T_crit / U_bar (Eq. 10), not katimage's computed one
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-# (rho, E, nu) nominal and class ranges, as the benchmark's own table (same literature as katimage's built-ins)
-NOMINAL = {"particle": (7980.0, 2.11e11, 0.3), "substrate": (1440.0, 3.0e9, 0.3)}
-RANGES = {"particle": ((7900.0, 8000.0), (1.93e11, 2.15e11), (0.27, 0.30)),
-          "substrate": ((1300.0, 1450.0), (2.4e9, 4.1e9), (0.30, 0.40))}
-
-
-def _K(E1, nu1, E2, nu2):
-    return 4.0 / 3.0 / ((1 - nu1**2) / E1 + (1 - nu2**2) / E2)  # Eq. 4
-
-
-def _dc_m(gamma, v, K, rho):
-    """Eq. 12 inverted: d_C = 2 Gamma / (v^1.2 (8 K^2 rho^3 / (243 pi^2 c^3))^(1/5))."""
-    return 2.0 * gamma / (v**1.2 * (8.0 * K**2 * rho**3 / (243.0 * math.pi**2 * C_BARRIER**3)) ** 0.2)
-
-
-def _sizing_table(px_per_d):
-    """Bias and median |error| [%] of the default pipeline (docs/accuracy_vs_time.md, standard scenes)."""
-    pts = np.array([5, 7, 10, 15, 20, 40.0])
-    bias = np.array([1.73, 0.49, 0.19, 0.09, 0.03, -0.02])
-    mae = np.array([2.04, 0.87, 0.48, 0.19, 0.12, 0.05])
-    x = math.log(px_per_d)
-    return float(np.interp(x, np.log(pts), bias)) / 100, float(np.interp(x, np.log(pts), mae)) / 100
-
-
-def one_seed(seed: int, px_um: float, n_particles: int = 1500):
-    from katimage.dc import Sample, detect
-    from katimage.dc.budget import attach_budget
-    from katimage.physics import ContactPair, material
-
-    rng = np.random.default_rng(seed)
-    true = {role: [rng.uniform(*r) for r in RANGES[role]] for role in RANGES}
-    rho_t, E1_t, nu1_t = true["particle"]
-    _, E2_t, nu2_t = true["substrate"]
-    K_t = _K(E1_t, nu1_t, E2_t, nu2_t)
-    v_t = V + rng.normal(0.0, SIGMA_V)
-    px_true = px_um * (1 + rng.uniform(-1, 1) * math.sqrt(3) * U_PX)
-    d_true = rng.lognormal(math.log(42.0), math.log(1.35), n_particles)
-    d_true = d_true[(d_true > 15) & (d_true < 90)]
-    s = math.sqrt(math.log(1 + CV * CV))
-    g_i = GAMMA * np.exp(s * rng.standard_normal(d_true.size))
-    stays = d_true * 1e-6 < _dc_m(g_i, v_t, K_t, rho_t)
-    bias, mae = _sizing_table(47.0 / px_um)
-    sd = mae / 0.6745  # median |N(0, sd)| = 0.6745 sd
-
-    def measure(d):
-        return d * (1 + bias) * (1 + sd * rng.standard_normal(d.size)) * px_um / px_true
-
-    area = 10.0
-    before = Sample(measure(d_true), np.ones(d_true.size), area, name="before")
-    d_after = measure(d_true[stays])
-    after = Sample(d_after, np.ones(d_after.size), area, name="after")
-    pair = ContactPair(material("316L"), material("UPVC"))
-    res = detect(before, after, pair=pair, v_m_s=V, sigma_v_m_s=SIGMA_V, seed=seed)
-    if not res.ok:
-        return None
-    attach_budget(res, pair, u_px_rel=U_PX, px_per_d=res.d_c_um / px_um, n_mc=2000, seed=seed)
-    return res
+from _budget_scenes import CV, GAMMA, one_seed  # noqa: E402
 
 
 def main(argv=None) -> int:

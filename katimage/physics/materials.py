@@ -90,15 +90,23 @@ class Material:
         return out
 
 
-def _rect_u(lo: float, hi: float) -> float:
-    """Standard uncertainty of a value known only to lie in [lo, hi] (rectangular, GUM 4.3.7)."""
-    return (hi - lo) / (2.0 * 3.0 ** 0.5)
+def _rect_u(lo: float, hi: float, nominal: float) -> float:
+    """Standard uncertainty of ``nominal`` for a value known only to lie in [lo, hi].
+
+    The range's rectangular variance (GUM 4.3.7, half-width^2 / 3) plus the square of the
+    nominal value's offset from the range's middle: the paper's values are kept as the
+    best estimates (not moved to the middle), so the offset is an uncorrected known
+    deviation counted in the uncertainty (cf. GUM F.2.4.5).
+    """
+    half, mid = (hi - lo) / 2.0, (hi + lo) / 2.0
+    return (half * half / 3.0 + (nominal - mid) ** 2) ** 0.5
 
 
 #: The paper's Table 1 (keys are lower-case; aliases below), nominal values as the paper
-#: prints them. The uncertainties are ranges of the material *class* (the paper does not
-#: characterise its specimens), taken as rectangular distributions; each range is written
-#: next to its source. They are typical datasheet/handbook values recalled for the class,
+#: prints them. The uncertainties come from ranges of the material *class* (the paper does
+#: not characterise its specimens): rectangular over the range, plus the nominal value's
+#: offset from the range's middle (:func:`_rect_u`); each range is written next to its
+#: source. They are typical datasheet/handbook values recalled for the class,
 #: not certified measurements: replace them with your own specimens' data when you have it.
 BUILTIN: dict[str, Material] = {
     "316l": Material(
@@ -107,7 +115,8 @@ BUILTIN: dict[str, Material] = {
         # datasheets (e.g. AK Steel / Outokumpu 316L product data) and the ASM Handbook
         # Vol. 1 class value; the paper's 211 GPa lies above them, so the range is taken
         # 193-215 GPa to hold both. nu 0.27-0.30 (same datasheets).
-        u_rho_kg_m3=_rect_u(7900.0, 8000.0), u_E_Pa=_rect_u(1.93e11, 2.15e11), u_nu=_rect_u(0.27, 0.30),
+        u_rho_kg_m3=_rect_u(7900.0, 8000.0, 7980.0), u_E_Pa=_rect_u(1.93e11, 2.15e11, 2.11e11),
+        u_nu=_rect_u(0.27, 0.30, 0.3),
         distribution="rectangular",
         source="Table 1 (paper); ranges: 316L producer datasheets / ASM Handbook class values "
                "(rho 7.90-8.00 g/cm3, E 193-215 GPa incl. the paper's 211, nu 0.27-0.30)",
@@ -117,7 +126,8 @@ BUILTIN: dict[str, Material] = {
         # The glass of beads and slides is rarely specified: Schott Borofloat 33 datasheet
         # (rho 2.23 g/cm3, E 64 GPa, nu 0.20), soda-lime glass (about 2.50 g/cm3, 72 GPa,
         # 0.22) and Schott N-BK7 datasheet (2.51 g/cm3, 82 GPa, 0.206) span the class.
-        u_rho_kg_m3=_rect_u(2230.0, 2510.0), u_E_Pa=_rect_u(6.4e10, 8.2e10), u_nu=_rect_u(0.20, 0.22),
+        u_rho_kg_m3=_rect_u(2230.0, 2510.0, 2510.0), u_E_Pa=_rect_u(6.4e10, 8.2e10, 7.3e10),
+        u_nu=_rect_u(0.20, 0.22, 0.2),
         distribution="rectangular",
         source="Table 1 (paper); ranges: Schott Borofloat 33 and N-BK7 datasheets, soda-lime glass "
                "handbook values (rho 2.23-2.51 g/cm3, E 64-82 GPa, nu 0.20-0.22)",
@@ -127,7 +137,8 @@ BUILTIN: dict[str, Material] = {
         # Rigid (unplasticised) PVC, polymer handbook / datasheet class range (e.g. the
         # Polymer Data Handbook and MatWeb's rigid-PVC class): E 2.4-4.1 GPa,
         # rho 1.30-1.45 g/cm3, nu 0.37-0.40; the paper's 0.3 lies below, so 0.30-0.40.
-        u_rho_kg_m3=_rect_u(1300.0, 1450.0), u_E_Pa=_rect_u(2.4e9, 4.1e9), u_nu=_rect_u(0.30, 0.40),
+        u_rho_kg_m3=_rect_u(1300.0, 1450.0, 1440.0), u_E_Pa=_rect_u(2.4e9, 4.1e9, 3.0e9),
+        u_nu=_rect_u(0.30, 0.40, 0.3),
         distribution="rectangular",
         source="Table 1 (paper); ranges: rigid-PVC polymer handbook / datasheet class "
                "(rho 1.30-1.45 g/cm3, E 2.4-4.1 GPa, nu 0.30-0.40 incl. the paper's 0.3)",
