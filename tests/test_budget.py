@@ -46,8 +46,9 @@ def test_material_table_uncertainty_keys():
     with pytest.raises(ConfigError, match="u_nu"):
         material_from_table({"material": "UPVC", "u_nu": -0.1})
     # round trip through to_dict (the effective config of a batch)
-    again = material_from_table(material("316L").to_dict())
+    again = material_from_table(material("316L").to_dict(uncertainty=True))
     assert again == material("316L")
+    assert set(material("316L").to_dict()) == {"name", "rho_kg_m3", "E_Pa", "nu"}
 
 
 def test_sizing_uncertainty_from_the_accuracy_table():
@@ -144,8 +145,12 @@ def test_coverage_through_the_detector_few_seeds():
     full = sum(r.gamma_interval_J_m2[0] <= 17.5 <= r.gamma_interval_J_m2[1] for r in res)
     stat = sum(r.gamma_interval_stat_J_m2[0] <= 17.5 <= r.gamma_interval_stat_J_m2[1] for r in res)
     assert full >= len(res) - 2 and full > stat
+    from katimage.dc.budget import budget_rows
+
     for r in res:
         assert {"input", "value", "u", "sensitivity", "contribution_J_m2"} <= set(r.budget[0])
+        rows = budget_rows(r)
+        assert rows[-1]["input"] == "combined" and len(rows) == len(r.budget) + 1
         assert r.uncertainty["dominant"].startswith("Young's modulus of the substrate (UPVC")
 
 
@@ -188,3 +193,22 @@ def test_gamma_cli_budget_json(capsys):
         main(["gamma", "--velocity", "1.4", "--dc-um", "46", "--particle", "316L", "--substrate", "UPVC",
               "--budget", "--u-px-rel", "2"])
     assert exc.value.code == 2 and "--u-px-rel" in capsys.readouterr().err
+
+
+def test_dc_cli_combines_budgeted_impacts(tmp_path, capsys):
+    from _budget_scenes import draw_run
+    from katimage.table import Table
+
+    tm = {"particle": [7950.0, 2.02e11, 0.29], "substrate": [1400.0, 3.4e9, 0.36]}  # one pair's true materials
+    b, a1, _ = draw_run(3, 4.0, true_materials=tm, px_true_um=4.02)
+    _, a2, _ = draw_run(4, 4.0, v_m_s=2.2, gamma=1.2 * 17.5, true_materials=tm, px_true_um=4.02)  # 20 % higher
+    for s, name in ((b, "b"), (a1, "a1"), (a2, "a2")):
+        Table({"d_um": s.d_um, "px_um": np.full(s.n, 4.0)}).to_csv(tmp_path / f"{name}.csv")
+    argv = ["dc", *(str(tmp_path / f"{n}.csv") for n in ("b", "a1", "a2")), "--velocity", "1.4", "2.2",
+            "--sigma-velocity", "0.02", "--particle", "316L", "--substrate", "UPVC", "--area-before-mm2", "10",
+            "--area-after-mm2", "10", "--budget", "--u-px-rel", "0.007", "--mc-draws", "1000", "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["impacts"]) == 2 and out["combined"]["n"] == 2
+    assert out["combined"]["status"] == "warning"
+    assert out["combined"]["findings"][0]["code"] == "gamma_inconsistent"

@@ -188,8 +188,8 @@ class Experiment:
         """
         rel = lambda s: os.path.relpath(s.folder, self.folder).replace(os.sep, "/")  # noqa: E731
         out: dict[str, Any] = {"title": self.title} if self.title else {}
-        out["particle"] = self.pair.particle.to_dict()
-        out["substrate"] = self.pair.substrate.to_dict()
+        out["particle"] = self.pair.particle.to_dict(uncertainty=True)
+        out["substrate"] = self.pair.substrate.to_dict(uncertainty=True)
         cal: dict[str, Any] = {} if self.px_um is None else {"px_um": self.px_um}
         if self.u_px_rel is not None:
             cal["u_px_rel"] = self.u_px_rel

@@ -90,3 +90,22 @@ def attach_dc_budgets(args: argparse.Namespace, results, before_table, pair) -> 
         if r.ok:
             attach_budget(r, pair, u_px_rel=args.u_px_rel, u_sizing_rel=args.u_sizing_rel,
                           px_per_d=px_per_d_near(d, px, r.d_c_um), n_mc=max(args.mc_draws, 0), seed=args.seed)
+
+
+def combined_of(results) -> dict | None:
+    """The combined Gamma of several budgeted impacts (:func:`katimage.dc.combine.combine`), or None."""
+    from katimage.dc.combine import combine, measurement_from_row
+
+    ms = [m for m in (measurement_from_row({"name": r.label, "gamma_J_m2": r.gamma_J_m2, "budget": r.budget,
+                                            "velocity_m_s": r.v_m_s}) for r in results if r.ok) if m is not None]
+    if len(ms) < 2:
+        return None
+    return combine(ms, confidence=results[0].confidence).to_dict()
+
+
+def print_combined(c: dict) -> None:
+    print(f"combined Gamma of {c['n']} impacts = {c['gamma_J_m2']:.4g} J/m2 [{c['interval_J_m2'][0]:.4g}, "
+          f"{c['interval_J_m2'][1]:.4g}] ({100 * c['confidence']:.0f} %), chi2 = {c['chi2']:.3g} for {c['dof']} dof, "
+          f"p = {c['p_value']:.2g}, Birge ratio {c['birge_ratio']:.3g}: {c['status']}")
+    for f in c["findings"]:
+        print(f"  {f['severity']} [{f['code']}]: {f['message']}; fix: {f['fix']}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from katimage.cli._budget import add_budget_args, attach_dc_budgets
+from katimage.cli._budget import add_budget_args, attach_dc_budgets, combined_of, print_combined
 from katimage.cli._common import add_material_args, materials_from_args, positive_float, print_json
 
 
@@ -142,9 +142,10 @@ def run(args: argparse.Namespace) -> int:
         for i, (res, after) in enumerate(zip(results, afters)):
             path = out if len(results) == 1 else out.with_name(f"{out.stem}_{i + 1}{out.suffix}")
             plot_dc(res, before, after, path)
+    combined = combined_of(results) if args.budget else None
     if args.json:
         dicts = [r.to_dict() for r in results]
-        print_json(dicts[0] if len(dicts) == 1 else {"impacts": dicts})
+        print_json(dicts[0] if len(dicts) == 1 else {"impacts": dicts, **({"combined": combined} if combined else {})})
         return 0
     for r in results:
         head = f"{r.label}: " if r.label else ""
@@ -173,4 +174,6 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  d_C is {side} {r.diagnostics[key]:.4g} um (Gamma {side} {g:.4g} J/m2)")
         for w in r.warnings:
             print(f"  warning: {w}")
+    if combined:
+        print_combined(combined)
     return 0

@@ -14,7 +14,7 @@ import numpy as np
 
 from katimage.dc.result import DcResult
 
-__all__ = ["attach_budget", "px_per_d_near"]
+__all__ = ["attach_budget", "budget_rows", "px_per_d_near"]
 
 
 def px_per_d_near(d_um, px_um, d_c_um: float, *, rel_window: float = 0.2) -> float | None:
@@ -104,3 +104,16 @@ def attach_budget(
     d["px_per_d"] = px_per_d
     res.uncertainty = d
     return res
+
+
+def budget_rows(res: DcResult) -> list[dict]:
+    """The budget of a DcResult as table rows (for napari and other viewers); [] without a budget.
+
+    See :func:`katimage.physics.uncertainty.budget_table` for the keys; the last row is the
+    combined uncertainty with the expanded interval and the dominant term.
+    """
+    from katimage.physics.uncertainty import budget_table
+
+    if not res.budget or not res.uncertainty:
+        return []
+    return budget_table({**res.uncertainty, "budget": res.budget})

@@ -4,6 +4,7 @@
   and its special points (computed).
 - :mod:`katimage.physics.materials`: Table 1 materials and Eq. 4.
 - :mod:`katimage.physics.kat`: Eq. 11-17 (Gamma from d_C, a0; contact time; Gamma_td).
+- :mod:`katimage.physics.uncertainty`: GUM budgets of Eq. 12 and Eq. 14 (imported on use).
 """
 
 from katimage.physics.jkr import barrier, special_point

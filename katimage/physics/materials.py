@@ -78,8 +78,11 @@ class Material:
         """Standard uncertainty of ``"rho_kg_m3"``, ``"E_Pa"`` or ``"nu"`` (None: not declared)."""
         return getattr(self, f"u_{key}")
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self, *, uncertainty: bool = False) -> dict[str, Any]:
+        """The values (TOML/JSON-ready); with ``uncertainty`` also the declared u, distribution and source."""
         out = {"name": self.name, "rho_kg_m3": self.rho_kg_m3, "E_Pa": self.E_Pa, "nu": self.nu}
+        if not uncertainty:
+            return out
         for key in ("u_rho_kg_m3", "u_E_Pa", "u_nu"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
