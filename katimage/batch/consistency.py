@@ -38,13 +38,14 @@ def impact_budget(exp, res, reference_table, seed: int) -> None:
                   n_mc=N_MC, seed=seed, calibration_key="kat")
 
 
-def ricm_budget(exp, ricm: dict, R_um: float | None, seed: int) -> None:
+def ricm_budget(exp, ricm: dict, R_um: float | None, seed: int, *, own_calibration: bool = False) -> None:
     """Add the Eq. 14 budget of the RICM mean to the ``ricm`` summary (in place).
 
     The statistics enter as the standard error of the mean of the per-contact Gamma
     (sd / sqrt(n)); pixel size and materials through Eq. 14 at the mean a0. Gamma is a
     power law of a0, R and K, so the relative sensitivities do not depend on the
-    reference contact chosen.
+    reference contact chosen. ``own_calibration``: the RICM images have their own pixel
+    size (``[ricm] px_um``), so their calibration error is independent of the KAT images'.
     """
     from katimage.physics.uncertainty import eq14_budget
 
@@ -56,7 +57,7 @@ def ricm_budget(exp, ricm: dict, R_um: float | None, seed: int) -> None:
     R = R_um if R_um else 10.0 * a0  # any R: the relative sensitivities do not depend on it
     b = eq14_budget(exp.pair, gamma_J_m2=ricm["gamma_mean_J_m2"], u_stat_J_m2=ricm["gamma_sd_J_m2"] / ricm["n"] ** 0.5,
                     a0_um=a0, R_um=R, u_px_rel=exp.u_px_rel, confidence=0.9, n_mc=N_MC, seed=seed,
-                    calibration_key="kat").to_dict()
+                    calibration_key="ricm" if own_calibration else "kat").to_dict()
     ricm["budget"] = b.pop("budget")
     ricm["uncertainty"] = b
     ricm["gamma_expanded_interval_J_m2"] = b["interval_J_m2"]

@@ -251,7 +251,8 @@ def run_batch(
         warnings += ricm_warns
     from katimage.batch.consistency import consistency_section, ricm_budget
 
-    ricm_budget(exp, ricm, (ricm_cfg or {}).get("R_um"), seed=BOOTSTRAP_SEED)
+    ricm_budget(exp, ricm, (ricm_cfg or {}).get("R_um"), seed=BOOTSTRAP_SEED,
+                own_calibration=(ricm_cfg or {}).get("px_um") is not None)
     consistency = consistency_section(impacts, ricm, out_dir, figures, truth_J_m2=(truth or {}).get("gamma_J_m2"))
     warnings += [f"consistency: {f['message']}" for f in consistency["findings"]]
 
