@@ -397,7 +397,8 @@ def eq12_inputs(
               u_px_rel is not None),
         Input("sizing", 1.0, u_sizing_rel or 0.0, "1", "sizing bias at the particles' px/d", "normal", s_src,
               f"sizing:{calibration_key}", u_sizing_rel is not None),
-        Input("v_m_s", v_m_s, u_v_m_s, "m/s", "impact velocity", "normal", "sigma_velocity_m_s", f"v{tag}"),
+        Input("v_m_s", v_m_s, u_v_m_s, "m/s", "impact velocity", "normal",
+              "sigma_velocity_m_s" if u_v_m_s > 0 else "not declared (sigma_velocity_m_s = 0)", f"v{tag}", u_v_m_s > 0),
         *material_inputs(pair),
     ]
 
