@@ -6,8 +6,21 @@ Calibration sources, in order of precedence:
 2. OME-TIFF ``PhysicalSizeX`` / ``PhysicalSizeXUnit``,
 3. ImageJ TIFF: ``XResolution`` (pixels per unit) with ``unit=`` in the ImageJ
    description (micron, um, nm, mm, cm, inch),
-4. plain TIFF ``XResolution`` with ``ResolutionUnit`` centimetre or inch; 72 and 96 dpi
+4. plain TIFF ``XResolution`` with ``ResolutionUnit`` centimetre or inch; 72, 96, 150 and 300 dpi
    are the defaults of many programs, not a measurement, and are ignored with a warning.
+
+Microscope files (:func:`microscope_calibration`): the physical pixel size an SEM/TEM
+writes in its own metadata, read through tifffile's parsers (FEI/Thermo ``[Scan]
+PixelWidth``, Zeiss ``ap_image_pixel_size``, Olympus SIS ``pixelsizex``), comes before
+OME/ImageJ/resolution tags. A microscope file without one has only a display
+resolution in its resolution tag (the FEI XL/Sirion SFEG files of ``sem_sio2`` carry
+89/3 px per cm, i.e. 337 um/px, a 24 cm wide print of a 32 um field); it is refused
+with a :class:`~katimage.errors.CalibrationError` that names the fixes: a magnification
+table (:func:`read_magnification_table`, ``--magnification-table``, kat.toml
+``[calibration] magnification_table``: magnification -> nm/px, the magnification read
+from the metadata) or ``--px-um``. Pixels that are not square (x and y sizes differing
+by more than 0.5 %) are refused: katimage sizes with one pixel size, and taking one of
+the two silently would bias every diameter.
 
 No calibration and no override is a :class:`~katimage.errors.CalibrationError` naming
 the file and the two ways to fix it. katimage never assumes 1 px = 1 um.
@@ -32,10 +45,13 @@ from katimage.errors import CalibrationError, ImageReadError, InputError
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "MicroscopeCalibration",
     "Micrograph",
     "atomic_path",
     "atomic_write",
+    "microscope_calibration",
     "read_calibration",
+    "read_magnification_table",
     "read_micrographs",
     "write_tiff",
 ]
@@ -48,7 +64,7 @@ _UNIT_UM = {
     "nm": 1e-3, "nanometer": 1e-3, "mm": 1e3, "millimeter": 1e3, "cm": 1e4, "centimeter": 1e4,
     "m": 1e6, "meter": 1e6, "inch": 25400.0, "in": 25400.0, "pm": 1e-6, "å": 1e-4, "angstrom": 1e-4,
 }
-_DEFAULT_DPI = (72.0, 96.0)
+_DEFAULT_DPI = (72.0, 96.0, 150.0, 300.0)  # display/print resolutions, never a microscope's
 
 
 @dataclass
@@ -118,7 +134,200 @@ def _resolution(tag) -> float | None:
     return float(value)
 
 
-def read_calibration(path: str | os.PathLike) -> tuple[float | None, str, list[str]]:
+#: relative difference of the x and y pixel sizes above which pixels are not square
+_SQUARE_TOL = 0.005
+
+
+@dataclass(frozen=True)
+class MicroscopeCalibration:
+    """What a microscope's own metadata say about the pixel size.
+
+    Attributes
+    ----------
+    vendor : str
+        "FEI", "Zeiss", "Olympus SIS".
+    px_x_um, px_y_um : float or None
+        Physical pixel size [um/px] when the metadata carry it.
+    magnification : float or None
+        Nominal magnification (for a magnification table).
+    """
+
+    vendor: str
+    px_x_um: float | None = None
+    px_y_um: float | None = None
+    magnification: float | None = None
+
+
+def _number(value) -> float | None:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) and v > 0 else None
+
+
+def _parse_magnification(value) -> float | None:
+    """``10000``, ``"10000x"``, ``"10.00 K X"`` -> 10000.0."""
+    if isinstance(value, (int, float)):
+        return _number(value)
+    text = str(value).strip().lower().replace(" ", "").rstrip("x")
+    scale = 1.0
+    if text.endswith("k"):
+        text, scale = text[:-1], 1e3
+    elif text.endswith("m"):
+        text, scale = text[:-1], 1e6
+    v = _number(text)
+    return v * scale if v else None
+
+
+def _plausible_m(v) -> float | None:
+    """A pixel size in metres between 1 pm and 1 mm, in um; else None."""
+    v = _number(v)
+    return v * 1e6 if v is not None and 1e-12 <= v <= 1e-3 else None
+
+
+def microscope_calibration(tif) -> MicroscopeCalibration | None:
+    """The pixel size and magnification an SEM/TEM wrote in its metadata (tifffile parsers).
+
+    Parameters
+    ----------
+    tif : tifffile.TiffFile
+
+    Returns
+    -------
+    MicroscopeCalibration or None
+        None when the file has no microscope metadata tifffile knows.
+
+    Notes
+    -----
+    - FEI/Thermo (``fei_metadata``): HELIOS style ``[Scan] PixelWidth/PixelHeight`` [m]
+      and ``[Beam]`` / ``[Image]`` magnification; SFEG style (XL, Sirion) has no pixel
+      size, only ``[Vector] Magnification`` (its ``DatabarData.flMagn`` is 117.5 mm /
+      magnification, the width of a reference print, not of the field).
+    - Zeiss (``sem_metadata``): ``ap_image_pixel_size`` (value, unit) and ``ap_mag``.
+    - Olympus SIS (``sis_metadata``): ``pixelsizex/pixelsizey`` [m], ``magnification``.
+    """
+    fei = getattr(tif, "fei_metadata", None)
+    if fei:
+        scan = fei.get("Scan") or fei.get("EScan") or {}
+        px = _plausible_m(scan.get("PixelWidth"))
+        py = _plausible_m(scan.get("PixelHeight")) or px
+        mag = None
+        for sec, key in (("Vector", "Magnification"), ("Beam", "Magnification"), ("Image", "Magnification"),
+                         ("EBeam", "Magnification")):
+            mag = mag or _parse_magnification((fei.get(sec) or {}).get(key))
+        return MicroscopeCalibration("FEI", px, py, mag)
+    sem = getattr(tif, "sem_metadata", None)
+    if sem:
+        px = None
+        ps = sem.get("ap_image_pixel_size") or sem.get("ap_pixel_size")
+        if isinstance(ps, tuple) and len(ps) >= 3:
+            f = _unit_factor(ps[2])
+            v = _number(ps[1])
+            px = v * f if (v and f) else None
+        mag = sem.get("ap_mag")
+        mag = _parse_magnification(mag[1]) if isinstance(mag, tuple) and len(mag) > 1 else None
+        return MicroscopeCalibration("Zeiss", px, px, mag)
+    sis = getattr(tif, "sis_metadata", None)
+    if sis:
+        px = _plausible_m(sis.get("pixelsizex"))
+        py = _plausible_m(sis.get("pixelsizey")) or px
+        return MicroscopeCalibration("Olympus SIS", px, py, _parse_magnification(sis.get("magnification")))
+    return None
+
+
+def read_magnification_table(path: str | os.PathLike) -> list[tuple[float, float]]:
+    """A magnification table: ``[(magnification, px_um), ...]`` sorted by magnification.
+
+    Parameters
+    ----------
+    path : path-like
+        CSV with a header. The magnification column's name starts with ``mag``. The pixel
+        size is taken from, in order: ``Length [unit]`` divided by ``Pixels`` (a scale bar
+        of that length measured over that many pixels, as ``sem_sio2/ConversionFactors.csv``),
+        or a column named ``nm/px``, ``nm_per_px``, ``um/px`` or ``um_per_px``. When both
+        and a ``Conversion`` column exist, they must agree within 0.1 %.
+
+    Raises
+    ------
+    ConfigError
+        Missing file, missing columns, non-numeric or non-positive values, the same
+        magnification twice with different sizes.
+    """
+    import csv
+    import re
+
+    from katimage.errors import ConfigError
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise ConfigError(f"magnification table {path}: cannot read it ({exc.strerror or exc})") from None
+    rows = list(csv.reader(text.splitlines()))
+    rows = [r for r in rows if any(c.strip() for c in r)]
+    if len(rows) < 2:
+        raise ConfigError(f"magnification table {path}: needs a header and at least one row (Mag,Pixels,Length [nm])")
+    head = [h.strip() for h in rows[0]]
+    low = [h.lower() for h in head]
+    mag_col = next((i for i, h in enumerate(low) if h.startswith("mag")), None)
+    pix_col = next((i for i, h in enumerate(low) if h.startswith("pixel")), None)
+    len_col, len_f = None, None
+    for i, h in enumerate(head):
+        m = re.match(r"\s*length\s*[\[(]\s*([^\])]+)\s*[\])]", h, re.I)
+        if m:
+            len_col, len_f = i, _unit_factor(m.group(1))
+    per_col, per_f = None, None
+    for i, h in enumerate(low):
+        m = re.match(r"\s*(nm|um|µm)\s*(/|_per_)\s*px", h)
+        if m:
+            per_col, per_f = i, _unit_factor(m.group(1))
+    conv_col = next((i for i, h in enumerate(low) if h.startswith("conversion")), None)
+    if mag_col is None or not ((pix_col is not None and len_col is not None and len_f) or (per_col is not None and per_f)):
+        raise ConfigError(
+            f"magnification table {path}: columns {head}; need a magnification column (Mag) and either "
+            "Pixels with Length [nm] (a scale bar) or a nm/px column")
+    out: dict[float, float] = {}
+    for n, r in enumerate(rows[1:], start=2):
+        try:
+            mag = float(r[mag_col])
+            if pix_col is not None and len_col is not None and len_f:
+                px = float(r[len_col]) * len_f / float(r[pix_col])
+                if per_col is not None and per_f:
+                    other = float(r[per_col]) * per_f
+                    if abs(other - px) > 1e-3 * px:
+                        raise ConfigError(f"magnification table {path} line {n}: Length/Pixels = {px * 1e3:.6g} nm/px "
+                                          f"but {head[per_col]} = {other * 1e3:.6g} nm/px; fix one of them")
+                elif conv_col is not None and abs(float(r[conv_col]) * 1e-3 - px) > 1e-3 * px:
+                    raise ConfigError(f"magnification table {path} line {n}: Length/Pixels = {px * 1e3:.6g} nm/px but "
+                                      f"{head[conv_col]} = {r[conv_col]}; fix one of them")
+            else:
+                px = float(r[per_col]) * per_f
+        except (ValueError, IndexError, ZeroDivisionError):
+            raise ConfigError(f"magnification table {path} line {n}: {','.join(r)!r} is not numbers in the columns {head}") from None
+        if not (np.isfinite(mag) and mag > 0 and np.isfinite(px) and px > 0):
+            raise ConfigError(f"magnification table {path} line {n}: magnification and pixel size must be > 0")
+        if mag in out and abs(out[mag] - px) > 1e-3 * px:
+            raise ConfigError(f"magnification table {path}: magnification {mag:g} appears twice with different sizes")
+        out[mag] = px
+    return sorted(out.items())
+
+
+def _from_table(path: Path, table_path, mag: float | None, vendor: str) -> float:
+    table = read_magnification_table(table_path)
+    if mag is None:
+        raise CalibrationError(
+            f"{path}: the {vendor} metadata carry no magnification to look up in {table_path}; give --px-um X")
+    for m, px in table:
+        if abs(m - mag) <= 5e-3 * mag:
+            return px
+    raise CalibrationError(
+        f"{path}: magnification {mag:g}x is not in {table_path} (has {', '.join(f'{m:g}' for m, _ in table)}); "
+        "add a row for it (measure its scale bar) or give --px-um X")
+
+
+def read_calibration(path: str | os.PathLike, *, magnification_table: str | os.PathLike | None = None
+                     ) -> tuple[float | None, str, list[str]]:
     """The pixel size a file carries.
 
     Parameters
@@ -131,8 +340,16 @@ def read_calibration(path: str | os.PathLike) -> tuple[float | None, str, list[s
     px_um : float or None
         Pixel size [um/px], None when the file carries none (or only a default dpi).
     source : str
+        "FEI", "Zeiss", "Olympus SIS" (metadata pixel size), "magnification table",
         "OME", "ImageJ", "TIFF resolution" or "" when none.
     warnings : list of str
+
+    Raises
+    ------
+    CalibrationError
+        A microscope file without a physical pixel size and no magnification table (its
+        resolution tag is a display resolution), a magnification missing from the table,
+        or pixels that are not square.
     """
     path = Path(path)
     notes: list[str] = []
@@ -143,6 +360,9 @@ def read_calibration(path: str | os.PathLike) -> tuple[float | None, str, list[s
     try:
         with tifffile.TiffFile(path) as tif:
             page = tif.pages[0]
+            scope = _scope_calibration(path, tif, magnification_table)
+            if scope is not None:
+                return scope
             if tif.is_ome and tif.ome_metadata:
                 px = _ome_calibration(tif.ome_metadata)
                 if px and px > 0:
@@ -158,14 +378,61 @@ def read_calibration(path: str | os.PathLike) -> tuple[float | None, str, list[s
                     notes.append(f"ImageJ unit {unit!r} is not a length unit; calibration ignored")
             runit = page.tags.get("ResolutionUnit")
             runit = int(runit.value) if runit is not None else 2
+            _check_square(path, xres, _resolution(page.tags.get("YResolution")), "resolution tags")
             if xres and xres > 0 and runit in (2, 3):
-                if runit == 2 and any(abs(xres - d) < 1e-6 for d in _DEFAULT_DPI):
-                    notes.append(f"resolution {xres:g} dpi looks like a software default, not a calibration; ignored")
+                dpi = xres if runit == 2 else xres * 2.54
+                if any(abs(dpi - d) < 1e-3 * d for d in _DEFAULT_DPI):
+                    notes.append(f"resolution {dpi:.4g} dpi looks like a software default, not a calibration; ignored")
                     return None, "", notes
                 return (25400.0 if runit == 2 else 1e4) / xres, "TIFF resolution", notes
+    except CalibrationError:
+        raise
     except (tifffile.TiffFileError, OSError, ValueError, KeyError, IndexError) as exc:
         raise ImageReadError(f"{path}: cannot read TIFF tags ({exc})") from None
     return None, "", notes
+
+
+def _check_square(path: Path, x, y, what: str) -> None:
+    if x and y and abs(x - y) > _SQUARE_TOL * max(x, y):
+        raise CalibrationError(
+            f"{path}: pixels are not square ({what}: x {x:.6g}, y {y:.6g}); katimage sizes with one pixel size: "
+            "resample the image to square pixels, or give --px-um X if you know the tags are wrong")
+
+
+def _scope_calibration(path: Path, tif, magnification_table) -> tuple[float, str, list[str]] | None:
+    """Calibration from microscope metadata (or its magnification), None when not a microscope file."""
+    cal = microscope_calibration(tif)
+    if cal is None:
+        if magnification_table is not None:
+            raise CalibrationError(f"{path}: a magnification table was given but the file has no microscope "
+                                   "metadata with a magnification; give --px-um X")
+        return None
+    notes: list[str] = []
+    if cal.px_x_um:
+        _check_square(path, cal.px_x_um, cal.px_y_um, f"{cal.vendor} pixel size [um]")
+        if magnification_table is not None and cal.magnification:
+            px_t = _from_table(path, magnification_table, cal.magnification, cal.vendor)
+            if abs(px_t - cal.px_x_um) > 0.02 * cal.px_x_um:
+                notes.append(f"{cal.vendor} metadata give {cal.px_x_um * 1e3:.4g} nm/px, the magnification table "
+                             f"{px_t * 1e3:.4g} nm/px at {cal.magnification:g}x; the metadata pixel size is used")
+        return cal.px_x_um, cal.vendor, notes
+    if magnification_table is not None:
+        px = _from_table(path, magnification_table, cal.magnification, cal.vendor)
+        notes.append(f"pixel size {px * 1e3:.4g} nm/px from the magnification table at {cal.magnification:g}x "
+                     f"({cal.vendor} metadata)")
+        return px, "magnification table", notes
+    page = tif.pages[0]
+    xres = _resolution(page.tags.get("XResolution"))
+    runit = page.tags.get("ResolutionUnit")
+    runit = int(runit.value) if runit is not None else 2
+    shown = ""
+    if xres and runit in (2, 3):
+        shown = (f"; its resolution tag ({xres:.4g} px per {'inch' if runit == 2 else 'cm'} = "
+                 f"{(25400.0 if runit == 2 else 1e4) / xres:.4g} um/px) is a display resolution, not a calibration")
+    mag = f" (magnification {cal.magnification:g}x)" if cal.magnification else ""
+    raise CalibrationError(
+        f"{path}: {cal.vendor} microscope file without a pixel size in its metadata{mag}{shown}. "
+        "Fix: give --magnification-table FILE.csv ([calibration] magnification_table in kat.toml) or --px-um X")
 
 
 def _to_grey(arr: np.ndarray, notes: list[str]) -> np.ndarray:
@@ -223,7 +490,8 @@ def _read_pixels(path: Path) -> tuple[list[np.ndarray], list[str]]:
     raise ImageReadError(f"{path}: unsupported file type {suffix!r}; katimage reads {', '.join(IMAGE_SUFFIXES)}")
 
 
-def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> list[Micrograph]:
+def read_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
+                     magnification_table: str | os.PathLike | None = None) -> list[Micrograph]:
     """Read an image file as calibrated 2-D micrographs (one per frame).
 
     Parameters
@@ -233,6 +501,9 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> lis
         or JPEG.
     px_um : float, optional
         Pixel size [um/px] overriding the file's.
+    magnification_table : path-like, optional
+        CSV magnification -> pixel size (:func:`read_magnification_table`) for microscope
+        files whose metadata carry a magnification but no pixel size.
 
     Returns
     -------
@@ -252,7 +523,7 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> lis
             raise CalibrationError(f"{path}: px_um = {px_um!r} must be a finite number > 0")
         px, source = float(px_um), "override"
     else:
-        px, source, cal_notes = read_calibration(path)
+        px, source, cal_notes = read_calibration(path, magnification_table=magnification_table)
         notes += cal_notes
         if px is None:
             raise CalibrationError(

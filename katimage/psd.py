@@ -36,6 +36,7 @@ from katimage.table import Table
 __all__ = [
     "PSD",
     "psd",
+    "size_limit",
     "select",
     "weighted_quantile",
     "moment_ratio",
@@ -145,6 +146,11 @@ class PSD:
     ci : dict
         ``name -> (low, high)`` bootstrap confidence interval of each statistic (empty
         when not computed).
+    limit : dict
+        The lower size limit (issue 13 item 6): ``min_px_per_d`` (the resolution rule,
+        None when not given), ``lower_limit_um`` (rule x pixel size; ``[min, max]``
+        over the fields), ``n_below`` and ``share_below`` (non-edge particles under
+        the rule, of all non-edge particles), ``excluded`` (whether they were left out).
     """
 
     d_um: np.ndarray
@@ -154,6 +160,7 @@ class PSD:
     stats: dict
     ci: dict = field(default_factory=dict)
     weighting: str = "ml"
+    limit: dict = field(default_factory=dict)
 
     def classes(self, edges_um=None) -> Table:
         """Per-class table (see :func:`class_table`)."""
@@ -171,8 +178,21 @@ class PSD:
             f"{c['n_unresolved']} unresolved, {c['n_used']} used (weights: "
             f"{'Miles-Lantuejoul' if self.weighting == 'ml' else 'none'})",
         ]
+        lim = self.limit
+        if lim:
+            rule = lim.get("min_px_per_d")
+            lo = lim.get("lower_limit_um")
+            where = (f"{rule:g} px per diameter = {lo[0]:.4g} um" + (f"-{lo[1]:.4g} um" if lo[1] > lo[0] else "")
+                     if rule and lo else "min_px_per_d (rule not given)")
+            share = lim.get("share_below")
+            lines.append(f"lower size limit: {where}; {lim.get('n_below', 0)} particle(s) below it"
+                         + (f" ({100 * share:.1f} %)" if share is not None else "")
+                         + (", excluded" if lim.get("excluded") else ", included"))
         if not self.stats:
-            return lines[0] + "\nno usable particles: no distribution"
+            if lim and lim.get("n_below") and lim.get("share_below") == 1.0 and lim.get("excluded"):
+                return "\n".join(lines) + ("\nno distribution: every particle lies below the lower size limit; "
+                                           "image at a higher magnification or lower min_px_per_d")
+            return "\n".join(lines) + "\nno usable particles: no distribution"
         for name in _STATS + ("number_per_mm2",):
             v = self.stats[name]
             ci = self.ci.get(name)
@@ -184,7 +204,41 @@ class PSD:
     def as_dict(self) -> dict:
         """JSON-ready summary."""
         return {"counts": dict(self.counts), "area_mm2": self.area_mm2, "stats": dict(self.stats),
-                "ci": {k: list(v) for k, v in self.ci.items()}, "weighting": self.weighting}
+                "ci": {k: list(v) for k, v in self.ci.items()}, "weighting": self.weighting,
+                "lower_limit": dict(self.limit)}
+
+
+def size_limit(table: Table, min_px_per_d: float | None = None, *, excluded: bool = True) -> dict:
+    """The lower size limit of a particle table and the share of particles under it.
+
+    Parameters
+    ----------
+    table : Table
+        Particle table (``px_um``, ``resolved``, ``edge`` columns).
+    min_px_per_d : float, optional
+        The resolution rule of the measure stage; None: not stated (the share below still
+        comes from the ``resolved`` column).
+    excluded : bool
+        Whether the PSD leaves the particles under the limit out.
+
+    Returns
+    -------
+    dict
+        See :attr:`PSD.limit`.
+    """
+    out: dict = {"min_px_per_d": float(min_px_per_d) if min_px_per_d else None, "lower_limit_um": None,
+                 "n_below": 0, "share_below": None, "excluded": bool(excluded)}
+    if not len(table) or "resolved" not in table:
+        return out
+    edge = np.asarray(table["edge"], bool) if "edge" in table else np.zeros(len(table), bool)
+    below = ~np.asarray(table["resolved"], bool) & ~edge
+    n = int(np.count_nonzero(~edge))
+    out["n_below"] = int(np.count_nonzero(below))
+    out["share_below"] = float(out["n_below"] / n) if n else None
+    if min_px_per_d and "px_um" in table:
+        px = np.asarray(table["px_um"], float)
+        out["lower_limit_um"] = [float(min_px_per_d * px.min()), float(min_px_per_d * px.max())]
+    return out
 
 
 def _stats(d: np.ndarray, w: np.ndarray, area_mm2: float) -> dict:
@@ -209,6 +263,7 @@ def psd(
     n_boot: int = 0,
     ci: float = 0.95,
     seed: int = 0,
+    min_px_per_d: float | None = None,
 ) -> PSD:
     """The PSD of a particle table (one field, or several stacked: pooled).
 
@@ -226,6 +281,9 @@ def psd(
         Confidence level of the intervals.
     seed : int, optional
         Seed of the bootstrap generator.
+    min_px_per_d : float, optional
+        The measure stage's resolution rule, stated with the lower size limit
+        (:func:`size_limit`, ``PSD.limit``).
 
     Returns
     -------
@@ -233,7 +291,8 @@ def psd(
     """
     d, w, counts = select(table, include_unresolved=include_unresolved, include_edge=include_edge, weighting=weighting)
     area = _field_area_mm2(table)
-    out = PSD(d, w, counts, area, _stats(d, w, area), weighting=weighting)
+    out = PSD(d, w, counts, area, _stats(d, w, area), weighting=weighting,
+              limit=size_limit(table, min_px_per_d, excluded=not include_unresolved))
     if n_boot > 0 and out.stats:
         out.ci = bootstrap_ci(table, n_boot=n_boot, ci=ci, seed=seed, include_unresolved=include_unresolved,
                               include_edge=include_edge, weighting=weighting)

@@ -22,9 +22,15 @@ def add_parser(sub) -> None:
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="micrographs (TIFF, PNG, BMP, JPEG)")
     p.add_argument("--px-um", type=positive_float, metavar="X", help="pixel size [um/px], overrides the file's calibration")
+    p.add_argument("--magnification-table", metavar="FILE.csv",
+                   help="magnification -> pixel size table for microscope files whose metadata give a magnification only")
+    p.add_argument("--roi", metavar="Y0,X0,Y1,X1|MASK",
+                   help="measure only this rectangle [px] or the non-zero pixels of a mask image "
+                        "(default: the whole image, without a burnt-in data bar)")
     p.add_argument("--pipeline", metavar="FILE", help="pipeline TOML ([[stages]] tables); default: the built-in pipeline")
-    p.add_argument("--csv", required=True, metavar="OUT.csv",
-                   help="particle table to write (plus OUT.images.csv: one row per image, for the imaged area)")
+    p.add_argument("--csv", metavar="OUT.csv",
+                   help="particle table to write (plus OUT.images.csv: one row per image, for the imaged area); "
+                        "without it only the summary is printed")
     p.add_argument("--psd-csv", metavar="FILE", help="also write the PSD class table")
     p.add_argument("--include-unresolved", action="store_true", help="keep particles under min_px_per_d in the PSD")
     p.add_argument("--bootstrap", type=int, default=0, metavar="N", help="bootstrap resamples for confidence intervals")
@@ -51,6 +57,14 @@ def write_images_sidecar(csv_path, rows) -> None:
           ).to_csv(images_sidecar_path(csv_path))
 
 
+def worst_status_of(statuses) -> str:
+    """The worst of ``ok | warning | refused`` statuses (``ok`` for none)."""
+    from katimage.verdict import STATUS_ORDER
+
+    rank = max((STATUS_ORDER.index(s) for s in statuses if s in STATUS_ORDER), default=0)
+    return STATUS_ORDER[rank]
+
+
 def run(args) -> int:
     from katimage.errors import KatimageError
     from katimage.imageio import read_micrographs
@@ -58,34 +72,63 @@ def run(args) -> int:
     from katimage.segment import Pipeline, default_pipeline, measure_micrograph
     from katimage.table import Table
 
+    from katimage.segment.roi import parse_roi, run_pipeline
+    from katimage.verdict import as_dict, worst_status
+
     pipeline = Pipeline.from_toml(args.pipeline) if args.pipeline else default_pipeline()
-    tables, failed, images = [], [], []
+    roi = parse_roi(args.roi, where="--roi") if args.roi else None
+    tables, failed, images, verdicts = [], [], [], []
     for path in args.images:
         try:
-            for mg in read_micrographs(path, px_um=args.px_um):
+            for mg in read_micrographs(path, px_um=args.px_um, magnification_table=args.magnification_table):
                 for note in mg.warnings:
                     print(f"katimage measure: {mg.name}: {note}", file=sys.stderr)
-                t = measure_micrograph(mg, pipeline)
+                res = run_pipeline(pipeline, mg.data, mg.px_um, name=mg.name, roi=roi, keep_intermediates=False)
+                t = res.table
                 tables.append(t)
-                images.append((mg.name, *mg.data.shape[:2], mg.px_um, len(t), "ok" if len(t) else "empty"))
+                h, w = res.labels.shape
+                images.append((mg.name, h, w, mg.px_um, len(t), "ok" if len(t) else "empty"))
+                for f in res.findings:
+                    print(f"katimage measure: {mg.name}: {f.line()}", file=sys.stderr)
+                verdicts.append({"path": str(path), "name": mg.name, "status": worst_status(res.findings),
+                                 "warnings": [f.line() for f in res.findings],
+                                 "findings": [as_dict(f) for f in res.findings], "n_particles": len(t),
+                                 "px_um": mg.px_um, "calibration_source": mg.calibration_source,
+                                 "notes": list(mg.warnings), "roi": res.info.get("roi")})
         except (KatimageError, MemoryError) as exc:
             failed.append(path)
             images.append((str(path), 0, 0, 0.0, 0, "failed"))
+            verdicts.append({"path": str(path), "name": str(path), "status": "failed", "error": str(exc),
+                             "warnings": [], "findings": [], "n_particles": 0})
             print(f"katimage measure: {path}: failed: {exc}", file=sys.stderr)
     if not tables:
-        print(f"katimage measure: no image could be measured ({len(failed)} failed); {args.csv} not written", file=sys.stderr)
+        if args.json:
+            print_json({"csv": None, "n_images": 0, "failed": failed, "images": verdicts})
+        tail = f"; {args.csv} not written" if args.csv else ""
+        if len(args.images) > 1:  # a single file's error line already says it all
+            print(f"katimage measure: no image could be measured ({len(failed)} failed){tail}", file=sys.stderr)
         return 1
     table = Table.concat(tables)
-    table.to_csv(args.csv)
-    write_images_sidecar(args.csv, images)
-    dist = psd(table, include_unresolved=args.include_unresolved, n_boot=max(0, args.bootstrap))
+    if args.csv:
+        table.to_csv(args.csv)
+        write_images_sidecar(args.csv, images)
+    dist = psd(table, include_unresolved=args.include_unresolved, n_boot=max(0, args.bootstrap),
+               min_px_per_d=getattr(pipeline.measure, "min_px_per_d", None))
     if args.psd_csv and dist.stats:
         dist.to_csv(args.psd_csv)
+    measured = [v for v in verdicts if v["status"] != "failed"]
+    status = worst_status_of(v["status"] for v in measured)
     if args.json:
-        print_json({"csv": str(args.csv), "n_images": len(tables), "failed": failed, **dist.as_dict()})
+        print_json({"csv": str(args.csv) if args.csv else None, "n_images": len(tables), "failed": failed, "status": status,
+                    "images": verdicts, **dist.as_dict()})
     else:
-        print(f"{len(table)} particles from {len(tables)} field(s) -> {args.csv}")
+        print(f"{len(table)} particles from {len(tables)} field(s)" + (f" -> {args.csv}" if args.csv else ""))
         print(dist.summary())
+        for v in measured:
+            if v["status"] != "ok":
+                print(f"{v['name']}: {v['status']}")
+                for line in v["warnings"]:
+                    print(f"  {line}")
         if failed:
             print(f"{len(failed)} file(s) failed: {', '.join(failed)}")
     return 1 if failed else 0

@@ -298,7 +298,7 @@ class Pipeline:
             table = self.measure.apply(image, labels, px_um, name, slices=slices)
         else:
             table = self.measure.apply(image, labels, px_um, name)
-        return SegmentationResult(
+        res = SegmentationResult(
             image=image,
             filtered=filtered if keep_intermediates else None,
             mask=mask if keep_intermediates else None,
@@ -308,6 +308,10 @@ class Pipeline:
             polarity=polarity,
             px_um=px_um,
         )
+        from katimage.segment.checks import check_segmentation
+
+        res.findings = check_segmentation(res, self)  # image verdicts (katimage.segment.checks)
+        return res
 
 
 def default_pipeline() -> Pipeline:

@@ -1,0 +1,325 @@
+"""Image verdicts: does a segmentation support the particle sizes it produced?
+
+:func:`image_figures` measures what the checks need from a
+:class:`~katimage.segment.pipeline.SegmentationResult` (no truth, only the image, the
+labels and the particle table); :func:`image_findings` turns the figures into
+:class:`~katimage.verdict.Finding` objects. :meth:`Pipeline.run
+<katimage.segment.pipeline.Pipeline.run>` fills ``res.findings`` with them.
+
+Each check, with its threshold and the reason for it:
+
+``all_unresolved`` (refused)
+    Every object lies below ``min_px_per_d`` of the measure stage: there is no size to
+    report (the resolution rule of the paper: fewer than 10 px per diameter leaves the
+    ECD error above a few %). The fix names the magnification factor that would resolve
+    the median object.
+``specks`` (warning)
+    More than :data:`SPECK_SHARE` = 50 % of the objects (at least :data:`SPECK_MIN` = 20)
+    are unresolved. A particle PSD imaged at >= 10 px per diameter has its unresolved
+    objects in its lower tail; when they outnumber the resolved ones they are noise,
+    texture fragments or dust (cryo-TEM case of issue 14: 989 of 1378 objects). On the
+    shipped demo and on the accurate synthetic scenes the share is below 5 %.
+``polarity_weak`` (warning)
+    The threshold stage's ``polarity_confidence`` (``res.info``, in [0, 1]) is below
+    :data:`POLARITY_MIN` = 0.6: the evidence for bright or dark particles is little
+    better than a coin (0.5).
+``polarity_suspect`` (warning)
+    The background (label 0) is not one connected sea: its largest 8-connected piece
+    holds less than :data:`BACKGROUND_CONNECTED_MIN` = 50 % of the background pixels,
+    and the objects cover more than 30 % of the frame. Particles lie on a substrate that
+    connects around them; when the "background" is broken into islands and the
+    "particles" fill the space between them, the two classes are swapped (the SEM case
+    of issue 14: the background cut into cells). Measured: 0.97-1.0 on the demo and the
+    synthetic scenes.
+``fragmented`` (warning)
+    More than :data:`FRAGMENT_SHARE` = 2 % of the objects (at least 3) have their centroid
+    inside the convex hull of a larger object. Particles are convex; a centroid inside
+    another object's hull is a fragment of it (texture, highlight or a hole cut as a
+    separate object). 2 % is the target of issue 13; the demo has none.
+``nearly_full`` (warning)
+    The objects cover more than :data:`COVERAGE_FULL` = 80 % of the frame: the background
+    no longer gives a level for the threshold and the sub-pixel ECD, and a frame-filling
+    foreground is usually the swapped polarity. The densest random packing of discs covers
+    about 82 %; touching monolayers of spheres imaged for sizing cover 40-70 %.
+``low_contrast`` (warning)
+    The median particle contrast ``|fg - bg|`` is below :data:`CONTRAST_MIN` = 3 pixel-noise
+    sd (:func:`~katimage.segment.noise.pixel_noise_sd`). With two levels 3 sd apart, a
+    threshold half-way misclassifies Phi(-1.5) = 6.7 % of the pixels of each class: ragged
+    outlines, holes and specks.
+``threshold_in_noise`` (warning)
+    The threshold lies within :data:`NOISE_K` = 3 noise sd of the background level
+    (:func:`~katimage.segment.noise.background_stats` of the filtered image); the noise sd
+    is the pixel noise of the raw image (:func:`~katimage.segment.noise.pixel_noise_sd`)
+    times the measured noise gain of the pipeline's filters (texture of the background is
+    structure, not noise, and is not counted). Phi(-3) = 0.13 % of
+    the background pixels cross it by noise alone, which on a 1 Mpx field is more than a
+    thousand false pixels (the near-empty-field case of issue 13: 65,000 specks on six
+    fields). The message says when the field is also nearly empty (coverage under 1 %),
+    the situation where a per-image threshold falls into the noise.
+``scale_bar`` (warning)
+    An object longer than 20 % of the image width with a Feret aspect ratio above 10: a
+    burnt-in scale bar or a line of a data bar, not a particle.
+
+A nearly empty field alone is not a fault: the after fields of a KAT experiment are
+near-empty by design; it is reported only together with a threshold inside the noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from katimage.verdict import Finding
+
+__all__ = ["image_figures", "image_findings", "check_segmentation"]
+
+SPECK_SHARE = 0.5
+SPECK_MIN = 20
+POLARITY_MIN = 0.6
+BACKGROUND_CONNECTED_MIN = 0.5
+FRAGMENT_SHARE = 0.02
+COVERAGE_FULL = 0.8
+CONTRAST_MIN = 3.0
+NOISE_K = 3.0
+NEARLY_EMPTY = 0.01
+SCALE_BAR_LENGTH = 0.2
+SCALE_BAR_ASPECT = 10.0
+
+
+def _min_px_per_d(pipeline) -> float | None:
+    if pipeline is None:
+        return None
+    v = getattr(pipeline.measure, "min_px_per_d", None)
+    return float(v) if v is not None else None
+
+
+def _fragments(labels: np.ndarray, table) -> tuple[int, int]:
+    """(objects whose centroid lies inside a larger object's convex hull, objects tested)."""
+    import cv2
+    from scipy import ndimage as ndi
+
+    n = len(table)
+    if n < 2:
+        return 0, n
+    ids = np.asarray(table["label"], dtype=np.int64)
+    px = float(np.asarray(table["px_um"])[0]) if "px_um" in table else 1.0
+    cy = np.asarray(table["y_um"], float) / px - 0.5
+    cx = np.asarray(table["x_um"], float) / px - 0.5
+    area = np.asarray(table["area_um2"], float) / px**2
+    slices = ndi.find_objects(labels)
+    inside = np.zeros(n, dtype=bool)
+    order = np.argsort(cy)
+    cys = cy[order]
+    for i in range(n):
+        lab = int(ids[i])
+        if lab - 1 >= len(slices) or slices[lab - 1] is None or area[i] < 20:
+            continue
+        sl = slices[lab - 1]
+        y0, y1, x0, x1 = sl[0].start, sl[0].stop, sl[1].start, sl[1].stop
+        lo, hi = np.searchsorted(cys, [y0, y1])
+        cand = order[lo:hi]
+        cand = cand[(cx[cand] >= x0) & (cx[cand] < x1) & (area[cand] < area[i]) & (cand != i)]
+        if not len(cand):
+            continue
+        obj = (labels[sl] == lab).astype(np.uint8)
+        contours, _ = cv2.findContours(obj, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        if not contours:
+            continue
+        hull = cv2.convexHull(np.vstack(contours))
+        for j in cand:
+            pt = (float(cx[j] - x0), float(cy[j] - y0))
+            if cv2.pointPolygonTest(hull, pt, True) > 0.5:  # half a pixel inside the hull
+                inside[j] = True
+    return int(inside.sum()), n
+
+
+def _background_connected(labels: np.ndarray) -> float:
+    """Share of the background pixels in the largest 8-connected background piece."""
+    import cv2
+
+    bg = (labels == 0).view(np.uint8) if labels.dtype == np.uint8 else (labels == 0).astype(np.uint8)
+    total = int(bg.sum())
+    if total == 0:
+        return 0.0
+    n, _, stats, _ = cv2.connectedComponentsWithStats(bg, connectivity=8)
+    if n <= 1:
+        return 0.0
+    return float(stats[1:, cv2.CC_STAT_AREA].max()) / total
+
+
+def _filtered(res, pipeline) -> np.ndarray:
+    if res.filtered is not None:
+        return res.filtered
+    out = res.image
+    for stage in (pipeline.filters if pipeline is not None else ()):
+        out = stage.apply(out, res.px_um)
+    return out
+
+
+def _noise_gain(pipeline, px_um: float) -> float:
+    """sd of white noise of sd 1 after the pipeline's filter stages (1 without filters).
+
+    Measured on a 128 x 128 noise patch (fixed seed) rather than derived, so that any
+    filter plugin is handled. A Gaussian of sigma 1 px gives about 0.28.
+    """
+    filters = tuple(pipeline.filters) if pipeline is not None else ()
+    if not filters:
+        return 1.0
+    patch = np.random.default_rng(12345).normal(0.0, 1.0, (128, 128))
+    out = patch
+    for stage in filters:
+        out = stage.apply(out, px_um)
+    core = np.asarray(out, dtype=np.float64)[16:-16, 16:-16]
+    return float(np.std(core))
+
+
+def image_figures(res, pipeline=None) -> dict:
+    """The measured figures the image checks decide on.
+
+    Parameters
+    ----------
+    res : SegmentationResult
+    pipeline : Pipeline, optional
+        The pipeline that produced ``res`` (for ``min_px_per_d`` and, when ``res.filtered``
+        was not kept, to filter the image again for the noise floor of the threshold).
+
+    Returns
+    -------
+    dict
+        ``n_objects``, ``n_unresolved``, ``unresolved_share``, ``median_px_per_d``,
+        ``min_px_per_d``, ``coverage``, ``background_connected``, ``n_fragments``,
+        ``fragment_share``, ``noise_sd``, ``contrast_noise``, ``threshold_k``,
+        ``polarity_confidence``, ``n_scale_bar``; NaN / None where not defined.
+    """
+    from katimage.segment.noise import background_stats, pixel_noise_sd
+
+    t = res.table
+    labels = res.labels
+    n = len(t)
+    fig: dict = {"n_objects": n, "min_px_per_d": _min_px_per_d(pipeline)}
+    resolved = np.asarray(t["resolved"], bool) if n else np.zeros(0, bool)
+    fig["n_unresolved"] = int(np.count_nonzero(~resolved))
+    fig["unresolved_share"] = float(np.mean(~resolved)) if n else float("nan")
+    ppd = np.asarray(t["px_per_d"], float) if n else np.zeros(0)
+    fig["median_px_per_d"] = float(np.median(ppd)) if n else float("nan")
+    fg = labels > 0
+    fig["coverage"] = float(np.count_nonzero(fg)) / fg.size
+    fig["background_connected"] = _background_connected(labels)
+    nf, nt = _fragments(labels, t) if n else (0, 0)
+    fig["n_fragments"], fig["fragment_share"] = nf, (nf / nt if nt else float("nan"))
+    noise = pixel_noise_sd(res.image)
+    fig["noise_sd"] = noise
+    if n and "fg_grey" in t and "bg_grey" in t:
+        use = resolved if resolved.any() else np.ones(n, bool)
+        contrast = np.abs(np.asarray(t["fg_grey"], float) - np.asarray(t["bg_grey"], float))[use]
+        fig["contrast_noise"] = float(np.median(contrast) / noise) if noise > 0 else float("inf")
+    else:
+        fig["contrast_noise"] = float("nan")
+    fig["threshold_k"] = float("nan")
+    if n and noise > 0:
+        filt = np.asarray(_filtered(res, pipeline), dtype=np.float64)
+        c, _, nb = background_stats(filt, fg)
+        noise_f = noise * _noise_gain(pipeline, res.px_um)
+        fig["noise_sd_filtered"] = noise_f
+        level = np.asarray(res.threshold, dtype=np.float64)
+        if nb >= 100 and noise_f > 0:
+            if level.ndim == 0:
+                fig["threshold_k"] = float(abs(float(level) - c) / noise_f)
+            elif level.shape == filt.shape:
+                fig["threshold_k"] = float(np.median(np.abs(level[~fg] - c)) / noise_f)
+    fig["polarity_confidence"] = res.info.get("polarity_confidence") if isinstance(res.info, dict) else None
+    nbar = 0
+    if n and "feret_max_um" in t and "feret_min_um" in t:
+        fmax = np.asarray(t["feret_max_um"], float)
+        fmin = np.asarray(t["feret_min_um"], float)
+        px = float(res.px_um)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            aspect = fmax / np.maximum(fmin, px)
+        nbar = int(np.count_nonzero((fmax >= SCALE_BAR_LENGTH * labels.shape[1] * px) & (aspect > SCALE_BAR_ASPECT)))
+    fig["n_scale_bar"] = nbar
+    return fig
+
+
+def image_findings(fig: dict) -> list[Finding]:
+    """Findings from the figures of :func:`image_figures` (thresholds: module notes)."""
+    out: list[Finding] = []
+    n = fig["n_objects"]
+    rule = fig.get("min_px_per_d")
+    rule_txt = f"{rule:g}" if rule else "min_px_per_d"
+    if n and fig["n_unresolved"] == n and rule:
+        med = fig["median_px_per_d"]
+        factor = rule / med if med > 0 else float("inf")
+        out.append(Finding(
+            "refused", "all_unresolved",
+            f"all {n} objects lie below the resolution limit of {rule_txt} px per diameter (median {med:.3g} px): "
+            "no particle size can be reported",
+            f"image at about {math.ceil(factor * 10) / 10:g}x the magnification (or a finer pixel size), "
+            "or lower min_px_per_d of the measure stage if a larger size error is acceptable"))
+    elif n and fig["n_unresolved"] >= SPECK_MIN and fig["unresolved_share"] > SPECK_SHARE:
+        out.append(Finding(
+            "warning", "specks",
+            f"{fig['n_unresolved']} of {n} objects ({100 * fig['unresolved_share']:.0f} %) lie below "
+            f"{rule_txt} px per diameter: specks, not the tail of the particle sizes",
+            "check the threshold (noise, dust or texture is being segmented), smooth more, "
+            "or image at a higher magnification"))
+    pc = fig.get("polarity_confidence")
+    if pc is not None and np.isfinite(pc) and pc < POLARITY_MIN:
+        out.append(Finding(
+            "warning", "polarity_weak",
+            f"polarity confidence {pc:.2f} (< {POLARITY_MIN:g}): bright or dark particles is barely decided",
+            "set polarity = \"bright\" or \"dark\" in the threshold stage"))
+    if n and fig["coverage"] > 0.3 and fig["background_connected"] < BACKGROUND_CONNECTED_MIN:
+        out.append(Finding(
+            "warning", "polarity_suspect",
+            f"the background is broken into islands (largest piece {100 * fig['background_connected']:.0f} % of it) "
+            f"while objects cover {100 * fig['coverage']:.0f} % of the frame: the background was probably segmented "
+            "as particles",
+            "set the other polarity in the threshold stage and look at the overlay"))
+    if fig["n_fragments"] >= 3 and fig["fragment_share"] > FRAGMENT_SHARE:
+        out.append(Finding(
+            "warning", "fragmented",
+            f"{fig['n_fragments']} of {n} objects ({100 * fig['fragment_share']:.1f} %) lie inside the convex hull "
+            "of a larger object: particles cut into fragments",
+            "smooth more before the threshold (texture, highlights) or fill holes; look at the overlay"))
+    if fig["coverage"] > COVERAGE_FULL:
+        out.append(Finding(
+            "warning", "nearly_full",
+            f"objects cover {100 * fig['coverage']:.0f} % of the frame (> {100 * COVERAGE_FULL:g} %): "
+            "no background left to set the levels",
+            "check the polarity, or image a sparser field"))
+    cn = fig["contrast_noise"]
+    if n and np.isfinite(cn) and cn < CONTRAST_MIN:
+        out.append(Finding(
+            "warning", "low_contrast",
+            f"particle contrast is {cn:.2g} x the pixel noise sd ({fig['noise_sd']:.3g} grey levels; "
+            f"< {CONTRAST_MIN:g}): outlines are set by the noise",
+            "increase the exposure or dwell time, or add a median/gaussian filter stage"))
+    k = fig["threshold_k"]
+    if n and np.isfinite(k) and k < NOISE_K:
+        empty = fig["coverage"] < NEARLY_EMPTY
+        where = f" of a nearly empty field ({100 * fig['coverage']:.2g} % covered)" if empty else ""
+        out.append(Finding(
+            "warning", "threshold_in_noise",
+            f"the threshold{where} lies {k:.2g} noise sd from the background level (< {NOISE_K:g}): "
+            "noise crosses it",
+            "use the threshold learned on the before fields (or a manual level) above the noise, "
+            "or smooth more"))
+    if fig["n_scale_bar"]:
+        out.append(Finding(
+            "warning", "scale_bar",
+            f"{fig['n_scale_bar']} long thin object(s) (> {100 * SCALE_BAR_LENGTH:g} % of the width, aspect > "
+            f"{SCALE_BAR_ASPECT:g}): a burnt-in scale bar or data bar is being measured",
+            "give --roi y0,x0,y1,x1 (or [pipeline] roi in kat.toml) to leave the bar out"))
+    return out
+
+
+def check_segmentation(res, pipeline=None) -> list[Finding]:
+    """The image findings of ``res`` (:func:`image_figures` then :func:`image_findings`).
+
+    The figures are stored in ``res.info["checks"]`` so that reports can show them.
+    """
+    fig = image_figures(res, pipeline)
+    if isinstance(res.info, dict):
+        res.info["checks"] = fig
+    return image_findings(fig)
