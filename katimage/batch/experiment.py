@@ -20,6 +20,10 @@ the valid ones)::
     px_um = 1.05                              # every image (wins over the files' own)
     [calibration.files]                       # optional, per file (wins over px_um)
     "before/field_07.png" = 0.93
+    # magnification_table = "mag.csv"         # SEM/TEM files with a magnification but no pixel size
+    # [roi]                                   # optional: the measured region of every image
+    # rect = [0, 0, 420, 712]                 # y0, x0, y1, x1 [px] (or mask = "mask.png")
+    # detect_data_bar = true                  # leave a burnt-in SEM data bar out (default)
     [before]
     images = "before"
     [[impact]]
@@ -65,9 +69,10 @@ __all__ = [
 
 CONFIG_NAME = "kat.toml"
 
-_TOP_KEYS = ("title", "particle", "substrate", "calibration", "before", "impact", "pipeline", "dc", "ricm")
+_TOP_KEYS = ("title", "particle", "substrate", "calibration", "before", "impact", "pipeline", "dc", "ricm", "roi")
 _IMPACT_KEYS = ("name", "velocity_m_s", "drop_height_m", "sigma_velocity_m_s", "sigma_drop_height_m", "images", "reference")
-_CAL_KEYS = ("px_um", "files")
+_CAL_KEYS = ("px_um", "files", "magnification_table")
+_ROI_KEYS = ("rect", "mask", "detect_data_bar")
 _SET_KEYS = ("images",)
 _PIPE_KEYS = ("file", "stages")
 #: [dc] keys of the detector (katimage.dc.detect); other keys are the estimator's parameters
@@ -141,6 +146,14 @@ class Experiment:
         ``{"estimator": name or None, "params": {...}, "compare": [...], "detect": {...}}``
         (``detect``: keyword arguments of :func:`katimage.dc.detect`).
     ricm : RicmConfig or None
+    magnification_table : Path or None
+        ``[calibration] magnification_table``: magnification -> pixel size CSV for
+        microscope files (:func:`katimage.imageio.read_magnification_table`).
+    roi : tuple, str or None
+        ``[roi] rect = [y0, x0, y1, x1]`` [px] or ``[roi] mask = "mask.png"`` (absolute
+        path): the measured region of every image (:mod:`katimage.segment.roi`).
+    detect_data_bar : bool
+        ``[roi] detect_data_bar`` (default true): leave a burnt-in data bar out.
     """
 
     folder: Path
@@ -154,6 +167,9 @@ class Experiment:
     pipeline: dict[str, Any] | None
     dc: dict[str, Any]
     ricm: RicmConfig | None
+    magnification_table: Path | None = None
+    roi: Any = None
+    detect_data_bar: bool = True
 
     @property
     def image_sets(self) -> tuple[ImageSet, ...]:
@@ -188,8 +204,19 @@ class Experiment:
         cal: dict[str, Any] = {} if self.px_um is None else {"px_um": self.px_um}
         if self.px_um_files:
             cal["files"] = {os.path.relpath(p, self.folder).replace(os.sep, "/"): v for p, v in sorted(self.px_um_files.items())}
+        if self.magnification_table is not None:
+            cal["magnification_table"] = os.path.relpath(self.magnification_table, self.folder).replace(os.sep, "/")
         if cal:
             out["calibration"] = cal
+        roi: dict[str, Any] = {}
+        if isinstance(self.roi, tuple):
+            roi["rect"] = list(self.roi)
+        elif self.roi is not None:
+            roi["mask"] = os.path.relpath(self.roi, self.folder).replace(os.sep, "/")
+        if not self.detect_data_bar:
+            roi["detect_data_bar"] = False
+        if roi:
+            out["roi"] = roi
         out["before"] = {"images": rel(self.before)}
         out["impact"] = []
         for imp in self.impacts:
@@ -399,7 +426,7 @@ def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None 
             raise ConfigError(f"{where} [{role}]: {exc}") from None
     pair = ContactPair(*mats)
 
-    px_um, px_files = None, {}
+    px_um, px_files, mag_table = None, {}, None
     if "calibration" in raw:
         w = f"{where} [calibration]"
         cal = _check_keys(raw["calibration"], _CAL_KEYS, w)
@@ -410,6 +437,35 @@ def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None 
             if not path.is_file():
                 raise ConfigError(f"{w} files: {rel!r} is not a file in {folder}; keys are paths relative to the experiment folder")
             px_files[path] = _number(value, f"{w} files {rel!r}")
+        if "magnification_table" in cal:
+            mag_table = (cfg_path.parent / _string(cal["magnification_table"], f"{w} magnification_table")).resolve()
+            from katimage.imageio import read_magnification_table
+
+            try:
+                read_magnification_table(mag_table)  # validated before anything is measured
+            except KatimageError as exc:
+                raise ConfigError(f"{w} magnification_table: {exc}") from None
+    roi, detect_bar = None, True
+    if "roi" in raw:
+        w = f"{where} [roi]"
+        r = _check_keys(raw["roi"], _ROI_KEYS, w)
+        if "rect" in r and "mask" in r:
+            raise ConfigError(f"{w}: give rect = [y0, x0, y1, x1] or mask = \"FILE\", not both")
+        from katimage.segment.roi import parse_roi
+
+        if "rect" in r:
+            roi = parse_roi(r["rect"] if not isinstance(r["rect"], str) else r["rect"], where=f"{w} rect")
+            if isinstance(roi, str):
+                raise ConfigError(f"{w} rect = {r['rect']!r}: give [y0, x0, y1, x1] in pixels")
+        if "mask" in r:
+            roi = (cfg_path.parent / _string(r["mask"], f"{w} mask")).resolve()
+            if not roi.is_file():
+                raise ConfigError(f"{w} mask = {r['mask']!r}: no such file (paths are relative to {cfg_path.name})")
+            roi = str(roi)
+        if "detect_data_bar" in r:
+            if not isinstance(r["detect_data_bar"], bool):
+                raise ConfigError(f"{w} detect_data_bar = {r['detect_data_bar']!r}: expected true or false")
+            detect_bar = r["detect_data_bar"]
 
     b = _check_keys(raw["before"], _SET_KEYS, f"{where} [before]")
     if "images" not in b:
@@ -453,7 +509,8 @@ def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None 
     title = raw.get("title", "")
     if not isinstance(title, str):
         raise ConfigError(f"{where} title = {title!r}: expected a string")
-    return Experiment(folder, cfg_path, title, pair, px_um, px_files, before, tuple(impacts), pipeline, dc, ricm)
+    return Experiment(folder, cfg_path, title, pair, px_um, px_files, before, tuple(impacts), pipeline, dc, ricm,
+                      magnification_table=mag_table, roi=roi, detect_data_bar=detect_bar)
 
 
 def template(folder: str | os.PathLike | None = None) -> str:

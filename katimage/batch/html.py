@@ -50,8 +50,8 @@ def _table(rows: list[dict[str, Any]], cols: list[tuple[str, str]]) -> str:
         for key, _ in cols:
             v = r.get(key)
             cls = ""
-            if key == "status":
-                cls = ' class="ok"' if v == "ok" else (' class="warn"' if v in ("empty",) else ' class="bad"')
+            if key in ("status", "verdict"):
+                cls = ' class="ok"' if v == "ok" else (' class="warn"' if v in ("empty", "warning") else ' class="bad"')
             cells.append(f"<td{cls}>{_fmt(v)}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"
@@ -88,7 +88,7 @@ def write_html(report: dict[str, Any], out_dir: Path, path: Path, *, embed_budge
     parts.append(_table(rows, [
         ("name", "impact"), ("velocity_m_s", "v [m/s]"), ("estimator", "estimator"), ("status", "status"),
         ("d_c_um", "d_C [um]"), ("d_c_interval_um", "d_C interval [um]"), ("gamma_J_m2", "Gamma [J/m2]"),
-        ("gamma_interval_J_m2", "Gamma interval [J/m2]"), ("reason", "notes"),
+        ("gamma_interval_J_m2", "Gamma interval [J/m2]"), ("interval_open", "open side"), ("reason", "notes"),
     ]))
     truth = report.get("synthetic_truth")
     if truth:
@@ -118,8 +118,16 @@ def write_html(report: dict[str, Any], out_dir: Path, path: Path, *, embed_budge
          ("accepted", "accepted"), ("unresolved", "unresolved"), ("edge", "edge")],
     ))
     parts.append("<h2>Images</h2>")
-    parts.append(_table(report["images"], [("path", "file"), ("set", "set"), ("status", "status"), ("n_particles", "particles"),
-                                           ("reason", "reason / warnings")]))
+    parts.append(_table(report["images"], [("path", "file"), ("set", "set"), ("status", "status"), ("verdict", "verdict"),
+                                           ("n_particles", "particles"), ("reason", "reason / warnings")]))
+    lines = [(im["path"], f) for im in report["images"] for f in im.get("findings") or []]
+    lines += [(f"impact {r['name']}", f) for r in report["impacts"] if r.get("primary") for f in r.get("findings") or []]
+    if lines:
+        from katimage.verdict import from_dict
+
+        parts.append("<h2>Verdicts</h2><ul>" + "".join(
+            f"<li class='{'bad' if f['severity'] == 'refused' else 'warn'}'><b>{html.escape(where)}</b>: "
+            f"{html.escape(from_dict(f).line())}</li>" for where, f in lines) + "</ul>")
     if report.get("warnings"):
         parts.append("<h2>Warnings</h2><ul>" + "".join(f"<li class='warn'>{html.escape(w)}</li>" for w in report["warnings"]) + "</ul>")
     overlays = figs.get("overlays", {})

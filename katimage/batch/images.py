@@ -50,6 +50,9 @@ class ImageTask:
     rel_path: str
     px_um: float | None
     key: str
+    magnification_table: str | None = None
+    roi: Any = None
+    detect_data_bar: bool = True
 
 
 def make_tasks(experiment, pipeline_toml: str, version: str) -> list[ImageTask]:
@@ -63,8 +66,34 @@ def make_tasks(experiment, pipeline_toml: str, version: str) -> list[ImageTask]:
             except OSError as exc:  # unreadable: the task reports it
                 digest = f"unreadable:{exc}"
             rel = os.path.relpath(p, experiment.folder).replace(os.sep, "/")
-            tasks.append(ImageTask(s.name, str(p), rel, px, cache_key(digest, pipeline_toml, px, version)))
+            mag = getattr(experiment, "magnification_table", None)
+            roi = getattr(experiment, "roi", None)
+            bar = getattr(experiment, "detect_data_bar", True)
+            region = _region_key(mag, roi, bar)
+            tasks.append(ImageTask(s.name, str(p), rel, px, cache_key(digest, pipeline_toml + region, px, version),
+                                   str(mag) if mag is not None else None, roi, bar))
     return tasks
+
+
+def _region_key(mag, roi, bar: bool) -> str:
+    """What besides the pipeline decides a measurement: calibration table, roi (for the cache key)."""
+    if mag is None and roi is None and bar:
+        return ""
+    parts = [f"\n# detect_data_bar = {bar}"]
+    if mag is not None:
+        try:
+            parts.append(f"# magnification_table = {file_sha256(mag)}")
+        except OSError as exc:
+            parts.append(f"# magnification_table = unreadable:{exc}")
+    if roi is not None:
+        if isinstance(roi, tuple):
+            parts.append(f"# roi = {roi}")
+        else:
+            try:
+                parts.append(f"# roi mask = {file_sha256(roi)}")
+            except OSError as exc:
+                parts.append(f"# roi mask = unreadable:{exc}")
+    return "\n".join(parts)
 
 
 _PIPELINES: dict[str, Any] = {}  # per-process: pipeline TOML -> built pipeline
@@ -102,28 +131,34 @@ def measure_file(task: ImageTask, pipeline_toml: str, cache_dir: str, overlay_ma
     from katimage.batch.overlay import flag_of, render_overlay
     from katimage.errors import KatimageError
     from katimage.imageio import read_micrographs
+    from katimage.segment.roi import run_pipeline
+    from katimage.verdict import as_dict, from_dict, worst_status
 
     cdir = Path(cache_dir)
     meta: dict[str, Any] = {"status": "ok", "error": None, "warnings": [], "frames": []}
     try:
         pipe = _pipeline(pipeline_toml)
-        frames = read_micrographs(task.path, px_um=task.px_um)
+        frames = read_micrographs(task.path, px_um=task.px_um, magnification_table=task.magnification_table)
         for mg in frames:
-            res = pipe.run(mg.data, mg.px_um, name=mg.name, keep_intermediates=False)
+            res = run_pipeline(pipe, mg.data, mg.px_um, name=mg.name, roi=task.roi, detect_bar=task.detect_data_bar,
+                               keep_intermediates=False)
             table = res.table
             csv_path, png_path = entry_paths(cdir, task.key, mg.frame)
             table.to_csv(csv_path)
             render_overlay(
-                png_path, mg.data, res.labels, table["label"], flag_of(table["edge"], table["resolved"]),
+                png_path, res.image, res.labels, table["label"], flag_of(table["edge"], table["resolved"]),
                 title=f"{task.rel_path}{f' [{mg.frame}]' if mg.n_frames > 1 else ''}", max_px=overlay_max_px,
             )
             meta["frames"].append({
                 "frame": mg.frame, "name": mg.name, "px_um": mg.px_um, "calibration_source": mg.calibration_source,
-                "h_px": int(mg.data.shape[0]), "w_px": int(mg.data.shape[1]), "n_particles": len(table), "overlay": True,
+                "h_px": int(res.labels.shape[0]), "w_px": int(res.labels.shape[1]), "n_particles": len(table), "overlay": True,
+                "verdict": worst_status(res.findings), "findings": [as_dict(f) for f in res.findings],
+                "roi": res.info.get("roi"),
             })
-            for w in list(mg.warnings) + list(getattr(res, "warnings", []) or []):
+            for w in list(mg.warnings) + list(getattr(res, "warnings", []) or []) + [f.line() for f in res.findings]:
                 if w not in meta["warnings"]:
                     meta["warnings"].append(w)
+        meta["verdict"] = worst_status(from_dict(d) for f in meta["frames"] for d in f["findings"])
         if not any(f["n_particles"] for f in meta["frames"]):
             meta["status"] = "empty"
             meta["warnings"].append("no particles found in this image (counted as imaged area with zero particles)")

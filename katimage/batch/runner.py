@@ -203,6 +203,8 @@ def run_batch(
         n_frames = len(meta.get("frames", []))
         reason = meta.get("error") or ("; ".join(meta["warnings"]) if meta.get("warnings") else None)
         images.append({"path": task.rel_path, "set": task.set_name, "status": meta["status"], "error": meta.get("error"),
+                       "verdict": meta.get("verdict", "refused" if meta["status"] == "failed" else "ok"),
+                       "findings": [d for f in meta.get("frames", []) for d in f.get("findings", [])],
                        "reason": reason, "warnings": list(meta.get("warnings", [])),
                        "n_particles": sum(f["n_particles"] for f in meta.get("frames", [])),
                        "frames": [{k: f[k] for k in ("frame", "name", "px_um", "calibration_source", "h_px", "w_px", "n_particles")}
@@ -262,6 +264,11 @@ def run_batch(
 
     n_failed = sum(1 for im in images if im["status"] == "failed")
     exit_code = 1 if n_failed else 0
+    from katimage.verdict import STATUS_ORDER
+
+    verdicts = [im.get("verdict", "ok") for im in images if im["status"] != "failed"]
+    verdicts += ["warning" if r.get("status") == "warning" else "ok" for r in impacts if r.get("primary")]
+    verdict = STATUS_ORDER[max((STATUS_ORDER.index(v) for v in verdicts if v in STATUS_ORDER), default=0)]
     figures["overlays"] = overlays
     report = {
         "katimage_report": 1,
@@ -269,6 +276,7 @@ def run_batch(
         "folder": exp.folder.name,
         "status": "ok" if not n_failed else f"{n_failed} of {len(images)} images failed (listed under images)",
         "exit_code": exit_code,
+        "verdict": verdict,
         "materials": {"particle": exp.pair.particle.to_dict(), "substrate": exp.pair.substrate.to_dict(), "K_Pa": exp.pair.K_Pa},
         "impacts": impacts,
         "ricm": ricm,
@@ -419,10 +427,12 @@ def _analyse_impact(exp: Experiment, imp, particles: Table, counts: dict, estima
                                         "confidence", "n_before", "n_after", "area_before_mm2", "area_after_mm2", "gamma_cv",
                                         "gamma_cv_interval", "gamma_mean_J_m2", "gamma_sd_J_m2", "gamma_quantiles_J_m2")},
                "estimator_params": d.get("estimator_params"), "diagnostics": d.get("diagnostics", {}),
-               "warnings": d.get("warnings", [])}
+               "warnings": d.get("warnings", []), "findings": d.get("findings", []),
+               "interval_open": d.get("interval_open", [])}
         rows.append(row)
         if i == 0:
             warnings += [f"impact {imp.name}: {w}" for w in row["warnings"]]
+            warnings += [f"impact {imp.name}: {f.line()}" for f in res.findings]
     figures = _impact_figures(exp, imp, data, results, out_dir)
     return rows, figures, warnings
 

@@ -148,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  particles: {r.n_before} before ({r.area_before_mm2:.4g} mm2), {r.n_after} after ({r.area_after_mm2:.4g} mm2)")
         if r.ok:
             pc = f"{100 * r.confidence:.0f} %"
-            print(f"  d_C   = {r.d_c_um:.4g} um{_fmt_iv(r.d_c_interval_um, 'um')} ({pc})")
+            sides = f"; one-sided: open on the {' and '.join(r.interval_open)} side" if r.interval_open else ""
+            print(f"  d_C   = {r.d_c_um:.4g} um{_fmt_iv(r.d_c_interval_um, 'um')} ({pc}{sides})")
             print(f"  Gamma = {r.gamma_J_m2:.4g} J/m2{_fmt_iv(r.gamma_interval_J_m2, 'J/m2')} at v = {r.v_m_s:.4g} m/s (Eq. 12)")
             if r.gamma_cv is not None:
                 print(f"  Gamma across particles: CV = {r.gamma_cv:.3g}{_fmt_iv(r.gamma_cv_interval, '')}, "
@@ -160,4 +161,6 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  d_C is {side} {r.diagnostics[key]:.4g} um (Gamma {side} {g:.4g} J/m2)")
         for w in r.warnings:
             print(f"  warning: {w}")
+        for f in r.findings:
+            print(f"  {f.line()}")
     return 0

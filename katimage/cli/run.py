@@ -58,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("give the experiment FOLDER (it holds kat.toml); 'katimage run --template' prints one")
     from katimage.batch.runner import run_batch
 
+    from katimage.verdict import from_dict
+
     res = run_batch(args.folder, out=args.out, config=args.config, workers=args.workers, force=args.force,
                     progress=False if args.no_progress else None)
     rep = res.report
@@ -76,8 +78,14 @@ def run(args: argparse.Namespace) -> int:
         if row.get("gamma_J_m2") is None:
             print(f"{head}: {row['status']}: {row.get('reason') or ''}")
             continue
+        open_ = row.get("interval_open") or []
+        one_sided = f" (interval open on the {' and '.join(open_)} side)" if open_ else ""
         print(f"{head}: d_C = {row['d_c_um']:.4g} um{_interval(row.get('d_c_interval_um'))}, "
-              f"Gamma = {row['gamma_J_m2']:.4g} J/m2{_interval(row.get('gamma_interval_J_m2'))}")
+              f"Gamma = {row['gamma_J_m2']:.4g} J/m2{_interval(row.get('gamma_interval_J_m2'))}{one_sided}"
+              + (f" [{row['status']}]" if row.get("status") != "ok" else ""))
+        if row["primary"]:
+            for f in row.get("findings") or []:
+                print(f"    {from_dict(f).line()}")
         if row["primary"] and "gamma_J_m2" in truth:
             dc = true_dc.get(row["name"])
             print(f"    synthetic truth (truth.json of the generated scene): Gamma = {truth['gamma_J_m2']:.4g} J/m2"
@@ -94,5 +102,9 @@ def run(args: argparse.Namespace) -> int:
     for im in rep["images"]:
         if im["status"] == "failed":
             print(f"FAILED {im['path']}: {im['error']}")
+        elif im.get("verdict", "ok") != "ok":
+            print(f"{im['path']}: {im['verdict']}")
+            for f in im.get("findings") or []:
+                print(f"    {from_dict(f).line()}")
     print(f"results: {res.out_dir}/report.html")
     return res.exit_code

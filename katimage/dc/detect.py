@@ -16,6 +16,22 @@ Verdicts are decided before any number is reported:
 Warnings flag an after PSD that is not a truncated version of the before PSD: below
 the cut the retention must not depend on size; a significant, sizeable slope there
 points to a calibration (pixel size) or segmentation mismatch between the image sets.
+
+Findings (:class:`katimage.verdict.Finding`) when a d_C is found but the data contradict
+the model; each makes the status ``"warning"`` and names a fix (:func:`_model_findings`):
+
+- ``retention_above_one``: a size class holds more particles per area after the impact
+  than before, by more than its counting noise (one-sided binomial test of the after
+  share of the class count against the area share, Bonferroni over the classes at
+  level 0.001, and a ratio above 1.2). Retention is a probability: more particles after
+  are specks, dust or a different segmentation (the issue-14 run: 8 x more "particles"
+  after, from a threshold inside the noise).
+- ``before_short``: fewer than ``min_above`` before particles lie above
+  ``d_C exp(2 s)`` (s: the fitted log-spread of the retention curve, at least 0.05),
+  where the fitted retention has fallen to Phi(-2) = 2 % of its plateau; the top of the
+  retention curve is then not observed but extrapolated.
+- ``interval_open``: the confidence interval of d_C is open on both sides. A one-sided
+  interval is reported as one-sided (``interval_open = ["upper"]``), not as a finding.
 """
 
 from __future__ import annotations
@@ -271,11 +287,15 @@ def detect(
         return DcResult(status=status, reason=reason or STATUSES[status], d_c_um=None, d_c_interval_um=None,
                         gamma_J_m2=None, gamma_interval_J_m2=None, diagnostics=diag, warnings=warnings, **base)
     _mismatch_warnings(data, est, diag, warnings)
+    findings = _model_findings(data, est, diag, min_above)
     gamma = pair.gamma_from_dc(est.d_c_um * 1e-6, v_m_s)
-    res = DcResult(status="ok", reason=STATUSES["ok"], d_c_um=est.d_c_um, d_c_interval_um=est.interval_um,
+    status = "warning" if findings else "ok"
+    reason = STATUSES[status] + (f" ({', '.join(f.code for f in findings)})" if findings else "")
+    res = DcResult(status=status, reason=reason, d_c_um=est.d_c_um, d_c_interval_um=est.interval_um,
                    gamma_J_m2=gamma,
                    gamma_interval_J_m2=_gamma_interval(pair, est.d_c_um, est.interval_um, v_m_s, sigma_v_m_s, confidence),
-                   diagnostics=diag, warnings=warnings, curve=est.curve, **base)
+                   diagnostics=diag, warnings=warnings, findings=findings, interval_open=_open_sides(est.interval_um),
+                   curve=est.curve, **base)
     if est.spread_log is not None:
         link = diag.get("link", "probit")
         dist = gamma_distribution(gamma, est.spread_log, link)
@@ -297,6 +317,80 @@ def _bounds(diag, status, data, d_a, pair, v_m_s, min_above):
         d = float(np.sort(d_a)[-min(min_above, len(d_a))])
         diag["d_c_lower_bound_um"] = d
         diag["gamma_lower_bound_J_m2"] = pair.gamma_from_dc(d * 1e-6, v_m_s)
+
+
+def _excess_classes(data: DcData) -> list[tuple[float, float, float, float]]:
+    """Size classes where the after density exceeds the before density beyond noise.
+
+    Returns ``(lo_um, hi_um, ratio, p)`` per class that fails (see the module notes).
+    """
+    from scipy.stats import binom
+
+    from katimage.psd import geometric_edges
+
+    if data.matched:
+        return []
+    d_b, w_b = data.before.d_um, data.before.weight
+    d_a, w_a = data.after_sizes()
+    if not len(d_a) or not len(d_b):
+        return []
+    a_b, a_a = data.before.area_mm2, data.after.area_mm2
+    edges = geometric_edges(np.concatenate([d_b, d_a]), n_per_decade=10)
+    nb = np.histogram(d_b, edges, weights=w_b)[0]
+    na = np.histogram(d_a, edges, weights=w_a)[0]
+    tested = (nb + na) >= 5
+    k = max(int(tested.sum()), 1)
+    p0 = a_a / (a_a + a_b)
+    out = []
+    for i in np.flatnonzero(tested):
+        n = int(round(nb[i] + na[i]))
+        x = int(round(na[i]))
+        p = float(binom.sf(x - 1, n, p0))
+        ratio = (na[i] / a_a) / (nb[i] / a_b) if nb[i] > 0 else float("inf")
+        if p < 1e-3 / k and ratio > 1.2:
+            out.append((float(edges[i]), float(edges[i + 1]), float(ratio), p))
+    return out
+
+
+def _model_findings(data: DcData, est: Estimate, diag: dict, min_above: int) -> list:
+    """Named verdicts on a located cut (module notes)."""
+    from katimage.verdict import Finding
+
+    out = []
+    excess = _excess_classes(data)
+    if excess:
+        lo, hi = excess[0][0], excess[-1][1]
+        worst = max(excess, key=lambda e: e[2])
+        diag["retention_above_one"] = [{"lo_um": a, "hi_um": b, "ratio": r, "p": q} for a, b, r, q in excess]
+        out.append(Finding(
+            "warning", "retention_above_one",
+            f"{len(excess)} size class(es) between {lo:.3g} and {hi:.3g} um hold more particles per area after the "
+            f"impact than before (up to {worst[2]:.2g} x, p = {worst[3]:.1g}); retention cannot exceed 1",
+            "the after fields contain specks or dust: check the threshold of the after images "
+            "(use the before fields' threshold) and their overlays"))
+    s = max(float(diag.get("fit_s_log") or 0.0), 0.05)
+    d_top = est.d_c_um * math.exp(2.0 * s)
+    n_top = int(np.sum(data.before.d_um > d_top))
+    diag["n_before_above_transition"] = n_top
+    if n_top < min_above:
+        out.append(Finding(
+            "warning", "before_short",
+            f"only {n_top} before particle(s) lie above {d_top:.4g} um (d_C x exp(2 s), where retention has fallen "
+            f"to 2 %); the before PSD does not reach well above d_C, the top of the retention curve is extrapolated",
+            "measure more before fields, or use a faster impact so that d_C moves into the bulk of the PSD"))
+    iv = est.interval_um
+    if iv is None or (iv[0] is None and iv[1] is None):
+        out.append(Finding(
+            "warning", "interval_open",
+            "the confidence interval of d_C is open on both sides: the data do not bound d_C",
+            "measure more fields (before and after) or use a velocity that puts d_C inside the PSD"))
+    return out
+
+
+def _open_sides(interval) -> list:
+    if interval is None:
+        return ["lower", "upper"]
+    return [side for side, v in zip(("lower", "upper"), interval) if v is None]
 
 
 def _mismatch_warnings(data: DcData, est: Estimate, diag: dict, warnings: list) -> None:

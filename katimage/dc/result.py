@@ -14,6 +14,7 @@ __all__ = ["DcResult", "STATUSES", "gamma_distribution", "json_safe"]
 #: status -> meaning
 STATUSES = {
     "ok": "d_C determined",
+    "warning": "d_C determined, but the data contradict the model in a way that limits it (see findings)",
     "no_truncation": "no truncation in the measured range (retention never falls)",
     "all_detached": "everything detached (d_C below the measured range)",
     "too_few_above": "too few particles above the cut to locate it",
@@ -49,6 +50,12 @@ class DcResult:
     v_m_s, sigma_v_m_s : float
     diagnostics : dict
     warnings : list of str
+    findings : list of katimage.verdict.Finding
+        Named verdicts on the data behind d_C (:func:`katimage.dc.detect` notes); any one
+        makes the status ``"warning"`` (the numbers stay).
+    interval_open : list of str
+        The sides of ``d_c_interval_um`` that are open (None): ``[]``, ``["lower"]``,
+        ``["upper"]`` or both.
     curve : callable or None
         Fitted r(d_um), for plots (not serialised).
     """
@@ -76,15 +83,21 @@ class DcResult:
     gamma_quantiles_J_m2: dict | None = None
     diagnostics: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    findings: list = field(default_factory=list)
+    interval_open: list = field(default_factory=list)
     curve: Any = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        """A d_C is reported (status ``"ok"``, or ``"warning"`` with its findings)."""
+        return self.status in ("ok", "warning") and self.d_c_um is not None
 
     def to_dict(self) -> dict:
-        """JSON-ready dict (no NaN: undefined numbers are None)."""
-        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "curve"}
+        """JSON-ready dict (no NaN: undefined numbers are None; findings as dicts)."""
+        from katimage.verdict import as_dict
+
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("curve", "findings")}
+        out["findings"] = [as_dict(f) for f in self.findings]
         return json_safe(out)
 
 

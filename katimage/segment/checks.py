@@ -310,7 +310,7 @@ def image_findings(fig: dict) -> list[Finding]:
             "warning", "scale_bar",
             f"{fig['n_scale_bar']} long thin object(s) (> {100 * SCALE_BAR_LENGTH:g} % of the width, aspect > "
             f"{SCALE_BAR_ASPECT:g}): a burnt-in scale bar or data bar is being measured",
-            "give --roi y0,x0,y1,x1 (or [pipeline] roi in kat.toml) to leave the bar out"))
+            "give --roi y0,x0,y1,x1 (or [roi] rect in kat.toml) to leave the bar out"))
     return out
 
 

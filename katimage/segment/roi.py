@@ -198,7 +198,7 @@ def resolve_roi(image: np.ndarray, roi=None, *, detect_bar: bool = True, name: s
         "warning", "data_bar",
         f"a burnt-in data bar (rows {r0}-{r1 - 1}, {side}) was found; {excluded} rows from it to the {side} edge "
         "are left out of the measurement",
-        "check the overlay; give --roi y0,x0,y1,x1 (or [pipeline] roi in kat.toml) to set the measured region yourself")]
+        "check the overlay; give --roi y0,x0,y1,x1 (or [roi] rect in kat.toml) to set the measured region yourself")]
 
 
 def _shift(table, roi: Roi, px_um: float, labels: np.ndarray):
