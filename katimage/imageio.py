@@ -303,6 +303,8 @@ def read_magnification_table(path: str | os.PathLike) -> list[tuple[float, float
                                       f"{head[conv_col]} = {r[conv_col]}; fix one of them")
             else:
                 px = float(r[per_col]) * per_f
+        except ConfigError:
+            raise
         except (ValueError, IndexError, ZeroDivisionError):
             raise ConfigError(f"magnification table {path} line {n}: {','.join(r)!r} is not numbers in the columns {head}") from None
         if not (np.isfinite(mag) and mag > 0 and np.isfinite(px) and px > 0):

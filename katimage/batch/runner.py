@@ -227,6 +227,9 @@ def run_batch(
                 overlays[f"{task.rel_path}" + (f" [{fr['frame']}]" if n_frames > 1 else "")] = rel
     particles = _concat(tables)
     counts = _counts(exp, images, frames_by_set, particles)
+    for role, mat in (("particle", exp.pair.particle), ("substrate", exp.pair.substrate)):
+        if "(overridden:" in mat.name:
+            warnings.append(f"[{role}] {mat.name}: built-in properties overridden in {exp.config_path.name}")
 
     # 3. d_C and Gamma per impact
     truth = read_truth(exp.folder)

@@ -99,7 +99,10 @@ def material(name: str) -> Material:
 def material_from_table(table: Mapping[str, Any] | str, *, where: str = "material") -> Material:
     """A material from a TOML table: ``{material = "316L"}`` or ``{rho_kg_m3, E_Pa, nu}``.
 
-    A table may name a built-in material and override some of its properties.
+    A table may name a built-in material and override some of its properties; the
+    material's name then says so, by property, with the built-in value (``"316L stainless
+    steel (overridden: E_Pa = 2e+11, built-in 2.11e+11)"``), so that every report that
+    prints the material shows the override. An explicit ``name`` replaces that name.
     """
     if isinstance(table, str):
         return material(table)
@@ -121,8 +124,11 @@ def material_from_table(table: Mapping[str, Any] | str, *, where: str = "materia
                 f"missing {', '.join(missing)}"
             )
         return _build(t.get("name", where), t["rho_kg_m3"], t["E_Pa"], t["nu"], where)
+    changed = [f"{k} = {t[k]:g}, built-in {getattr(base, k):g}" for k in ("rho_kg_m3", "E_Pa", "nu")
+               if k in t and isinstance(t[k], (int, float)) and not isinstance(t[k], bool) and t[k] != getattr(base, k)]
+    name = f"{base.name} (overridden: {'; '.join(changed)})" if changed else base.name
     return _build(
-        t.get("name", base.name),
+        t.get("name", name),
         t.get("rho_kg_m3", base.rho_kg_m3),
         t.get("E_Pa", base.E_Pa),
         t.get("nu", base.nu),

@@ -14,11 +14,14 @@ Each check, with its threshold and the reason for it:
     ECD error above a few %). The fix names the magnification factor that would resolve
     the median object.
 ``specks`` (warning)
-    More than :data:`SPECK_SHARE` = 50 % of the objects (at least :data:`SPECK_MIN` = 20)
-    are unresolved. A particle PSD imaged at >= 10 px per diameter has its unresolved
-    objects in its lower tail; when they outnumber the resolved ones they are noise,
-    texture fragments or dust (cryo-TEM case of issue 14: 989 of 1378 objects). On the
-    shipped demo and on the accurate synthetic scenes the share is below 5 %.
+    More than :data:`SPECK_SHARE` = 30 % of the objects (at least :data:`SPECK_MIN` = 20)
+    are smaller than :data:`SPECK_FRACTION` = half the resolution limit (5 px per
+    diameter by default). The particles of a PSD that straddles the limit lie just under
+    it (the benchmark scenes with the median at 10 px per diameter and a geometric sd of
+    1.2 have half their objects unresolved but none under 5 px; at a median of 7 px, 3 %),
+    while noise, texture and dust specks that pass ``min_size_px = 5`` measure 2.5-5 px
+    (the noise-only field: 91 % of its objects). The share of the objects under the limit
+    itself is stated with every PSD (:attr:`katimage.psd.PSD.limit`), not as a warning.
 ``polarity_weak`` (warning)
     The threshold stage's ``polarity_confidence`` (``res.info``, in [0, 1]) is below
     :data:`POLARITY_MIN` = 0.6: the evidence for bright or dark particles is little
@@ -57,8 +60,11 @@ Each check, with its threshold and the reason for it:
     fields). The message says when the field is also nearly empty (coverage under 1 %),
     the situation where a per-image threshold falls into the noise.
 ``scale_bar`` (warning)
-    An object longer than 20 % of the image width with a Feret aspect ratio above 10: a
-    burnt-in scale bar or a line of a data bar, not a particle.
+    A strip of exactly uniform pixels longer than 20 % of the image side and at least 10
+    times longer than thick (:func:`~katimage.segment.roi.find_scale_bars`): a burnt-in
+    scale bar. A micrograph with pixel noise has no exactly uniform 5 x 5 patch (at most
+    0.4 % of the rows of the sem_sio2 images hold one); the split stage would cut a bar
+    into squares, so it is found in the image, not among the objects.
 
 A nearly empty field alone is not a fault: the after fields of a KAT experiment are
 near-empty by design; it is reported only together with a threshold inside the noise.
@@ -74,8 +80,9 @@ from katimage.verdict import Finding
 
 __all__ = ["image_figures", "image_findings", "check_segmentation"]
 
-SPECK_SHARE = 0.5
+SPECK_SHARE = 0.3
 SPECK_MIN = 20
+SPECK_FRACTION = 0.5
 POLARITY_MIN = 0.6
 BACKGROUND_CONNECTED_MIN = 0.5
 FRAGMENT_SHARE = 0.02
@@ -83,8 +90,6 @@ COVERAGE_FULL = 0.8
 CONTRAST_MIN = 3.0
 NOISE_K = 3.0
 NEARLY_EMPTY = 0.01
-SCALE_BAR_LENGTH = 0.2
-SCALE_BAR_ASPECT = 10.0
 
 
 def _min_px_per_d(pipeline) -> float | None:
@@ -203,6 +208,10 @@ def image_figures(res, pipeline=None) -> dict:
     fig["unresolved_share"] = float(np.mean(~resolved)) if n else float("nan")
     ppd = np.asarray(t["px_per_d"], float) if n else np.zeros(0)
     fig["median_px_per_d"] = float(np.median(ppd)) if n else float("nan")
+    speck_px = SPECK_FRACTION * (fig["min_px_per_d"] or 10.0)
+    fig["speck_px"] = speck_px
+    fig["n_specks"] = int(np.count_nonzero(ppd < speck_px))
+    fig["speck_share"] = fig["n_specks"] / n if n else float("nan")
     fg = labels > 0
     fig["coverage"] = float(np.count_nonzero(fg)) / fg.size
     fig["background_connected"] = _background_connected(labels)
@@ -229,14 +238,9 @@ def image_figures(res, pipeline=None) -> dict:
             elif level.shape == filt.shape:
                 fig["threshold_k"] = float(np.median(np.abs(level[~fg] - c)) / noise_f)
     fig["polarity_confidence"] = res.info.get("polarity_confidence") if isinstance(res.info, dict) else None
-    nbar = 0
-    if n and "feret_max_um" in t and "feret_min_um" in t:
-        fmax = np.asarray(t["feret_max_um"], float)
-        fmin = np.asarray(t["feret_min_um"], float)
-        px = float(res.px_um)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            aspect = fmax / np.maximum(fmin, px)
-        nbar = int(np.count_nonzero((fmax >= SCALE_BAR_LENGTH * labels.shape[1] * px) & (aspect > SCALE_BAR_ASPECT)))
+    from katimage.segment.roi import find_scale_bars
+
+    nbar = len(find_scale_bars(res.image))
     fig["n_scale_bar"] = nbar
     return fig
 
@@ -256,11 +260,11 @@ def image_findings(fig: dict) -> list[Finding]:
             "no particle size can be reported",
             f"image at about {math.ceil(factor * 10) / 10:g}x the magnification (or a finer pixel size), "
             "or lower min_px_per_d of the measure stage if a larger size error is acceptable"))
-    elif n and fig["n_unresolved"] >= SPECK_MIN and fig["unresolved_share"] > SPECK_SHARE:
+    elif n and fig.get("n_specks", 0) >= SPECK_MIN and fig.get("speck_share", 0.0) > SPECK_SHARE:
         out.append(Finding(
             "warning", "specks",
-            f"{fig['n_unresolved']} of {n} objects ({100 * fig['unresolved_share']:.0f} %) lie below "
-            f"{rule_txt} px per diameter: specks, not the tail of the particle sizes",
+            f"{fig['n_specks']} of {n} objects ({100 * fig['speck_share']:.0f} %) are under {fig['speck_px']:.3g} px "
+            f"across, half the resolution limit of {rule_txt} px: specks, not the tail of the particle sizes",
             "check the threshold (noise, dust or texture is being segmented), smooth more, "
             "or image at a higher magnification"))
     pc = fig.get("polarity_confidence")
@@ -308,8 +312,8 @@ def image_findings(fig: dict) -> list[Finding]:
     if fig["n_scale_bar"]:
         out.append(Finding(
             "warning", "scale_bar",
-            f"{fig['n_scale_bar']} long thin object(s) (> {100 * SCALE_BAR_LENGTH:g} % of the width, aspect > "
-            f"{SCALE_BAR_ASPECT:g}): a burnt-in scale bar or data bar is being measured",
+            f"{fig['n_scale_bar']} burnt-in scale bar(s) (uniform strips longer than 20 % of the image side) "
+            "in the measured region",
             "give --roi y0,x0,y1,x1 (or [roi] rect in kat.toml) to leave the bar out"))
     return out
 

@@ -38,7 +38,7 @@ import numpy as np
 from katimage.errors import ConfigError, ImageReadError
 from katimage.verdict import Finding
 
-__all__ = ["Roi", "parse_roi", "find_data_bar", "resolve_roi", "run_pipeline"]
+__all__ = ["Roi", "parse_roi", "find_data_bar", "find_scale_bars", "resolve_roi", "run_pipeline"]
 
 BAR_ROW_FLAT = 0.1
 BAR_EDGE_SHARE = 0.3
@@ -134,6 +134,33 @@ def find_data_bar(image: np.ndarray) -> tuple[str, int, int] | None:
         if best is None or (cand[2] - cand[1]) > (best[2] - best[1]):
             best = cand
     return best
+
+
+def find_scale_bars(image: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """Burnt-in scale bars: long thin flat (exactly uniform) strips -> ``[(y0, x0, y1, x1), ...]``.
+
+    A strip of flat pixels (5 x 5 neighbourhood constant, as in :func:`find_data_bar`)
+    longer than 20 % of the image side along it and at least 10 times longer than thick.
+    Noise-free drawings (flat over more than half of the image) give none.
+    """
+    import cv2
+
+    img = np.asarray(image)
+    if img.ndim != 2 or min(img.shape) < 32:
+        return []
+    flat = _flat(img)
+    if flat.mean() > 0.5:
+        return []
+    n, _, stats, _ = cv2.connectedComponentsWithStats(flat.astype(np.uint8), connectivity=8)
+    out = []
+    h, w = img.shape
+    for i in range(1, n):
+        x0, y0, bw, bh = (int(v) for v in stats[i, :4])
+        long_, thick = max(bw, bh), min(bw, bh) + 4  # the 5 x 5 window loses 2 px per side
+        side = w if bw >= bh else h
+        if long_ >= 0.2 * side and long_ >= 10 * thick:
+            out.append((y0 - 2, x0 - 2, y0 + bh + 2, x0 + bw + 2))
+    return out
 
 
 def _read_mask(path: str, shape: tuple[int, int]) -> np.ndarray:
