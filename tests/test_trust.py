@@ -75,14 +75,14 @@ def test_no_verdict_on_the_demo_fields():
 
 
 def test_no_verdict_on_accurate_random_scenes():
-    """40 scenes at 18-60 px per diameter, noise, blur, highlight and gradient: no finding fires."""
+    """40 scenes at 12-60 px per diameter, noise, a PSF up to 0.1 d, highlight and gradient: no finding fires."""
     pipe = default_pipeline()
     fired = []
     for seed in range(40):
         rng = np.random.default_rng(seed)
         lo = rng.uniform(12, 30)
         img, _ = scene(rng, n=int(rng.integers(5, 60)), d_px=(lo, 2 * lo), noise=rng.uniform(2, 8),
-                       blur_px=rng.uniform(0.7, 2.0))
+                       blur_px=rng.uniform(0.7, max(0.8, 0.1 * lo)))
         res = pipe.run(img, 1.0, keep_intermediates=False)
         if res.findings:
             fired.append((seed, codes(res)))
@@ -140,6 +140,15 @@ def test_fragments_inside_a_hull_are_flagged():
     assert res.info["checks"]["n_fragments"] >= 30
 
 
+def test_wide_psf_is_flagged():
+    rng = np.random.default_rng(14)
+    img, _ = scene(rng, n=60, d_px=(16.0, 20.0), blur_px=5.4, noise=2.0)  # PSF sd 0.3 d
+    res = default_pipeline().run(img, 1.0)
+    assert "blurred" in codes(res), res.info["checks"]
+    sharp, _ = scene(np.random.default_rng(14), n=60, d_px=(16.0, 20.0), blur_px=1.0, noise=2.0)
+    assert "blurred" not in codes(default_pipeline().run(sharp, 1.0))
+
+
 def test_low_contrast_is_flagged():
     rng = np.random.default_rng(7)
     img, _ = scene(rng, n=40, d_px=(24.0, 34.0), bg=100, fg=108, noise=4.0, highlight=False, gradient=0)
@@ -167,7 +176,7 @@ def test_scale_bar_in_the_measured_image_is_flagged():
 def test_polarity_weak_from_the_stage_info():
     fig = {"n_objects": 10, "n_unresolved": 0, "unresolved_share": 0.0, "median_px_per_d": 20.0, "min_px_per_d": 10.0,
            "coverage": 0.2, "background_connected": 1.0, "n_fragments": 0, "fragment_share": 0.0, "noise_sd": 1.0,
-           "contrast_noise": 30.0, "threshold_k": 20.0, "polarity_confidence": 0.52, "n_scale_bar": 0, "n_specks": 0, "speck_share": 0.0, "speck_px": 5.0}
+           "contrast_noise": 30.0, "threshold_k": 20.0, "polarity_confidence": 0.52, "n_scale_bar": 0, "n_specks": 0, "speck_share": 0.0, "speck_px": 5.0, "blur_per_d": 0.05}
     assert [f.code for f in image_findings(fig)] == ["polarity_weak"]
     fig["polarity_confidence"] = 0.9
     assert image_findings(fig) == []

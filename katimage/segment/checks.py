@@ -59,6 +59,17 @@ Each check, with its threshold and the reason for it:
     thousand false pixels (the near-empty-field case of issue 13: 65,000 specks on six
     fields). The message says when the field is also nearly empty (coverage under 1 %),
     the situation where a per-image threshold falls into the noise.
+``blurred`` (warning)
+    The apparent edge blur of the particles exceeds :data:`BLUR_MAX` = 0.12 of their
+    median diameter. Per resolved particle, blur sd = contrast / (sqrt(2 pi) x the
+    steepest grey-level gradient at its outline), on the image smoothed by 1 px (1.2 px,
+    the smoothing and the Sobel kernel measured on drawn discs, removed in quadrature);
+    the median over the particles is compared. On small particles the figure
+    underestimates a wide PSF (the core loses contrast too): the benchmark scenes of
+    ``benchmarks/accuracy_vs_time.py`` at 10 px per diameter give 0.047 for a PSF of
+    0.05 d, 0.088 for 0.1 d (median ECD error 0.5 %) and 0.158 for 0.25 d (median error
+    11.7 %); 0.12 lies half-way between the last two. A highlight or a halo only steepens the
+    gradient, so they can hide blur but not fake it (the demo fields: 0.025).
 ``scale_bar`` (warning)
     A strip of exactly uniform pixels longer than 20 % of the image side and at least 10
     times longer than thick (:func:`~katimage.segment.roi.find_scale_bars`): a burnt-in
@@ -90,6 +101,7 @@ COVERAGE_FULL = 0.8
 CONTRAST_MIN = 3.0
 NOISE_K = 3.0
 NEARLY_EMPTY = 0.01
+BLUR_MAX = 0.12
 
 
 def _min_px_per_d(pipeline) -> float | None:
@@ -137,6 +149,34 @@ def _fragments(labels: np.ndarray, table) -> tuple[int, int]:
             if cv2.pointPolygonTest(hull, pt, True) > 0.5:  # half a pixel inside the hull
                 inside[j] = True
     return int(inside.sum()), n
+
+
+def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
+    """Median over resolved, non-edge particles of (edge blur sd [px]) / (diameter [px]); NaN if none."""
+    import cv2
+    from scipy import ndimage as ndi
+
+    if not len(table) or "fg_grey" not in table or "bg_grey" not in table:
+        return float("nan")
+    use = np.asarray(table["resolved"], bool) & ~np.asarray(table["edge"], bool)
+    if not use.any():
+        return float("nan")
+    img = cv2.GaussianBlur(np.asarray(image, np.float32), (0, 0), 1.0)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    grad = np.hypot(gx, gy)
+    grown = ndi.grey_dilation(labels, size=(5, 5))
+    grown[ndi.grey_erosion(labels, size=(5, 5)) > 0] = 0  # a ring of 2 px either side of the outline
+    ids = np.asarray(table["label"], np.int64)[use]
+    gmax = np.asarray(ndi.maximum(grad, labels=grown, index=ids), float)
+    contrast = np.abs(np.asarray(table["fg_grey"], float) - np.asarray(table["bg_grey"], float))[use]
+    d_px = np.asarray(table["px_per_d"], float)[use]
+    ok = gmax > 0
+    if not ok.any():
+        return float("nan")
+    sd_tot = contrast[ok] / (np.sqrt(2 * np.pi) * gmax[ok])
+    sd = np.sqrt(np.clip(sd_tot**2 - 1.2**2, 0.0, None))  # 1.2 px: the 1 px smoothing and the Sobel, measured on drawn discs
+    return float(np.median(sd / d_px[ok]))
 
 
 def _background_connected(labels: np.ndarray) -> float:
@@ -238,6 +278,7 @@ def image_figures(res, pipeline=None) -> dict:
             elif level.shape == filt.shape:
                 fig["threshold_k"] = float(np.median(np.abs(level[~fg] - c)) / noise_f)
     fig["polarity_confidence"] = res.info.get("polarity_confidence") if isinstance(res.info, dict) else None
+    fig["blur_per_d"] = _edge_blur(res.image, labels, t) if n else float("nan")
     from katimage.segment.roi import find_scale_bars
 
     nbar = len(find_scale_bars(res.image))
@@ -309,6 +350,13 @@ def image_findings(fig: dict) -> list[Finding]:
             "noise crosses it",
             "use the threshold learned on the before fields (or a manual level) above the noise, "
             "or smooth more"))
+    bl = fig.get("blur_per_d", float("nan"))
+    if n and np.isfinite(bl) and bl > BLUR_MAX:
+        out.append(Finding(
+            "warning", "blurred",
+            f"particle edges are blurred by a sd of {bl:.2f} x the median diameter (> {BLUR_MAX:g}): "
+            "the diameters are biased (several %)",
+            "focus, or image at a higher magnification so that the blur is a smaller share of the diameter"))
     if fig["n_scale_bar"]:
         out.append(Finding(
             "warning", "scale_bar",
