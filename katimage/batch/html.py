@@ -112,10 +112,18 @@ def write_html(report: dict[str, Any], out_dir: Path, path: Path, *, embed_budge
                 budget -= p.stat().st_size
         parts.append("</div>")
     parts.append("<h2>Counts and exclusions</h2>")
+    def _limit(v):
+        lim = (v.get("psd") or {}).get("lower_limit") or {}
+        lo, share = lim.get("lower_limit_um"), lim.get("share_below")
+        rule = lim.get("min_px_per_d")
+        return {"limit": (f"{rule:g} px/d = {lo[0]:.4g} um" if rule and lo else None),
+                "below": (f"{100 * share:.1f} %" if share is not None else None)}
+
     parts.append(_table(
-        [{"set": k, **v} for k, v in report["counts"]["sets"].items()],
+        [{"set": k, **v, **_limit(v)} for k, v in report["counts"]["sets"].items()],
         [("set", "set"), ("images", "images"), ("frames", "fields"), ("area_mm2", "area [mm2]"), ("particles", "particles"),
-         ("accepted", "accepted"), ("unresolved", "unresolved"), ("edge", "edge")],
+         ("accepted", "accepted"), ("unresolved", "unresolved"), ("edge", "edge"), ("limit", "lower size limit"),
+         ("below", "share below it")],
     ))
     parts.append("<h2>Images</h2>")
     parts.append(_table(report["images"], [("path", "file"), ("set", "set"), ("status", "status"), ("verdict", "verdict"),

@@ -256,7 +256,7 @@ def run_batch(
         warnings += ricm_warns
 
     # 5. PSD table, particles, config
-    psd_written = _write_psd(exp, particles, counts, out_dir)
+    psd_written = _write_psd(exp, particles, counts, out_dir, getattr(pipeline.measure, "min_px_per_d", None))
     particles.to_csv(out_dir / "particles.csv")
     effective = exp.effective_config(pipeline=pipeline.to_dict(), dc=_dc_effective(exp, estimators))
     config_toml = dumps_toml(effective)
@@ -461,7 +461,7 @@ def _impact_figures(exp: Experiment, imp, data, results, out_dir: Path) -> dict[
     return out
 
 
-def _write_psd(exp: Experiment, particles: Table, counts: dict, out_dir: Path) -> bool:
+def _write_psd(exp: Experiment, particles: Table, counts: dict, out_dir: Path, min_px_per_d: float | None = None) -> bool:
     """psd.csv: Q0/Q3 and number per mm2 per size class, one block per set, common classes.
 
     Also adds the ISO 9276 summary of each set to ``counts["sets"][name]["psd"]``.
@@ -482,7 +482,7 @@ def _write_psd(exp: Experiment, particles: Table, counts: dict, out_dir: Path) -
         ct = class_table(d, w, edges, area_mm2=area)
         blocks.append(Table({"set": np.full(len(ct), s.name, dtype=object), **{c: ct[c] for c in ct.columns}}))
         if len(t):
-            summary = psd(t).as_dict()
+            summary = psd(t, min_px_per_d=min_px_per_d).as_dict()
             summary["area_mm2"] = area  # fields without particles count too
             if summary["stats"]:
                 summary["stats"]["number_per_mm2"] = float(np.sum(w) / area)

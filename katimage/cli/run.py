@@ -69,8 +69,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"images: {c['ok']} ok, {c['empty']} without particles, {c['failed']} failed "
           f"(cache: {rep['run']['cache_hits']} reused, {rep['run']['images_measured']} measured)")
     for name, s in c["sets"].items():
+        lim = (s.get("psd") or {}).get("lower_limit") or {}
+        lo = lim.get("lower_limit_um")
+        limit = f"; lower size limit {lim['min_px_per_d']:g} px/d = {lo[0]:.4g} um" if lo and lim.get("min_px_per_d") else ""
         print(f"  {name}: {s['frames']} fields, {s['area_mm2']:.4g} mm2, {s['accepted']} accepted particles "
-              f"({s['unresolved']} unresolved, {s['edge']} on the edge excluded)")
+              f"({s['unresolved']} unresolved, {s['edge']} on the edge excluded{limit})")
     truth = rep.get("synthetic_truth") or {}
     true_dc = {t.get("name"): t.get("d_c_um") for t in truth.get("impacts", [])}
     for row in rep["impacts"]:

@@ -319,8 +319,15 @@ def default_pipeline() -> Pipeline:
     return Pipeline.from_dict({"stages": [dict(s) for s in _DEFAULT]}, where="default pipeline")
 
 
-def measure_micrograph(micrograph, pipeline: Pipeline | None = None) -> Table:
-    """Particle table of one :class:`~katimage.imageio.Micrograph` (default pipeline if None)."""
+def measure_micrograph(micrograph, pipeline: Pipeline | None = None, *, roi=None) -> Table:
+    """Particle table of one :class:`~katimage.imageio.Micrograph` (default pipeline if None).
+
+    ``roi``: a rectangle ``(y0, x0, y1, x1)`` [px] or a mask file; without one, a burnt-in
+    data bar is left out (:func:`katimage.segment.roi.run_pipeline`).
+    """
+    from katimage.segment.roi import run_pipeline
+
     pipeline = pipeline or default_pipeline()
-    res = pipeline.run(micrograph.data, micrograph.px_um, name=micrograph.name, keep_intermediates=False)
+    res = run_pipeline(pipeline, micrograph.data, micrograph.px_um, name=micrograph.name, roi=roi,
+                       keep_intermediates=False)
     return res.table
