@@ -442,3 +442,43 @@ def test_kat_run_with_specks_in_the_after_fields(tmp_path):
     assert rep["verdict"] != "ok"
     html = (res.out_dir / "report.html").read_text()
     assert "Verdicts" in html
+
+
+# ---------------------------------------------------------------------------- batch
+
+@need_sem
+def test_batch_sem_with_magnification_table_and_roi(tmp_path):
+    """kat.toml [calibration] magnification_table calibrates FEI files; [roi] and data bars reach the report."""
+    from katimage.batch.experiment import load_experiment
+    from katimage.batch.runner import run_batch
+
+    exp = tmp_path / "sem"
+    files = sorted(SEM.glob("*10000.TIF")) + sorted(SEM.glob("*25000.TIF"))
+    for sub, group in (("before", files[:2]), ("after", files[2:])):
+        (exp / sub).mkdir(parents=True)
+        for f in group:
+            shutil.copy(f, exp / sub / f.name.replace(" ", "_"))
+    shutil.copy(SEM / "ConversionFactors.csv", exp / "mag.csv")
+    base = ('[particle]\nmaterial = "borosilicate"\n[substrate]\nmaterial = "UPVC"\n'
+            '[calibration]\nmagnification_table = "mag.csv"\n[before]\nimages = "before"\n'
+            '[[impact]]\nname = "A"\nvelocity_m_s = 1.0\nimages = "after"\n')
+    (exp / "kat.toml").write_text(base)
+    rep = run_batch(exp, workers=1, progress=False).report
+    px = {fr["name"]: fr["px_um"] for im in rep["images"] for fr in im["frames"]}
+    assert px["R5_K3Me3_SiO2_2-3_10000.TIF"] == pytest.approx(0.04505, abs=5e-6)
+    assert px["R5_K3Me3_SiO2_3-2_25000.TIF"] == pytest.approx(0.01802, abs=5e-6)
+    for im in rep["images"]:
+        assert im["status"] != "failed", im["error"]
+        assert "data_bar" in [f["code"] for f in im["findings"]] and im["verdict"] != "ok"
+        assert im["frames"][0]["h_px"] == 423  # the bar and the rows below it are left out
+    assert rep["verdict"] != "ok"
+    assert "[data_bar]" in (exp / "katimage-results" / "report.html").read_text()
+    (exp / "kat.toml").write_text(base + "[roi]\nrect = [0, 0, 400, 700]\n")
+    assert load_experiment(exp).roi == (0, 0, 400, 700)
+    rep = run_batch(exp, workers=1, progress=False).report
+    for im in rep["images"]:
+        assert "data_bar" not in [f["code"] for f in im["findings"]]
+        assert (im["frames"][0]["h_px"], im["frames"][0]["w_px"]) == (400, 700)
+    (exp / "kat.toml").write_text(base.replace('magnification_table = "mag.csv"', 'magnification_table = "no.csv"'))
+    with pytest.raises(ConfigError, match="magnification_table"):
+        load_experiment(exp)
