@@ -315,7 +315,10 @@ def test_dc_widget_gives_the_numbers_of_katimage_dc(make_napari_viewer, tmp_path
                  "--velocity", "1.4", "--particle", "316L", "--substrate", "UPVC", "--estimator", "removal_50",
                  "--json"]) in (0, 1)
     cli = json.loads(capsys.readouterr().out)
-    assert res.status == cli["status"] == "ok", dock.result_box.value
+    # the after scenes hold as many particles as the before ones, all under 24 um: more small
+    # particles per area after than before, which the d_C checks name (status "warning")
+    assert res.status == cli["status"] and res.status in ("ok", "warning"), dock.result_box.value
+    assert [f.code for f in res.findings] == [f["code"] for f in cli["findings"]]
     if res.ok:
         assert res.d_c_um == pytest.approx(cli["d_c_um"], rel=1e-9)
         assert res.gamma_J_m2 == pytest.approx(cli["gamma_J_m2"], rel=1e-9)

@@ -109,6 +109,10 @@ def run(args) -> int:
             print(f"katimage measure: no image could be measured ({len(failed)} failed){tail}", file=sys.stderr)
         return 1
     table = Table.concat(tables)
+    if len(table):
+        from katimage.batch.overlay import flag_of
+
+        table = table.with_column("flag", flag_of(table["edge"], table["resolved"]).astype(object))
     if args.csv:
         table.to_csv(args.csv)
         write_images_sidecar(args.csv, images)
