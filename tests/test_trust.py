@@ -429,9 +429,12 @@ def test_kat_run_with_specks_in_the_after_fields(tmp_path):
         img = mg.data.astype(float)
         h, w = img.shape
         yy, xx = np.mgrid[:h, :w]
-        for _ in range(400):  # dust/specks of 11-13 px, bright like the particles
+        clean = default_pipeline().run(mg.data, mg.px_um).table  # specks at the particles' own grey level
+        level, noise = float(np.median(clean["fg_grey"])), float(np.median(np.abs(np.diff(img, axis=1)))) + 1.0
+        for _ in range(400):  # dust/specks of 11-13 px (resolved), as bright as the particles, noisy
             y, x, dd = rng.uniform(0, h), rng.uniform(0, w), rng.uniform(11, 13)
-            img[(yy - y) ** 2 + (xx - x) ** 2 <= (dd / 2) ** 2] = np.percentile(img, 99.5)
+            disc = (yy - y) ** 2 + (xx - x) ** 2 <= (dd / 2) ** 2
+            img[disc] = level + rng.normal(0, max(noise, 2.0), int(disc.sum()))
         info = np.iinfo(mg.data.dtype) if mg.data.dtype.kind in "ui" else None
         out = np.clip(img, 0, info.max).astype(mg.data.dtype) if info else img.astype(mg.data.dtype)
         write_tiff(f, out, mg.px_um)
@@ -439,6 +442,7 @@ def test_kat_run_with_specks_in_the_after_fields(tmp_path):
     rep = res.report
     primary = next(r for r in rep["impacts"] if r["primary"])
     assert primary["status"] != "ok", primary["reason"]
+    assert all("data_bar" not in [f["code"] for f in im["findings"]] for im in rep["images"])
     assert rep["verdict"] != "ok"
     html = (res.out_dir / "report.html").read_text()
     assert "Verdicts" in html

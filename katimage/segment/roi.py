@@ -18,7 +18,8 @@ large area. Pixels whose 5 x 5 neighbourhood is exactly constant ("flat") are fo
 rows whose flat share is at least :data:`BAR_ROW_FLAT` = 10 % form runs (measured on the
 nine sem_sio2 images: at most 0.4 % in the micrograph rows, at least 25 % in the bar
 rows, text and scale bar included); the run is widened by the 2 rows the 5 x 5 window
-loses at each side. A run within
+loses at each side; its flat pixels must hold one connected fill of one grey level at
+least half the image wide (saturated particles are flat too, but as islands). A run within
 :data:`BAR_EDGE_SHARE` = 30 % of the image height from the top or bottom edge, at most
 25 % of the height tall and at least 8 rows tall, is a bar. Noise-free drawings (ISO
 TR 19672 discs, binary masks) are flat everywhere: a flat share above 10 % over more
@@ -112,7 +113,8 @@ def find_data_bar(image: np.ndarray) -> tuple[str, int, int] | None:
     if img.ndim != 2 or min(img.shape) < 32:
         return None
     h = img.shape[0]
-    row_flat = _flat(img).mean(axis=1) >= BAR_ROW_FLAT
+    flat = _flat(img)
+    row_flat = flat.mean(axis=1) >= BAR_ROW_FLAT
     if row_flat.mean() > 0.5:  # noise-free drawing: flat everywhere, not a bar
         return None
     # runs of flat rows
@@ -131,9 +133,29 @@ def find_data_bar(image: np.ndarray) -> tuple[str, int, int] | None:
             cand = ("top", int(r0), int(r1))
         else:
             continue
+        if not _one_fill(flat[cand[1]:cand[2]], img[cand[1]:cand[2]]):
+            continue
         if best is None or (cand[2] - cand[1]) > (best[2] - best[1]):
             best = cand
     return best
+
+
+def _one_fill(flat: np.ndarray, band: np.ndarray) -> bool:
+    """True when the flat pixels of a band are one connected fill of one grey level, half the width wide.
+
+    A bar's fill surrounds its text; saturated particles or dust are flat too, but as
+    separate islands (and they never span half the image width as one piece).
+    """
+    import cv2
+
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(flat.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return False
+    i = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[i, cv2.CC_STAT_WIDTH] < 0.5 * flat.shape[1]:
+        return False
+    vals = band[lab == i]
+    return bool(np.mean(vals == vals[0]) > 0.99)
 
 
 def find_scale_bars(image: np.ndarray) -> list[tuple[int, int, int, int]]:
