@@ -154,7 +154,6 @@ def _fragments(labels: np.ndarray, table) -> tuple[int, int]:
 def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     """Median over resolved, non-edge particles of (edge blur sd [px]) / (diameter [px]); NaN if none."""
     import cv2
-    from scipy import ndimage as ndi
 
     if not len(table) or "fg_grey" not in table or "bg_grey" not in table:
         return float("nan")
@@ -165,10 +164,14 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3) / 8.0
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3) / 8.0
     grad = np.hypot(gx, gy)
-    grown = ndi.grey_dilation(labels, size=(5, 5))
-    grown[ndi.grey_erosion(labels, size=(5, 5)) > 0] = 0  # a ring of 2 px either side of the outline
+    lab32 = labels.astype(np.float32)  # exact for labels < 2**24
+    k = np.ones((5, 5), np.uint8)
+    grown = cv2.dilate(lab32, k)
+    ring = (grown > 0) & ~(cv2.erode(lab32, k) > 0)  # 2 px either side of the outlines
+    per = np.zeros(int(labels.max()) + 1)
+    np.maximum.at(per, grown[ring].astype(np.int64), grad[ring])
     ids = np.asarray(table["label"], np.int64)[use]
-    gmax = np.asarray(ndi.maximum(grad, labels=grown, index=ids), float)
+    gmax = per[ids]
     contrast = np.abs(np.asarray(table["fg_grey"], float) - np.asarray(table["bg_grey"], float))[use]
     d_px = np.asarray(table["px_per_d"], float)[use]
     ok = gmax > 0
