@@ -486,3 +486,24 @@ def test_batch_sem_with_magnification_table_and_roi(tmp_path):
     (exp / "kat.toml").write_text(base.replace('magnification_table = "mag.csv"', 'magnification_table = "no.csv"'))
     with pytest.raises(ConfigError, match="magnification_table"):
         load_experiment(exp)
+
+
+def test_psd_with_every_particle_below_the_limit_says_how_to_fix_it():
+    from katimage.psd import psd
+
+    rng = np.random.default_rng(4)
+    img, _ = scene(rng, n=80, d_px=(5.0, 7.0), blur_px=0.7, noise=3.0, highlight=False)
+    res = default_pipeline().run(img, 0.5)
+    text = psd(res.table, min_px_per_d=10).summary()
+    assert "every particle lies below the lower size limit" in text and "higher magnification" in text
+
+
+def test_measure_json_lists_every_image_with_its_status(tmp_path, capsys):
+    from katimage.cli.main import main
+
+    files = sorted(str(p) for p in DEMO.glob("before/*.tif"))
+    assert main(["measure", *files, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [im["status"] for im in out["images"]] == ["ok"] * len(files)
+    assert out["status"] == "ok" and all(im["warnings"] == [] for im in out["images"])
+    assert out["lower_limit"]["min_px_per_d"] == 10
