@@ -203,6 +203,8 @@ def run_batch(
         n_frames = len(meta.get("frames", []))
         reason = meta.get("error") or ("; ".join(meta["warnings"]) if meta.get("warnings") else None)
         images.append({"path": task.rel_path, "set": task.set_name, "status": meta["status"], "error": meta.get("error"),
+                       "verdict": meta.get("verdict", "refused" if meta["status"] == "failed" else "ok"),
+                       "findings": [d for f in meta.get("frames", []) for d in f.get("findings", [])],
                        "reason": reason, "warnings": list(meta.get("warnings", [])),
                        "n_particles": sum(f["n_particles"] for f in meta.get("frames", [])),
                        "frames": [{k: f[k] for k in ("frame", "name", "px_um", "calibration_source", "h_px", "w_px", "n_particles")}
@@ -225,6 +227,9 @@ def run_batch(
                 overlays[f"{task.rel_path}" + (f" [{fr['frame']}]" if n_frames > 1 else "")] = rel
     particles = _concat(tables)
     counts = _counts(exp, images, frames_by_set, particles)
+    for role, mat in (("particle", exp.pair.particle), ("substrate", exp.pair.substrate)):
+        if "(overridden:" in mat.name:
+            warnings.append(f"[{role}] {mat.name}: built-in properties overridden in {exp.config_path.name}")
 
     # 3. d_C and Gamma per impact
     truth = read_truth(exp.folder)
@@ -257,7 +262,7 @@ def run_batch(
     warnings += [f"consistency: {f['message']}" for f in consistency["findings"]]
 
     # 5. PSD table, particles, config
-    psd_written = _write_psd(exp, particles, counts, out_dir)
+    psd_written = _write_psd(exp, particles, counts, out_dir, getattr(pipeline.measure, "min_px_per_d", None))
     particles.to_csv(out_dir / "particles.csv")
     effective = exp.effective_config(pipeline=pipeline.to_dict(), dc=_dc_effective(exp, estimators))
     config_toml = dumps_toml(effective)
@@ -268,6 +273,11 @@ def run_batch(
 
     n_failed = sum(1 for im in images if im["status"] == "failed")
     exit_code = 1 if n_failed else 0
+    from katimage.verdict import STATUS_ORDER
+
+    verdicts = [im.get("verdict", "ok") for im in images if im["status"] != "failed"]
+    verdicts += ["warning" if r.get("status") == "warning" else "ok" for r in impacts if r.get("primary")]
+    verdict = STATUS_ORDER[max((STATUS_ORDER.index(v) for v in verdicts if v in STATUS_ORDER), default=0)]
     figures["overlays"] = overlays
     report = {
         "katimage_report": 1,
@@ -275,6 +285,7 @@ def run_batch(
         "folder": exp.folder.name,
         "status": "ok" if not n_failed else f"{n_failed} of {len(images)} images failed (listed under images)",
         "exit_code": exit_code,
+        "verdict": verdict,
         "materials": {"particle": exp.pair.particle.to_dict(uncertainty=True),
                       "substrate": exp.pair.substrate.to_dict(uncertainty=True), "K_Pa": exp.pair.K_Pa},
         "impacts": impacts,
@@ -431,10 +442,12 @@ def _analyse_impact(exp: Experiment, imp, particles: Table, counts: dict, estima
                                         "gamma_cv_interval", "gamma_mean_J_m2", "gamma_sd_J_m2", "gamma_quantiles_J_m2",
                                         "gamma_interval_stat_J_m2", "budget", "uncertainty")},
                "estimator_params": d.get("estimator_params"), "diagnostics": d.get("diagnostics", {}),
-               "warnings": d.get("warnings", [])}
+               "warnings": d.get("warnings", []), "findings": d.get("findings", []),
+               "interval_open": d.get("interval_open", [])}
         rows.append(row)
         if i == 0:
             warnings += [f"impact {imp.name}: {w}" for w in row["warnings"]]
+            warnings += [f"impact {imp.name}: {f.line()}" for f in res.findings]
     figures = _impact_figures(exp, imp, data, results, out_dir)
     return rows, figures, warnings
 
@@ -460,7 +473,7 @@ def _impact_figures(exp: Experiment, imp, data, results, out_dir: Path) -> dict[
     return out
 
 
-def _write_psd(exp: Experiment, particles: Table, counts: dict, out_dir: Path) -> bool:
+def _write_psd(exp: Experiment, particles: Table, counts: dict, out_dir: Path, min_px_per_d: float | None = None) -> bool:
     """psd.csv: Q0/Q3 and number per mm2 per size class, one block per set, common classes.
 
     Also adds the ISO 9276 summary of each set to ``counts["sets"][name]["psd"]``.
@@ -481,7 +494,7 @@ def _write_psd(exp: Experiment, particles: Table, counts: dict, out_dir: Path) -
         ct = class_table(d, w, edges, area_mm2=area)
         blocks.append(Table({"set": np.full(len(ct), s.name, dtype=object), **{c: ct[c] for c in ct.columns}}))
         if len(t):
-            summary = psd(t).as_dict()
+            summary = psd(t, min_px_per_d=min_px_per_d).as_dict()
             summary["area_mm2"] = area  # fields without particles count too
             if summary["stats"]:
                 summary["stats"]["number_per_mm2"] = float(np.sum(w) / area)

@@ -180,7 +180,10 @@ def material(name: str) -> Material:
 def material_from_table(table: Mapping[str, Any] | str, *, where: str = "material") -> Material:
     """A material from a TOML table: ``{material = "316L"}`` or ``{rho_kg_m3, E_Pa, nu}``.
 
-    A table may name a built-in material and override some of its properties.
+    A table may name a built-in material and override some of its properties; the
+    material's name then says so, by property, with the built-in value (``"316L stainless
+    steel (overridden: E_Pa = 2e+11, built-in 2.11e+11)"``), so that every report that
+    prints the material shows the override. An explicit ``name`` replaces that name.
     Uncertainties: ``u_rho_kg_m3``, ``u_E_Pa``, ``u_nu`` (standard uncertainties) or
     ``u_rho_rel``, ``u_E_rel``, ``u_nu_rel`` (relative to the value); ``distribution``
     ("normal" or "rectangular"), ``source``. Overriding a built-in value drops the
@@ -215,7 +218,10 @@ def material_from_table(table: Mapping[str, Any] | str, *, where: str = "materia
     else:
         vals = {k: t.get(k, getattr(base, k)) for k in values}
         unc = {k: (None if k in t else base.uncertainty(k)) for k in values}
-        name, dist = t.get("name", base.name), t.get("distribution", base.distribution)
+        changed = [f"{k} = {t[k]:g}, built-in {getattr(base, k):g}" for k in values
+                   if k in t and isinstance(t[k], (int, float)) and not isinstance(t[k], bool) and t[k] != getattr(base, k)]
+        name = f"{base.name} (overridden: {'; '.join(changed)})" if changed else base.name
+        name, dist = t.get("name", name), t.get("distribution", base.distribution)
         source = t.get("source", base.source + ("; values overridden in the configuration" if set(values) & set(t) else ""))
     for k in values:
         absolute, rel = f"u_{k}", f"u_{k.split('_')[0]}_rel"

@@ -130,6 +130,10 @@ class Input:
         budgets are combined (:mod:`katimage.dc.combine`). None: independent.
     declared : bool
         False when no uncertainty was declared (u = 0 is then a gap, not a claim).
+    domain : (lo, hi)
+        Open interval of physically possible values (a diameter, a modulus: ``(0, inf)``;
+        a Poisson ratio: ``(-1, 0.5)``). Monte Carlo draws outside it are discarded, and
+        the share discarded is reported.
     """
 
     name: str
@@ -141,6 +145,7 @@ class Input:
     source: str = ""
     correlation_key: str | None = None
     declared: bool = True
+    domain: tuple = (0.0, math.inf)
 
     def __post_init__(self):
         if not (math.isfinite(self.value) and math.isfinite(self.u) and self.u >= 0):
@@ -291,6 +296,19 @@ def propagate(
     if n_mc > 0:
         rng = np.random.default_rng(seed)
         draws = {inp.name: inp.draw(rng, n_mc) for inp in inputs}
+        inside = np.ones(n_mc, dtype=bool)
+        for inp in inputs:
+            lo, hi = inp.domain
+            inside &= (draws[inp.name] > lo) & (draws[inp.name] < hi)
+        n_out = int(n_mc - inside.sum())
+        if n_out:
+            draws = {k: v[inside] for k, v in draws.items()}
+            b.notes.append(f"Monte Carlo: {n_out} of {n_mc} draws ({100 * n_out / n_mc:.3g} %) fell outside the inputs' "
+                           "physical range and were discarded; a large share means an input's uncertainty is too "
+                           "large for a normal model")
+        if not inside.any():
+            b.notes.append("Monte Carlo: no draw inside the inputs' physical range; no Monte Carlo check")
+            return b
         with np.errstate(all="ignore"):
             g = np.asarray(model(draws), dtype=np.float64)
         g = g[np.isfinite(g)]
@@ -324,7 +342,8 @@ def material_inputs(pair, *, keys_particle=("rho_kg_m3", "E_Pa", "nu"), keys_sub
             what, unit = _MAT_LABEL[key]
             out.append(Input(f"{role}.{key}", float(getattr(mat, key)), 0.0 if u is None else float(u), unit,
                              f"{what} of the {role} ({mat.name})", mat.distribution if u else "normal",
-                             mat.source or "configuration", f"material:{role}:{mat.name}:{key}", u is not None))
+                             mat.source or "configuration", f"material:{role}:{mat.name}:{key}", u is not None,
+                             (-1.0, 0.5) if key == "nu" else (0.0, math.inf)))
     return out
 
 

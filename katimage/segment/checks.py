@@ -1,0 +1,380 @@
+"""Image verdicts: does a segmentation support the particle sizes it produced?
+
+:func:`image_figures` measures what the checks need from a
+:class:`~katimage.segment.pipeline.SegmentationResult` (no truth, only the image, the
+labels and the particle table); :func:`image_findings` turns the figures into
+:class:`~katimage.verdict.Finding` objects. :meth:`Pipeline.run
+<katimage.segment.pipeline.Pipeline.run>` fills ``res.findings`` with them.
+
+Each check, with its threshold and the reason for it:
+
+``all_unresolved`` (refused)
+    Every object lies below ``min_px_per_d`` of the measure stage: there is no size to
+    report (the resolution rule of the paper: fewer than 10 px per diameter leaves the
+    ECD error above a few %). The fix names the magnification factor that would resolve
+    the median object.
+``specks`` (warning)
+    More than :data:`SPECK_SHARE` = 30 % of the objects (at least :data:`SPECK_MIN` = 20)
+    are smaller than :data:`SPECK_FRACTION` = half the resolution limit (5 px per
+    diameter by default). The particles of a PSD that straddles the limit lie just under
+    it (the benchmark scenes with the median at 10 px per diameter and a geometric sd of
+    1.2 have half their objects unresolved but none under 5 px; at a median of 7 px, 3 %),
+    while noise, texture and dust specks that pass ``min_size_px = 5`` measure 2.5-5 px
+    (the noise-only field: 91 % of its objects). The share of the objects under the limit
+    itself is stated with every PSD (:attr:`katimage.psd.PSD.limit`), not as a warning.
+``polarity_weak`` (warning)
+    The threshold stage's ``polarity_confidence`` (``res.info``, in [0, 1]) is below
+    :data:`POLARITY_MIN` = 0.6: the evidence for bright or dark particles is little
+    better than a coin (0.5).
+``polarity_suspect`` (warning)
+    The background (label 0) is not one connected sea: its largest 8-connected piece
+    holds less than :data:`BACKGROUND_CONNECTED_MIN` = 50 % of the background pixels,
+    and the objects cover more than 30 % of the frame. Particles lie on a substrate that
+    connects around them; when the "background" is broken into islands and the
+    "particles" fill the space between them, the two classes are swapped (the SEM case
+    of issue 14: the background cut into cells). Measured: 0.97-1.0 on the demo and the
+    synthetic scenes.
+``fragmented`` (warning)
+    More than :data:`FRAGMENT_SHARE` = 2 % of the objects (at least 3) have their centroid
+    inside the convex hull of a larger object. Particles are convex; a centroid inside
+    another object's hull is a fragment of it (texture, highlight or a hole cut as a
+    separate object). 2 % is the target of issue 13; the demo has none.
+``nearly_full`` (warning)
+    The objects cover more than :data:`COVERAGE_FULL` = 80 % of the frame: the background
+    no longer gives a level for the threshold and the sub-pixel ECD, and a frame-filling
+    foreground is usually the swapped polarity. The densest random packing of discs covers
+    about 82 %; touching monolayers of spheres imaged for sizing cover 40-70 %.
+``low_contrast`` (warning)
+    The median particle contrast ``|fg - bg|`` is below :data:`CONTRAST_MIN` = 3 pixel-noise
+    sd (:func:`~katimage.segment.noise.pixel_noise_sd`). With two levels 3 sd apart, a
+    threshold half-way misclassifies Phi(-1.5) = 6.7 % of the pixels of each class: ragged
+    outlines, holes and specks.
+``threshold_in_noise`` (warning)
+    The threshold lies within :data:`NOISE_K` = 3 noise sd of the background level
+    (:func:`~katimage.segment.noise.background_stats` of the filtered image); the noise sd
+    is the pixel noise of the raw image (:func:`~katimage.segment.noise.pixel_noise_sd`)
+    times the measured noise gain of the pipeline's filters (texture of the background is
+    structure, not noise, and is not counted). Phi(-3) = 0.13 % of
+    the background pixels cross it by noise alone, which on a 1 Mpx field is more than a
+    thousand false pixels (the near-empty-field case of issue 13: 65,000 specks on six
+    fields). The message says when the field is also nearly empty (coverage under 1 %),
+    the situation where a per-image threshold falls into the noise.
+``blurred`` (warning)
+    The apparent edge blur of the particles exceeds :data:`BLUR_MAX` = 0.12 of their
+    median diameter. Per resolved particle, blur sd = contrast / (sqrt(2 pi) x the
+    steepest grey-level gradient at its outline), on the image smoothed by 1 px (1.2 px,
+    the smoothing and the Sobel kernel measured on drawn discs, removed in quadrature);
+    the median over the particles is compared. On small particles the figure
+    underestimates a wide PSF (the core loses contrast too): the benchmark scenes of
+    ``benchmarks/accuracy_vs_time.py`` at 10 px per diameter give 0.047 for a PSF of
+    0.05 d, 0.088 for 0.1 d (median ECD error 0.5 %) and 0.158 for 0.25 d (median error
+    11.7 %); 0.12 lies half-way between the last two. A highlight or a halo only steepens the
+    gradient, so they can hide blur but not fake it (the demo fields: 0.025).
+``scale_bar`` (warning)
+    A strip of exactly uniform pixels longer than 20 % of the image side and at least 10
+    times longer than thick (:func:`~katimage.segment.roi.find_scale_bars`): a burnt-in
+    scale bar. A micrograph with pixel noise has no exactly uniform 5 x 5 patch (at most
+    0.4 % of the rows of the sem_sio2 images hold one); the split stage would cut a bar
+    into squares, so it is found in the image, not among the objects.
+
+A nearly empty field alone is not a fault: the after fields of a KAT experiment are
+near-empty by design; it is reported only together with a threshold inside the noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from katimage.verdict import Finding
+
+__all__ = ["image_figures", "image_findings", "check_segmentation"]
+
+SPECK_SHARE = 0.3
+SPECK_MIN = 20
+SPECK_FRACTION = 0.5
+POLARITY_MIN = 0.6
+BACKGROUND_CONNECTED_MIN = 0.5
+FRAGMENT_SHARE = 0.02
+COVERAGE_FULL = 0.8
+CONTRAST_MIN = 3.0
+NOISE_K = 3.0
+NEARLY_EMPTY = 0.01
+BLUR_MAX = 0.12
+
+
+def _min_px_per_d(pipeline) -> float | None:
+    if pipeline is None:
+        return None
+    v = getattr(pipeline.measure, "min_px_per_d", None)
+    return float(v) if v is not None else None
+
+
+def _fragments(labels: np.ndarray, table) -> tuple[int, int]:
+    """(objects whose centroid lies inside a larger object's convex hull, objects tested)."""
+    import cv2
+    from scipy import ndimage as ndi
+
+    n = len(table)
+    if n < 2:
+        return 0, n
+    ids = np.asarray(table["label"], dtype=np.int64)
+    px = float(np.asarray(table["px_um"])[0]) if "px_um" in table else 1.0
+    cy = np.asarray(table["y_um"], float) / px - 0.5
+    cx = np.asarray(table["x_um"], float) / px - 0.5
+    area = np.asarray(table["area_um2"], float) / px**2
+    slices = ndi.find_objects(labels)
+    inside = np.zeros(n, dtype=bool)
+    order = np.argsort(cy)
+    cys = cy[order]
+    for i in range(n):
+        lab = int(ids[i])
+        if lab - 1 >= len(slices) or slices[lab - 1] is None or area[i] < 20:
+            continue
+        sl = slices[lab - 1]
+        y0, y1, x0, x1 = sl[0].start, sl[0].stop, sl[1].start, sl[1].stop
+        lo, hi = np.searchsorted(cys, [y0, y1])
+        cand = order[lo:hi]
+        cand = cand[(cx[cand] >= x0) & (cx[cand] < x1) & (area[cand] < area[i]) & (cand != i)]
+        if not len(cand):
+            continue
+        obj = (labels[sl] == lab).astype(np.uint8)
+        contours, _ = cv2.findContours(obj, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        if not contours:
+            continue
+        hull = cv2.convexHull(np.vstack(contours))
+        for j in cand:
+            pt = (float(cx[j] - x0), float(cy[j] - y0))
+            if cv2.pointPolygonTest(hull, pt, True) > 0.5:  # half a pixel inside the hull
+                inside[j] = True
+    return int(inside.sum()), n
+
+
+def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
+    """Median over resolved, non-edge particles of (edge blur sd [px]) / (diameter [px]); NaN if none."""
+    import cv2
+
+    if not len(table) or "fg_grey" not in table or "bg_grey" not in table:
+        return float("nan")
+    use = np.asarray(table["resolved"], bool) & ~np.asarray(table["edge"], bool)
+    if not use.any():
+        return float("nan")
+    img = cv2.GaussianBlur(np.asarray(image, np.float32), (0, 0), 1.0)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    grad = np.hypot(gx, gy)
+    lab32 = labels.astype(np.float32)  # exact for labels < 2**24
+    k = np.ones((5, 5), np.uint8)
+    grown = cv2.dilate(lab32, k)
+    ring = (grown > 0) & ~(cv2.erode(lab32, k) > 0)  # 2 px either side of the outlines
+    per = np.zeros(int(labels.max()) + 1)
+    np.maximum.at(per, grown[ring].astype(np.int64), grad[ring])
+    ids = np.asarray(table["label"], np.int64)[use]
+    gmax = per[ids]
+    contrast = np.abs(np.asarray(table["fg_grey"], float) - np.asarray(table["bg_grey"], float))[use]
+    d_px = np.asarray(table["px_per_d"], float)[use]
+    ok = gmax > 0
+    if not ok.any():
+        return float("nan")
+    sd_tot = contrast[ok] / (np.sqrt(2 * np.pi) * gmax[ok])
+    sd = np.sqrt(np.clip(sd_tot**2 - 1.2**2, 0.0, None))  # 1.2 px: the 1 px smoothing and the Sobel, measured on drawn discs
+    return float(np.median(sd / d_px[ok]))
+
+
+def _background_connected(labels: np.ndarray) -> float:
+    """Share of the background pixels in the largest 8-connected background piece."""
+    import cv2
+
+    bg = (labels == 0).view(np.uint8) if labels.dtype == np.uint8 else (labels == 0).astype(np.uint8)
+    total = int(bg.sum())
+    if total == 0:
+        return 0.0
+    n, _, stats, _ = cv2.connectedComponentsWithStats(bg, connectivity=8)
+    if n <= 1:
+        return 0.0
+    return float(stats[1:, cv2.CC_STAT_AREA].max()) / total
+
+
+def _filtered(res, pipeline) -> np.ndarray:
+    if res.filtered is not None:
+        return res.filtered
+    out = res.image
+    for stage in (pipeline.filters if pipeline is not None else ()):
+        out = stage.apply(out, res.px_um)
+    return out
+
+
+def _noise_gain(pipeline, px_um: float) -> float:
+    """sd of white noise of sd 1 after the pipeline's filter stages (1 without filters).
+
+    Measured on a 128 x 128 noise patch (fixed seed) rather than derived, so that any
+    filter plugin is handled. A Gaussian of sigma 1 px gives about 0.28.
+    """
+    filters = tuple(pipeline.filters) if pipeline is not None else ()
+    if not filters:
+        return 1.0
+    patch = np.random.default_rng(12345).normal(0.0, 1.0, (128, 128))
+    out = patch
+    for stage in filters:
+        out = stage.apply(out, px_um)
+    core = np.asarray(out, dtype=np.float64)[16:-16, 16:-16]
+    return float(np.std(core))
+
+
+def image_figures(res, pipeline=None) -> dict:
+    """The measured figures the image checks decide on.
+
+    Parameters
+    ----------
+    res : SegmentationResult
+    pipeline : Pipeline, optional
+        The pipeline that produced ``res`` (for ``min_px_per_d`` and, when ``res.filtered``
+        was not kept, to filter the image again for the noise floor of the threshold).
+
+    Returns
+    -------
+    dict
+        ``n_objects``, ``n_unresolved``, ``unresolved_share``, ``median_px_per_d``,
+        ``min_px_per_d``, ``coverage``, ``background_connected``, ``n_fragments``,
+        ``fragment_share``, ``noise_sd``, ``contrast_noise``, ``threshold_k``,
+        ``polarity_confidence``, ``n_scale_bar``; NaN / None where not defined.
+    """
+    from katimage.segment.noise import background_stats, pixel_noise_sd
+
+    t = res.table
+    labels = res.labels
+    n = len(t)
+    fig: dict = {"n_objects": n, "min_px_per_d": _min_px_per_d(pipeline)}
+    resolved = np.asarray(t["resolved"], bool) if n else np.zeros(0, bool)
+    fig["n_unresolved"] = int(np.count_nonzero(~resolved))
+    fig["unresolved_share"] = float(np.mean(~resolved)) if n else float("nan")
+    ppd = np.asarray(t["px_per_d"], float) if n else np.zeros(0)
+    fig["median_px_per_d"] = float(np.median(ppd)) if n else float("nan")
+    speck_px = SPECK_FRACTION * (fig["min_px_per_d"] or 10.0)
+    fig["speck_px"] = speck_px
+    fig["n_specks"] = int(np.count_nonzero(ppd < speck_px))
+    fig["speck_share"] = fig["n_specks"] / n if n else float("nan")
+    fg = labels > 0
+    fig["coverage"] = float(np.count_nonzero(fg)) / fg.size
+    fig["background_connected"] = _background_connected(labels)
+    nf, nt = _fragments(labels, t) if n else (0, 0)
+    fig["n_fragments"], fig["fragment_share"] = nf, (nf / nt if nt else float("nan"))
+    noise = pixel_noise_sd(res.image)
+    fig["noise_sd"] = noise
+    if n and "fg_grey" in t and "bg_grey" in t:
+        use = resolved if resolved.any() else np.ones(n, bool)
+        contrast = np.abs(np.asarray(t["fg_grey"], float) - np.asarray(t["bg_grey"], float))[use]
+        fig["contrast_noise"] = float(np.median(contrast) / noise) if noise > 0 else float("inf")
+    else:
+        fig["contrast_noise"] = float("nan")
+    fig["threshold_k"] = float("nan")
+    if n and noise > 0:
+        filt = np.asarray(_filtered(res, pipeline), dtype=np.float64)
+        c, _, nb = background_stats(filt, fg)
+        noise_f = noise * _noise_gain(pipeline, res.px_um)
+        fig["noise_sd_filtered"] = noise_f
+        level = np.asarray(res.threshold, dtype=np.float64)
+        if nb >= 100 and noise_f > 0:
+            if level.ndim == 0:
+                fig["threshold_k"] = float(abs(float(level) - c) / noise_f)
+            elif level.shape == filt.shape:
+                fig["threshold_k"] = float(np.median(np.abs(level[~fg] - c)) / noise_f)
+    fig["polarity_confidence"] = res.info.get("polarity_confidence") if isinstance(res.info, dict) else None
+    fig["blur_per_d"] = _edge_blur(res.image, labels, t) if n else float("nan")
+    from katimage.segment.roi import find_scale_bars
+
+    nbar = len(find_scale_bars(res.image))
+    fig["n_scale_bar"] = nbar
+    return fig
+
+
+def image_findings(fig: dict) -> list[Finding]:
+    """Findings from the figures of :func:`image_figures` (thresholds: module notes)."""
+    out: list[Finding] = []
+    n = fig["n_objects"]
+    rule = fig.get("min_px_per_d")
+    rule_txt = f"{rule:g}" if rule else "min_px_per_d"
+    if n and fig["n_unresolved"] == n and rule:
+        med = fig["median_px_per_d"]
+        factor = rule / med if med > 0 else float("inf")
+        out.append(Finding(
+            "refused", "all_unresolved",
+            f"all {n} objects lie below the resolution limit of {rule_txt} px per diameter (median {med:.3g} px): "
+            "no particle size can be reported",
+            f"image at about {math.ceil(factor * 10) / 10:g}x the magnification (or a finer pixel size), "
+            "or lower min_px_per_d of the measure stage if a larger size error is acceptable"))
+    elif n and fig.get("n_specks", 0) >= SPECK_MIN and fig.get("speck_share", 0.0) > SPECK_SHARE:
+        out.append(Finding(
+            "warning", "specks",
+            f"{fig['n_specks']} of {n} objects ({100 * fig['speck_share']:.0f} %) are under {fig['speck_px']:.3g} px "
+            f"across, half the resolution limit of {rule_txt} px: specks, not the tail of the particle sizes",
+            "check the threshold (noise, dust or texture is being segmented), smooth more, "
+            "or image at a higher magnification"))
+    pc = fig.get("polarity_confidence")
+    if pc is not None and np.isfinite(pc) and pc < POLARITY_MIN:
+        out.append(Finding(
+            "warning", "polarity_weak",
+            f"polarity confidence {pc:.2f} (< {POLARITY_MIN:g}): bright or dark particles is barely decided",
+            "set polarity = \"bright\" or \"dark\" in the threshold stage"))
+    if n and fig["coverage"] > 0.3 and fig["background_connected"] < BACKGROUND_CONNECTED_MIN:
+        out.append(Finding(
+            "warning", "polarity_suspect",
+            f"the background is broken into islands (largest piece {100 * fig['background_connected']:.0f} % of it) "
+            f"while objects cover {100 * fig['coverage']:.0f} % of the frame: the background was probably segmented "
+            "as particles",
+            "set the other polarity in the threshold stage and look at the overlay"))
+    if fig["n_fragments"] >= 3 and fig["fragment_share"] > FRAGMENT_SHARE:
+        out.append(Finding(
+            "warning", "fragmented",
+            f"{fig['n_fragments']} of {n} objects ({100 * fig['fragment_share']:.1f} %) lie inside the convex hull "
+            "of a larger object: particles cut into fragments",
+            "smooth more before the threshold (texture, highlights) or fill holes; look at the overlay"))
+    if fig["coverage"] > COVERAGE_FULL:
+        out.append(Finding(
+            "warning", "nearly_full",
+            f"objects cover {100 * fig['coverage']:.0f} % of the frame (> {100 * COVERAGE_FULL:g} %): "
+            "no background left to set the levels",
+            "check the polarity, or image a sparser field"))
+    cn = fig["contrast_noise"]
+    if n and np.isfinite(cn) and cn < CONTRAST_MIN:
+        out.append(Finding(
+            "warning", "low_contrast",
+            f"particle contrast is {cn:.2g} x the pixel noise sd ({fig['noise_sd']:.3g} grey levels; "
+            f"< {CONTRAST_MIN:g}): outlines are set by the noise",
+            "increase the exposure or dwell time, or add a median/gaussian filter stage"))
+    k = fig["threshold_k"]
+    if n and np.isfinite(k) and k < NOISE_K:
+        empty = fig["coverage"] < NEARLY_EMPTY
+        where = f" of a nearly empty field ({100 * fig['coverage']:.2g} % covered)" if empty else ""
+        out.append(Finding(
+            "warning", "threshold_in_noise",
+            f"the threshold{where} lies {k:.2g} noise sd from the background level (< {NOISE_K:g}): "
+            "noise crosses it",
+            "use the threshold learned on the before fields (or a manual level) above the noise, "
+            "or smooth more"))
+    bl = fig.get("blur_per_d", float("nan"))
+    if n and np.isfinite(bl) and bl > BLUR_MAX:
+        out.append(Finding(
+            "warning", "blurred",
+            f"particle edges are blurred by a sd of {bl:.2f} x the median diameter (> {BLUR_MAX:g}): "
+            "the diameters are biased (several %)",
+            "focus, or image at a higher magnification so that the blur is a smaller share of the diameter"))
+    if fig["n_scale_bar"]:
+        out.append(Finding(
+            "warning", "scale_bar",
+            f"{fig['n_scale_bar']} burnt-in scale bar(s) (uniform strips longer than 20 % of the image side) "
+            "in the measured region",
+            "give --roi y0,x0,y1,x1 (or [roi] rect in kat.toml) to leave the bar out"))
+    return out
+
+
+def check_segmentation(res, pipeline=None) -> list[Finding]:
+    """The image findings of ``res`` (:func:`image_figures` then :func:`image_findings`).
+
+    The figures are stored in ``res.info["checks"]`` so that reports can show them.
+    """
+    fig = image_figures(res, pipeline)
+    if isinstance(res.info, dict):
+        res.info["checks"] = fig
+    return image_findings(fig)
