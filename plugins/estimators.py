@@ -99,7 +99,8 @@ class Removal50(Estimator):
         # half of the step (84 % -> 50 % of the plateau: one s for a probit); a quarter of the
         # particles to start with; iterated to a fixed point
         low = int(np.searchsorted(np.cumsum(nb) / nb.sum(), 0.25)) + 1
-        for _ in range(8 if self.normalize else 1):
+        converged, n_iter = not self.normalize, 0
+        for n_iter in range(1, (self.MAX_PLATEAU_ITER if self.normalize else 1) + 1):
             plateau = float(da[:low].sum() / db[:low].sum()) if self.normalize else 1.0
             if plateau <= 0:
                 raise NoCut("all_detached", "no retention in the smallest size classes")
@@ -107,10 +108,25 @@ class Removal50(Estimator):
             w = max(x50 - _crossing(iso, x, 0.84 * plateau, first=float(x[0])), width)
             new = max(int(np.sum(top <= x50 - 2.0 * w)), 1)
             if new == low:
+                converged = True
                 break
             low = new
         return math.exp(x50), {"plateau": plateau, "n_classes": int(ok.sum()), "class_width_log": width,
-                               "n_classes_plateau": low}
+                               "n_classes_plateau": low, "plateau_converged": converged,
+                               "plateau_iterations": n_iter}
+
+    #: iterations of the plateau's fixed point before it is reported as not converged
+    MAX_PLATEAU_ITER = 8
+
+    def estimate(self, data: DcData, *, confidence: float = 0.9, rng=None):
+        """As :meth:`Estimator.estimate`, with a warning when the plateau iteration did not converge."""
+        est = super().estimate(data, confidence=confidence, rng=rng)
+        if est.d_c_um is not None and est.diagnostics.get("plateau_converged") is False:
+            est.warnings.append(
+                f"removal_50: the plateau iteration did not reach a fixed point in {self.MAX_PLATEAU_ITER} steps "
+                f"(it alternates between {est.diagnostics['n_classes_plateau']} and other class counts): the "
+                "50 % level, hence d_C, depends on where it stopped; compare with survival_fit or set class_width_log")
+        return est
 
 
 def _crossing(iso: np.ndarray, x: np.ndarray, level: float, first: float | None = None) -> float:

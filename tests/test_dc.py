@@ -187,14 +187,26 @@ def test_no_particles_before():
 
 # --- Gamma, intervals, impacts ----------------------------------------------------------
 
+def _eq12_by_hand(d_c_um: float, v_m_s: float) -> float:
+    """Eq. 12 written out from Table 1 (316L on UPVC), sharing no code with katimage.physics.
+
+    Gamma = v^(6/5) R_c (2^3 K^2 rho^3 / (3^5 pi^2 1.0107^3))^(1/5), K = 4/3 / sum (1 - nu^2) / E.
+    The barrier is the paper's rounded 1.0107 (katimage computes 1.0106793): 1.2e-5 relative.
+    """
+    rho, E1, nu1, E2, nu2 = 7980.0, 2.11e11, 0.3, 3.0e9, 0.3
+    K = (4.0 / 3.0) / ((1 - nu1**2) / E1 + (1 - nu2**2) / E2)
+    return v_m_s ** 1.2 * (d_c_um * 1e-6 / 2) * (8 * K**2 * rho**3 / (243 * math.pi**2 * 1.0107**3)) ** 0.2
+
+
 def test_gamma_interval_exact_in_dc_and_widened_by_velocity():
     b, a, _ = kat_case(31, same_fields=True)
     r0 = detect(b, a, pair=PAIR, v_m_s=V, match=True)
     lo, hi = r0.d_c_interval_um
     g_lo, g_hi = r0.gamma_interval_J_m2
-    assert g_lo == pytest.approx(PAIR.gamma_from_dc(lo * 1e-6, V), rel=1e-9)
-    assert g_hi == pytest.approx(PAIR.gamma_from_dc(hi * 1e-6, V), rel=1e-9)
-    assert r0.gamma_J_m2 == pytest.approx(PAIR.gamma_from_dc(r0.d_c_um * 1e-6, V), rel=1e-12)
+    assert g_lo == pytest.approx(_eq12_by_hand(lo, V), rel=5e-5)
+    assert g_hi == pytest.approx(_eq12_by_hand(hi, V), rel=5e-5)
+    assert r0.gamma_J_m2 == pytest.approx(_eq12_by_hand(r0.d_c_um, V), rel=5e-5)
+    assert _eq12_by_hand(46.0, 1.40) == pytest.approx(17.18, abs=0.005)  # Sec. 4.1 computed (README table)
     r1 = detect(b, a, pair=PAIR, v_m_s=V, sigma_v_m_s=0.05, match=True)
     assert r1.gamma_interval_J_m2[0] < g_lo and r1.gamma_interval_J_m2[1] > g_hi
     assert r1.d_c_interval_um == r0.d_c_interval_um

@@ -164,12 +164,6 @@ class Experiment:
         """The calibration override of one image file [um/px] (None: read the file's)."""
         return self.px_um_files.get(Path(path), self.px_um)
 
-    def set_named(self, name: str) -> ImageSet:
-        for s in self.image_sets:
-            if s.name == name:
-                return s
-        raise KeyError(name)
-
     def effective_config(self, *, pipeline: Mapping[str, Any] | None = None, dc: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """The configuration actually run, as a TOML-ready dict (provenance).
 

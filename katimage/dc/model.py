@@ -152,13 +152,7 @@ class RetentionModel:
                 v = self.nll(np.asarray(th))
                 if best is None or v < best[1]:
                     best = (np.asarray(th), v)
-        starts = [best[0]]
-        theta, val = None, math.inf
-        for x0 in starts:
-            t, v = self._minimize(self.nll, x0, self.bounds)
-            if v < val:
-                theta, val = t, v
-        return theta, val
+        return self._minimize(self.nll, best[0], self.bounds)
 
     def nuisance_at_limit(self, theta, index: int) -> str | None:
         """Name of a free parameter sitting on an arbitrary box limit (not a physical one), or None.
