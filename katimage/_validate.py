@@ -68,3 +68,46 @@ def check_number(name: str, value, *, lo=None, hi=None, lo_open=False, integer=F
     if hi is not None and value > hi:
         raise ConfigError(f"{name} = {value!r} must be <= {hi}")
     return int(value) if integer else float(value)
+
+
+#: Physical range of every calibrated quantity katimage accepts: name -> (low, high, unit, what).
+#: Outside it a value is a unit mistake or a typo (1e300), never a measurement, and it is
+#: refused before it can overflow in the physics (R and v: the tested envelope of the README).
+PHYSICAL_RANGES = {
+    "px_um": (1e-5, 1e4, "um/px", "pixel size (0.01 nm to 1 cm per pixel)"),
+    "d_um": (2e-2, 2e4, "um", "particle diameter (R from 1e-8 to 1e-2 m)"),
+    "a0_um": (1e-3, 1e4, "um", "contact radius"),
+    "v_m_s": (1e-3, 1e3, "m/s", "impact velocity"),
+    "area_mm2": (1e-12, 1e8, "mm2", "imaged area"),
+}
+
+
+def physical_range_text(quantity: str) -> str:
+    """``"[1e-05, 10000] um/px"``: the accepted range of a quantity, for messages and help."""
+    lo, hi, unit, _ = PHYSICAL_RANGES[quantity]
+    return f"[{lo:g}, {hi:g}] {unit}"
+
+
+def in_physical_range(name: str, value, quantity: str, *, error=ConfigError, fix: str = "") -> float:
+    """Check a calibrated number against :data:`PHYSICAL_RANGES` -> float.
+
+    Parameters
+    ----------
+    name : str
+        What the user wrote (``--px-um``, ``kat.toml [calibration] px_um``, ``file.tif: OME PhysicalSizeX``).
+    value : float
+    quantity : str
+        Key of :data:`PHYSICAL_RANGES`.
+    error : exception class
+        Raised with one line naming ``name``, the value, the range and ``fix``.
+    """
+    lo, hi, unit, what = PHYSICAL_RANGES[quantity]
+    try:
+        v = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise error(f"{name} = {value!r}: expected a number in {physical_range_text(quantity)} ({what})") from None
+    if isinstance(value, bool) or not math.isfinite(v) or not (lo <= v <= hi):
+        tail = f"; {fix}" if fix else ""
+        raise error(f"{name} = {value!r} is outside the physical range {physical_range_text(quantity)} of the {what}"
+                    f" (a unit mistake?){tail}")
+    return v

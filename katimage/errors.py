@@ -7,7 +7,7 @@ tracebacks.
 
 from __future__ import annotations
 
-__all__ = ["KatimageError", "ConfigError", "CalibrationError", "ImageReadError", "InputError"]
+__all__ = ["KatimageError", "ConfigError", "CalibrationError", "ImageReadError", "InputError", "OutputError"]
 
 
 class KatimageError(Exception):
@@ -28,3 +28,7 @@ class ImageReadError(KatimageError, OSError):
 
 class CalibrationError(KatimageError, ValueError):
     """No pixel size for an image: neither in the file nor given by the user."""
+
+
+class OutputError(KatimageError, OSError):
+    """An output file or folder that cannot be written (read-only, full disk, a folder in the way)."""

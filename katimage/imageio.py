@@ -19,6 +19,7 @@ ImageJ's "weighted" conversion) with a warning recorded on the micrograph.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 import xml.etree.ElementTree as ET
@@ -28,13 +29,16 @@ from typing import Iterator
 
 import numpy as np
 
-from katimage.errors import CalibrationError, ImageReadError, InputError
+from katimage.errors import CalibrationError, ImageReadError, InputError, KatimageError, OutputError
 
 __all__ = [
     "IMAGE_SUFFIXES",
     "Micrograph",
     "atomic_path",
     "atomic_write",
+    "check_measurable",
+    "check_writable",
+    "sweep_partial_files",
     "read_calibration",
     "read_micrographs",
     "write_tiff",
@@ -118,13 +122,15 @@ def _resolution(tag) -> float | None:
     return float(value)
 
 
-def read_calibration(path: str | os.PathLike) -> tuple[float | None, str, list[str]]:
+def read_calibration(path: str | os.PathLike, *, data: bytes | None = None) -> tuple[float | None, str, list[str]]:
     """The pixel size a file carries.
 
     Parameters
     ----------
     path : str or path-like
         Image file. Only TIFF files carry calibration katimage reads.
+    data : bytes, optional
+        The file's bytes, already read (then ``path`` only names it).
 
     Returns
     -------
@@ -141,7 +147,7 @@ def read_calibration(path: str | os.PathLike) -> tuple[float | None, str, list[s
     import tifffile
 
     try:
-        with tifffile.TiffFile(path) as tif:
+        with _tifffile_log(), tifffile.TiffFile(_source(path, data)) as tif:
             page = tif.pages[0]
             if tif.is_ome and tif.ome_metadata:
                 px = _ome_calibration(tif.ome_metadata)
@@ -179,41 +185,166 @@ def _to_grey(arr: np.ndarray, notes: list[str]) -> np.ndarray:
     return arr
 
 
-def _read_pixels(path: Path) -> tuple[list[np.ndarray], list[str]]:
-    """Frames of a file as 2-D arrays (RGB converted)."""
+def _source(path: Path, data: bytes | None):
+    """What the decoders open: the file, or its bytes already read (hashed by the cache)."""
+    import io
+
+    return path if data is None else io.BytesIO(data)
+
+
+#: default pixel budget of one file (all frames, decompressed); KATIMAGE_MAX_PIXELS overrides it
+MAX_PIXELS = 2**27
+_BUDGET_ENV = "KATIMAGE_MAX_PIXELS"
+
+
+def max_pixels() -> int:
+    """The pixel budget of one image file: ``KATIMAGE_MAX_PIXELS`` when set, else :data:`MAX_PIXELS`."""
+    text = os.environ.get(_BUDGET_ENV, "").strip()
+    if not text:
+        return MAX_PIXELS
+    try:
+        value = int(float(text))
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise ImageReadError(f"{_BUDGET_ENV} = {text!r}: expected a whole number of pixels >= 1, e.g. {MAX_PIXELS}")
+    return value
+
+
+def _check_pixel_budget(path: Path, n_values: int, shape) -> None:
+    """Refuse, before decompressing, a file whose pixels exceed the budget (a small zlib TIFF can hold 4e8)."""
+    budget = max_pixels()
+    if n_values > budget:
+        raise ImageReadError(
+            f"{path}: {n_values:.3g} pixel values decompressed (shape {tuple(shape)}) exceed the pixel budget of "
+            f"{budget:.3g} ({budget * 4 * 8 / 2**30:.0f} GiB while sizing); crop, tile or bin the image, or raise "
+            f"the budget with {_BUDGET_ENV}=N"
+        )
+
+
+@contextlib.contextmanager
+def _tifffile_log() -> Iterator[list[str]]:
+    """Collect what tifffile logs while a file is read, instead of letting it print to stderr.
+
+    tifffile reports damaged tags through the logging module; without a handler, Python
+    prints those records before katimage's own one-line error. They are returned as notes.
+    """
+    import logging
+
+    logger = logging.getLogger("tifffile")
+    records: list[str] = []
+
+    class _Collect(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            msg = " ".join(record.getMessage().split())
+            if msg and msg not in records:
+                records.append(msg)
+
+    handler, propagate = _Collect(logging.DEBUG), logger.propagate
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield records
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
+
+
+def _palette_to_grey(index: np.ndarray, rgb: np.ndarray, notes: list[str]) -> np.ndarray:
+    """Grey values of a palette (indexed) image: the palette's grey levels, or the indices for a colour LUT.
+
+    Parameters
+    ----------
+    index : (M, N) ndarray of int
+        Palette indices as stored.
+    rgb : (K, 3) ndarray
+        The palette.
+    """
+    rgb = np.asarray(rgb)
+    if rgb.shape[0] and np.array_equal(rgb[:, 0], rgb[:, 1]) and np.array_equal(rgb[:, 0], rgb[:, 2]):
+        grey = rgb[:, 0]
+        grey = grey.astype(np.uint8 if grey.max(initial=0) < 256 else np.uint16)
+        notes.append("palette image: grey levels taken from its grey palette")
+        return grey[np.clip(index, 0, len(grey) - 1)]
+    notes.append("palette image with a colour LUT: the stored index values are the grey levels (as ImageJ), "
+                 "the LUT only colours the display")
+    return index
+
+
+def _float32_safe(arr: np.ndarray, notes: list[str]) -> np.ndarray:
+    """A float image whose values the float32 filters can hold: scaled by an exact power of two if needed.
+
+    Values beyond about 1e30 (or all below 1e-30) would overflow to inf or underflow to 0 in
+    float32; a power-of-two scale changes no relative grey level.
+    """
+    if arr.dtype.kind != "f" or arr.size == 0:
+        return arr
+    with np.errstate(invalid="ignore"):
+        finite = np.abs(arr[np.isfinite(arr)])
+    peak = float(finite.max()) if finite.size else 0.0
+    if peak == 0.0 or 1e-30 <= peak <= 1e30:
+        return arr
+    k = int(np.frexp(peak)[1]) - 16  # peak * 2**-k in [2**15, 2**16)
+    notes.append(f"float grey values up to {peak:.3g} scaled by 2^{-k} (exact) to stay inside float32; "
+                 "grey levels in the tables are in scaled units")
+    return np.ldexp(arr.astype(np.float64), -k)
+
+
+def _tiff_series(tif, path: Path, notes: list[str]) -> list:
+    """The series of a TIFF to measure: full-resolution pages of every size (none dropped silently)."""
+    keep = []
+    for i, s in enumerate(tif.series):
+        page = s.pages[0] if len(s.pages) else None
+        if i and page is not None and getattr(page, "is_reduced", False):
+            notes.append(f"series {i} (shape {tuple(s.shape)}) is a reduced-resolution copy (thumbnail); not measured")
+            continue
+        if i:
+            notes.append(f"series {i} has pages of another size (shape {tuple(s.shape)}) than series 0 "
+                         f"{tuple(tif.series[0].shape)}: measured as separate fields")
+        keep.append(s)
+    return keep
+
+
+def _read_pixels(path: Path, data: bytes | None = None) -> tuple[list[np.ndarray], list[str]]:
+    """Frames of a file (or of its bytes ``data``) as 2-D arrays (RGB and palettes converted)."""
     notes: list[str] = []
-    if not path.is_file():
+    if data is None and not path.is_file():
         raise ImageReadError(f"{path}: no such file")
-    if path.stat().st_size == 0:
+    if (len(data) if data is not None else path.stat().st_size) == 0:
         raise ImageReadError(f"{path}: the file is empty (0 bytes)")
     suffix = path.suffix.lower()
     if suffix in (".tif", ".tiff"):
         import tifffile
 
         try:
-            with tifffile.TiffFile(path) as tif:
-                series = tif.series[0]
-                arr = series.asarray()
-                axes = series.axes
+            with _tifffile_log() as log, tifffile.TiffFile(_source(path, data)) as tif:
+                series = _tiff_series(tif, path, notes)
+                if not series:
+                    raise ImageReadError(f"{path}: not a readable TIFF (no image data)")
+                _check_pixel_budget(path, sum(int(np.prod(s.shape, dtype=np.float64)) for s in series),
+                                    series[0].shape)
+                parts = []
+                for s in series:
+                    page = s.pages[0]
+                    cmap = page.colormap if page.photometric == tifffile.PHOTOMETRIC.PALETTE else None
+                    parts.append((s.asarray(), s.axes, cmap))
+        except ImageReadError:
+            raise
         except Exception as exc:  # tifffile raises many types on corrupt files
-            raise ImageReadError(f"{path}: not a readable TIFF ({type(exc).__name__}: {exc})") from None
-        if "Z" in axes and arr.shape[axes.index("Z")] > 1:
-            raise ImageReadError(
-                f"{path}: a 3-D z-stack (axes {axes}, shape {arr.shape}); katimage sizes 2-D fields: "
-                "save the focused plane or a projection as a 2-D image"
-            )
-        if axes.endswith("S") and arr.shape[-1] in (3, 4):  # samples (RGB) last
-            arr = _to_grey(arr, notes)
-            axes = axes[:-1]
-        if arr.ndim == 2:
-            return [arr], notes
-        if arr.ndim == 3:
-            return [arr[i] for i in range(arr.shape[0])], notes
-        raise ImageReadError(f"{path}: a {arr.ndim}-D image (axes {axes}, shape {arr.shape}); expected 2-D frames")
+            raise ImageReadError(f"{path}: not a readable TIFF ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+        notes += [f"tifffile: {m}" for m in log]
+        frames: list[np.ndarray] = []
+        for arr, axes, cmap in parts:
+            frames += _tiff_frames(path, arr, axes, cmap, notes)
+        return frames, notes
     if suffix in (".png", ".bmp", ".jpg", ".jpeg"):
         import cv2
 
-        arr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        blob = path.read_bytes() if data is None else data
+        grey = _pil_palette_or_budget(path, blob, notes)
+        if grey is not None:
+            return [grey], notes
+        arr = cv2.imdecode(np.frombuffer(blob, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
         if arr is None:
             raise ImageReadError(f"{path}: not a readable {suffix[1:].upper()} image (corrupt or wrong extension)")
         if arr.ndim == 3:
@@ -223,7 +354,56 @@ def _read_pixels(path: Path) -> tuple[list[np.ndarray], list[str]]:
     raise ImageReadError(f"{path}: unsupported file type {suffix!r}; katimage reads {', '.join(IMAGE_SUFFIXES)}")
 
 
-def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> list[Micrograph]:
+def _tiff_frames(path: Path, arr: np.ndarray, axes: str, cmap, notes: list[str]) -> list[np.ndarray]:
+    """2-D frames of one TIFF series (z-stacks refused, RGB and palettes converted to grey)."""
+    if "Z" in axes and arr.shape[axes.index("Z")] > 1:
+        raise ImageReadError(
+            f"{path}: a 3-D z-stack (axes {axes}, shape {arr.shape}); katimage sizes 2-D fields: "
+            "save the focused plane or a projection as a 2-D image"
+        )
+    if axes.endswith("S") and arr.shape[-1] in (3, 4):  # samples (RGB) last
+        arr = _to_grey(arr, notes)
+        axes = axes[:-1]
+    if cmap is not None and arr.dtype.kind in "ui":
+        rgb = np.asarray(cmap).T  # TIFF colormaps are 16-bit; an 8-bit image's levels are their top byte
+        rgb = np.rint(rgb / 257.0).astype(np.uint8) if arr.dtype == np.uint8 else rgb
+        arr = _palette_to_grey(arr, rgb, notes)
+    if arr.ndim == 2:
+        return [arr]
+    if arr.ndim == 3:
+        return [arr[i] for i in range(arr.shape[0])]
+    raise ImageReadError(f"{path}: a {arr.ndim}-D image (axes {axes}, shape {arr.shape}); expected 2-D frames")
+
+
+def _pil_palette_or_budget(path: Path, blob: bytes, notes: list[str]) -> np.ndarray | None:
+    """Check a PNG/BMP/JPEG's size from its header (pixel budget); decode a palette image with its palette.
+
+    Returns the grey image of a palette file, None for the others (decoded by OpenCV).
+    """
+    import io
+
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        return None
+    try:
+        im = Image.open(io.BytesIO(blob))
+    except Exception:  # not readable by Pillow: OpenCV decides (and says so)
+        return None
+    with im:
+        w, h = im.size
+        _check_pixel_budget(path, w * h * max(1, len(im.getbands())), (h, w))
+        if im.mode not in ("P", "PA"):
+            return None
+        try:
+            index = np.asarray(im.convert("P") if im.mode == "PA" else im)
+            pal = np.asarray(im.getpalette() or [], dtype=np.uint8).reshape(-1, 3)
+        except Exception as exc:
+            raise ImageReadError(f"{path}: not a readable palette image ({type(exc).__name__}: {exc})") from None
+    return _palette_to_grey(index, pal, notes)
+
+
+def read_micrographs(path: str | os.PathLike, px_um: float | None = None, *, data: bytes | None = None) -> list[Micrograph]:
     """Read an image file as calibrated 2-D micrographs (one per frame).
 
     Parameters
@@ -233,6 +413,9 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> lis
         or JPEG.
     px_um : float, optional
         Pixel size [um/px] overriding the file's.
+    data : bytes, optional
+        The file's bytes, already read: decoded instead of reading ``path`` again (the
+        batch cache hashes exactly the bytes it measures).
 
     Returns
     -------
@@ -246,13 +429,11 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> lis
         The file carries no pixel size and ``px_um`` is not given.
     """
     path = Path(path)
-    frames, notes = _read_pixels(path)
+    frames, notes = _read_pixels(path, data)
     if px_um is not None:
-        if not (np.isfinite(px_um) and px_um > 0):
-            raise CalibrationError(f"{path}: px_um = {px_um!r} must be a finite number > 0")
-        px, source = float(px_um), "override"
+        px, source = _checked_px_um(path, px_um, "override"), "override"
     else:
-        px, source, cal_notes = read_calibration(path)
+        px, source, cal_notes = read_calibration(path, data=data)
         notes += cal_notes
         if px is None:
             raise CalibrationError(
@@ -260,12 +441,50 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> lis
                 "[calibration] px_um = X in kat.toml, or save the image with ImageJ calibration "
                 "(Image > Properties)"
             )
+        px = _checked_px_um(path, px, source)
     out = []
     for i, frame in enumerate(frames):
         if frame.ndim != 2 or min(frame.shape) < 1:
             raise ImageReadError(f"{path}: frame {i} has shape {frame.shape}; expected a 2-D image")
+        frame = _float32_safe(frame, notes)
         out.append(Micrograph(frame, px, str(path), i, len(frames), source, list(notes)))
     return out
+
+
+def _checked_px_um(path: Path, px_um, source: str) -> float:
+    """The pixel size [um/px] if inside its physical range, else a CalibrationError naming its source."""
+    from katimage._validate import in_physical_range
+
+    name = "px_um" if source == "override" else f"pixel size from the {source} calibration"
+    fix = ("give --px-um X or [calibration] px_um = X" if source != "override"
+           else "give the pixel size in micrometres per pixel")
+    return in_physical_range(f"{path}: {name}", px_um, "px_um", error=CalibrationError, fix=fix)
+
+
+def display_name(name: str) -> str:
+    """Text (a file name) as valid UTF-8: bytes that are not UTF-8 (surrogate escapes) shown as ``\\xff``."""
+    try:
+        name.encode("utf-8")
+        return name
+    except UnicodeEncodeError:
+        return os.fsencode(name).decode("utf-8", "backslashreplace")
+
+
+def check_measurable(mg: Micrograph, *, min_side_px: int = 1, what: str = "image") -> Micrograph:
+    """Refuse a frame with NaN or inf pixels, or with a side shorter than ``min_side_px``.
+
+    Raises :class:`~katimage.errors.ImageReadError` naming the file (and frame), the
+    defect and the fix; returns ``mg`` otherwise.
+    """
+    h, w = mg.data.shape[:2]
+    if min(h, w) < min_side_px:
+        raise ImageReadError(f"{mg.path}: {mg.name} is {h} x {w} px; a {what} needs at least {min_side_px} px "
+                             "on each side: give the full field, not a crop")
+    if mg.data.dtype.kind == "f" and not np.all(np.isfinite(mg.data)):
+        n = int(np.count_nonzero(~np.isfinite(mg.data)))
+        raise ImageReadError(f"{mg.path}: {mg.name} has {n} NaN or inf pixel(s); replace them (e.g. by the "
+                             "background level) before measuring")
+    return mg
 
 
 def _umask() -> int:
@@ -279,19 +498,85 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """A temporary path beside ``path``, moved onto ``path`` only when the block succeeds.
 
     An interrupted write (exception, SIGINT, SIGTERM) leaves no half-written ``path``.
+    A write that fails (read-only folder, full disk, a folder named ``path``) raises
+    :class:`~katimage.errors.OutputError` naming ``path``; the file it would have replaced
+    is left as it was.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
+    tmp = _temp_beside(path)
     try:
-        yield Path(tmp)
+        yield tmp
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; results are for everyone
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, KatimageError) and _is_write_failure(exc):
+            raise _output_error(path, exc) from None
         raise
+
+
+#: errno values of a write that cannot succeed where it was asked (not a bug)
+_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EISDIR, errno.ENOTDIR,
+                 errno.EEXIST, errno.ENOENT, errno.EFBIG, errno.EIO, errno.ENAMETOOLONG, errno.EINVAL, errno.ENXIO}
+
+
+def _is_write_failure(exc: OSError) -> bool:
+    return exc.errno in _WRITE_ERRNOS
+
+
+def _output_error(path: Path, exc: OSError) -> OutputError:
+    why = exc.strerror or type(exc).__name__
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        fix = "free disk space or write elsewhere"
+    elif exc.errno == errno.EISDIR:
+        fix = "it is a folder: give a file name"
+    else:
+        fix = "choose a folder you can write to"
+    return OutputError(f"{path}: cannot write ({why}); {fix}")
+
+
+def check_writable(path: str | os.PathLike) -> Path:
+    """Fail early, before any work, when the file ``path`` cannot be written.
+
+    Creates the parent folder and a temporary file beside ``path`` (removed again);
+    raises :class:`~katimage.errors.OutputError` naming the path otherwise.
+    """
+    path = Path(path)
+    tmp = _temp_beside(path)
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+    return path
+
+
+def _temp_beside(path: Path) -> Path:
+    """An empty hidden ``.NAME.*.part`` file beside ``path`` (parent created); OutputError naming ``path``."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, "is a folder", str(path))
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise _output_error(path, exc) from None
+    return Path(tmp)
+
+
+def sweep_partial_files(folder: str | os.PathLike) -> int:
+    """Delete the ``.NAME.*.part`` files an interrupted :func:`atomic_path` left in ``folder`` (recursively).
+
+    Returns the number of files removed. Only names of that exact pattern are touched.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return 0
+    n = 0
+    for p in folder.rglob(".*.part"):
+        if p.is_file() and not p.is_symlink():
+            with contextlib.suppress(OSError):
+                p.unlink()
+                n += 1
+    return n
 
 
 @contextlib.contextmanager

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
@@ -36,7 +37,7 @@ import numpy as np
 
 from katimage.errors import InputError
 
-__all__ = ["Table", "read_csv"]
+__all__ = ["Table", "check_column", "read_csv"]
 
 
 class Table:
@@ -148,10 +149,11 @@ class Table:
                 raise InputError(f"column {name!r} has NaN or inf values; a table file never stores them")
         for i in range(self._n):
             w.writerow([_fmt(c[i], float_format) for c in cols])
-        text = buf.getvalue()
-        if path is not None:
-            from katimage.imageio import atomic_write
+        from katimage.imageio import atomic_write, display_name
 
+        # a file name that is not valid UTF-8 is written with backslash escapes (\xff): the file stays UTF-8
+        text = display_name(buf.getvalue())
+        if path is not None:
             with atomic_write(path, "w", encoding="utf-8", newline="") as fh:
                 fh.write(text)
         return text
@@ -219,6 +221,46 @@ def read_csv(path: str | os.PathLike, *, required: Iterable[str] = ()) -> Table:
         cols = {h: np.array([], dtype=np.float64) for h in header}
     for name, col in cols.items():
         if col.dtype.kind == "f" and not np.all(np.isfinite(col)):
-            raise InputError(f"{path}: column {name!r} has NaN or inf values")
+            row = int(np.flatnonzero(~np.isfinite(col))[0]) + 2
+            raise InputError(f"{path}: row {row}, column {name!r} has NaN or inf values; fix or delete the row")
     return Table(cols)
 
+
+
+def check_column(table: Table, path: str | os.PathLike, column: str, *, low: float = 0.0, low_open: bool = True) -> None:
+    """Check that a column read from a CSV holds only finite numbers above ``low``.
+
+    Parameters
+    ----------
+    table : Table
+        As :func:`read_csv` returned it (a column with a non-numeric cell is read as text).
+    path : path-like
+        The CSV file, for the message.
+    column : str
+        Checked when present.
+    low : float
+        Smallest valid value (excluded with ``low_open``).
+
+    Raises
+    ------
+    InputError
+        Naming the file, the row (line of the file), the column and the value.
+    """
+    if column not in table or not len(table):
+        return
+    values = table[column]
+    need = f"a number {'>' if low_open else '>='} {low:g}"
+    if values.dtype.kind in "iuf":  # numbers: only the bad ones are looked at
+        x = values.astype(np.float64)
+        bad = ~np.isfinite(x) | ((x <= low) if low_open else (x < low))
+        values = values[bad] if np.any(bad) else values[:0]
+        rows = np.flatnonzero(bad)
+    else:
+        rows = np.arange(len(values))
+    for i, v in zip(rows, values):
+        try:
+            x = float(v)
+        except (TypeError, ValueError):
+            x = math.nan
+        if not math.isfinite(x) or (x <= low if low_open else x < low):
+            raise InputError(f"{path}: row {i + 2}, column {column!r} = {str(v)!r}: expected {need}; fix or delete the row")

@@ -13,7 +13,9 @@ override re-measures everything. Changing the d_C estimator touches no entry.
 Layout under ``RESULTS/.cache/``: ``<key>.json`` (status, frames, warnings, error) plus,
 per frame, ``<key>.<frame>.csv`` (particle table) and ``<key>.<frame>.png`` (QA overlay).
 Every file is written atomically and the JSON last: an entry without its JSON (an
-interrupted run) does not exist, so the next run simply redoes that image.
+interrupted run) does not exist, so the next run simply redoes that image. The JSON
+records the sha256 of every frame file; an entry whose files do not match (truncated,
+edited, damaged) is a miss, never an error.
 """
 
 from __future__ import annotations
@@ -24,11 +26,11 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CACHE_DIR", "cache_key", "file_sha256", "entry_paths", "load_entry", "store_meta"]
+__all__ = ["CACHE_DIR", "bytes_sha256", "cache_key", "file_sha256", "entry_paths", "load_entry", "store_meta"]
 
 CACHE_DIR = ".cache"
 #: bump when the layout of an entry changes
-_LAYOUT = "1"
+_LAYOUT = "2"
 
 
 def file_sha256(path: str | os.PathLike, *, chunk: int = 1 << 20) -> str:
@@ -38,6 +40,11 @@ def file_sha256(path: str | os.PathLike, *, chunk: int = 1 << 20) -> str:
         while block := fh.read(chunk):
             h.update(block)
     return h.hexdigest()
+
+
+def bytes_sha256(data: bytes) -> str:
+    """sha256 hex digest of bytes in memory (the bytes an image was decoded from)."""
+    return hashlib.sha256(data).hexdigest()
 
 
 def cache_key(content_sha256: str, pipeline_toml: str, px_um: float | None, version: str) -> str:
@@ -67,18 +74,24 @@ def entry_paths(cache_dir: Path, key: str, frame: int) -> tuple[Path, Path]:
 
 
 def load_entry(cache_dir: Path, key: str) -> dict[str, Any] | None:
-    """The entry's metadata, or None when absent, unreadable or incomplete."""
+    """The entry's metadata, or None when absent, unreadable, incomplete or damaged.
+
+    Every frame file must match the sha256 its metadata records (``csv_sha256``,
+    ``png_sha256`` for an overlay): a truncated or edited file makes the entry a miss.
+    """
     meta_path = cache_dir / f"{key}.json"
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if meta.get("key") != key:
-        return None
-    for fr in meta.get("frames", []):
-        csv, png = entry_paths(cache_dir, key, fr["frame"])
-        if not csv.is_file() or (fr.get("overlay") and not png.is_file()):
+        if not isinstance(meta, dict) or meta.get("key") != key or not isinstance(meta.get("frames", []), list):
             return None
+        for fr in meta.get("frames", []):
+            csv, png = entry_paths(cache_dir, key, fr["frame"])
+            if file_sha256(csv) != fr["csv_sha256"]:
+                return None
+            if fr.get("overlay") and file_sha256(png) != fr["png_sha256"]:
+                return None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
     return meta
 
 

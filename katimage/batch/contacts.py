@@ -35,6 +35,9 @@ from katimage.errors import ConfigError
 
 __all__ = ["ricm_settings", "analyse_ricm"]
 
+#: smallest side of a RICM contact image [px]: a contact with its first ring needs more
+MIN_CONTACT_SIDE_PX = 8
+
 _OWN_KEYS = ("px_um", "diameter_um", "sigma_diameter_um", "method", "fit_R", "psf_sigma_um", "a0_max_um")
 
 
@@ -70,13 +73,13 @@ def ricm_settings(exp) -> dict[str, Any] | None:
         optics = Optics(**{k: opts[k] for k in optic_keys if k in opts})
     except (KatimageError, TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
-    from katimage.batch.experiment import _number
+    from katimage.batch.experiment import _number, _physical
 
-    px = _number(opts["px_um"], f"{where} px_um") if "px_um" in opts else None
+    px = _physical(opts["px_um"], f"{where} px_um", "px_um") if "px_um" in opts else None
     fit_R = opts.get("fit_R", False)
     if not isinstance(fit_R, bool):
         raise ConfigError(f"{where} fit_R = {fit_R!r}: expected true or false")
-    d = _number(opts["diameter_um"], f"{where} diameter_um") if "diameter_um" in opts else None
+    d = _physical(opts["diameter_um"], f"{where} diameter_um", "d_um") if "diameter_um" in opts else None
     sd = _number(opts.get("sigma_diameter_um", 0.0), f"{where} sigma_diameter_um", allow_zero=True)
     if d is None and not fit_R:
         raise ConfigError(f"{where}: Eq. 14 needs the particle radius: give diameter_um = D (um) or fit_R = true")
@@ -98,15 +101,16 @@ def ricm_settings(exp) -> dict[str, Any] | None:
             "method": method_plugin, "a0_max_um": a0_max, "canonical": canonical}
 
 
-def _measure_file(path: Path, px_um, settings: dict, pair) -> dict[str, Any]:
+def _measure_file(path: Path, px_um, settings: dict, pair, data: bytes | None = None) -> dict[str, Any]:
     from katimage.errors import KatimageError
-    from katimage.imageio import read_micrographs
+    from katimage.imageio import check_measurable, read_micrographs
     from katimage.ricm.measure import measure_contacts
     from katimage.table import Table
 
     try:
         tables, warns = [], []
-        for mg in read_micrographs(path, px_um=px_um):
+        for mg in read_micrographs(path, px_um=px_um, data=data):
+            check_measurable(mg, min_side_px=MIN_CONTACT_SIDE_PX, what="RICM contact image")
             warns += [w for w in mg.warnings if w not in warns]
             tables.append(measure_contacts(mg.data, mg.px_um, R_um=settings["R_um"], R_err_um=settings["R_err_um"],
                                            pair=pair, optics=settings["optics"], method=settings["method"],
@@ -126,7 +130,7 @@ def analyse_ricm(exp, settings: dict, out_dir: Path, *, force: bool = False):
     the a0 summary, counts per status and ``status``/``reason``.
     """
     from katimage import __version__
-    from katimage.batch.cache import CACHE_DIR, cache_key, file_sha256, load_entry, store_meta
+    from katimage.batch.cache import CACHE_DIR, bytes_sha256, cache_key, load_entry, store_meta
     from katimage.ricm.measure import summarize
     from katimage.table import Table, read_csv
 
@@ -135,17 +139,24 @@ def analyse_ricm(exp, settings: dict, out_dir: Path, *, force: bool = False):
     for path in exp.ricm.images.files:
         rel = os.path.relpath(path, exp.folder).replace(os.sep, "/")
         px = exp.px_um_files.get(path, settings["px_um"])
-        key = cache_key(file_sha256(path), "ricm\n" + settings["canonical"] + exp.pair.particle.name
+        try:  # read once: the key is the hash of the bytes measured
+            raw = path.read_bytes()
+        except OSError as exc:
+            raw, digest = None, f"unreadable:{exc}"
+        else:
+            digest = bytes_sha256(raw)
+        key = cache_key(digest, "ricm\n" + settings["canonical"] + exp.pair.particle.name
                         + repr(exp.pair.K_Pa), px, __version__)
         meta = None if force else load_entry(cache_dir, key)
         csv_path = cache_dir / f"{key}.0.csv"
         if meta is None:
-            res = _measure_file(path, px, settings, exp.pair)
+            res = _measure_file(path, px, settings, exp.pair, raw)
             meta = {k: res[k] for k in ("status", "error", "warnings")}
             meta["frames"] = []
             if res["table"] is not None:
-                res["table"].to_csv(csv_path)
-                meta["frames"] = [{"frame": 0, "n_contacts": len(res["table"]), "overlay": False}]
+                text = res["table"].to_csv(csv_path)
+                meta["frames"] = [{"frame": 0, "n_contacts": len(res["table"]), "overlay": False,
+                                   "csv_sha256": bytes_sha256(text.encode("utf-8", "surrogateescape"))}]
             store_meta(cache_dir, key, meta)
         n = 0
         if meta["frames"]:

@@ -89,12 +89,16 @@ class ImageSet:
         Image files found there, sorted by name.
     ignored : tuple of str
         Files of that folder that are not images (by suffix), for the report.
+    skipped : tuple of str
+        Entries named like images that are not readable files (a folder ``x.tif``, a
+        broken or looping symbolic link), each as ``"name: why"``, for the report.
     """
 
     name: str
     folder: Path
     files: tuple[Path, ...]
     ignored: tuple[str, ...] = ()
+    skipped: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -232,6 +236,37 @@ def _number(value: Any, where: str, *, positive: bool = True, allow_zero: bool =
     return float(value)
 
 
+def _physical(value: Any, where: str, quantity: str) -> float:
+    """A finite number inside the physical range of ``quantity`` (katimage._validate.PHYSICAL_RANGES)."""
+    from katimage._validate import in_physical_range
+
+    return in_physical_range(where, _number(value, where), quantity)
+
+
+#: [dc] detector keys: (low, high, low open, high open, whole number) of their valid range
+_DETECT_RANGES = {
+    "confidence": (0.0, 1.0, True, True, False),
+    "alpha": (0.0, 1.0, True, True, False),
+    "min_retention": (0.0, 1.0, False, True, False),
+    "min_above": (1, None, False, False, True),
+}
+
+
+def _detect_value(key: str, value: Any, where: str):
+    """One [dc] detector value, checked against its range (ConfigError naming key and range)."""
+    if key == "match_tol_um":
+        return _physical(value, f"{where} {key}", "d_um")
+    lo, hi, lo_open, hi_open, whole = _DETECT_RANGES[key]
+    v = _number(value, f"{where} {key}", positive=False)
+    bad = (v <= lo if lo_open else v < lo) or (hi is not None and (v >= hi if hi_open else v > hi))
+    if bad or (whole and not float(v).is_integer()):
+        rng = (f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}" if hi is not None
+               else f">= {lo}")
+        raise ConfigError(f"{where} {key} = {value!r} must be {'a whole number ' if whole else ''}"
+                          f"{'in ' if hi is not None else ''}{rng}")
+    return int(v) if whole else value
+
+
 def _string(value: Any, where: str) -> str:
     if not isinstance(value, str) or not value.strip():
         raise ConfigError(f"{where} = {value!r}: expected a non-empty string")
@@ -258,9 +293,14 @@ def discover_images(folder: Path, *, name: str, where: str) -> ImageSet:
 
     if not folder.is_dir():
         raise ConfigError(f"{where}: image folder {folder} does not exist; create it or fix the path in kat.toml")
-    files, ignored = [], []
+    files, ignored, skipped = [], [], []
     for p in sorted(folder.iterdir(), key=lambda p: p.name):
-        if p.name.startswith(".") or not p.is_file():
+        if p.name.startswith("."):
+            continue
+        if not p.is_file():
+            why = _not_a_file(p, p.suffix.lower() in IMAGE_SUFFIXES)
+            if why:
+                skipped.append(f"{p.name}: {why}")
             continue
         (files if p.suffix.lower() in IMAGE_SUFFIXES else ignored).append(p)
     if not files:
@@ -268,7 +308,20 @@ def discover_images(folder: Path, *, name: str, where: str) -> ImageSet:
             f"{where}: no image in {folder} (katimage reads {', '.join(IMAGE_SUFFIXES)}"
             + (f"; found only {', '.join(p.name for p in ignored[:5])}" if ignored else "") + ")"
         )
-    return ImageSet(name, folder.resolve(), tuple(p.resolve() for p in files), tuple(p.name for p in ignored))
+    return ImageSet(name, folder.resolve(), tuple(p.resolve() for p in files), tuple(p.name for p in ignored),
+                    tuple(skipped))
+
+
+def _not_a_file(p: Path, image_name: bool) -> str | None:
+    """Why an entry that is not a regular file is skipped (None: a plain sub-folder, not worth a note)."""
+    if p.is_symlink():
+        try:
+            p.stat()
+        except OSError as exc:
+            return f"a symbolic link that cannot be followed ({exc.strerror or exc}); skipped"
+    if p.is_dir():
+        return "a folder named like an image, not an image file; skipped" if image_name else None
+    return "not a regular file; skipped" if image_name else None
 
 
 def _velocity(t: dict[str, Any], where: str) -> tuple[float, float, float | None]:
@@ -280,14 +333,14 @@ def _velocity(t: dict[str, Any], where: str) -> tuple[float, float, float | None
     if has_v:
         if "sigma_drop_height_m" in t:
             raise ConfigError(f"{where}: sigma_drop_height_m needs drop_height_m; with velocity_m_s use sigma_velocity_m_s")
-        v = _number(t["velocity_m_s"], f"{where} velocity_m_s")
+        v = _physical(t["velocity_m_s"], f"{where} velocity_m_s", "v_m_s")
         s = _number(t.get("sigma_velocity_m_s", 0.0), f"{where} sigma_velocity_m_s", allow_zero=True)
         return v, s, None
     if "sigma_velocity_m_s" in t:
         raise ConfigError(f"{where}: with drop_height_m give its uncertainty as sigma_drop_height_m")
     h = _number(t["drop_height_m"], f"{where} drop_height_m")
     sh = _number(t.get("sigma_drop_height_m", 0.0), f"{where} sigma_drop_height_m", allow_zero=True)
-    v = float(velocity_from_drop_height(h))
+    v = _physical(float(velocity_from_drop_height(h)), f"{where} drop_height_m = {h!r} gives velocity_m_s", "v_m_s")
     return v, v * sh / (2.0 * h), h  # v = sqrt(2 g h): sigma_v / v = sigma_h / (2 h)
 
 
@@ -336,7 +389,7 @@ def _dc(table: Any, where: str) -> dict[str, Any]:
         raise ConfigError(f"{where} match = {detect['match']!r}: expected true (the after fields are the before fields) or false")
     for k, v in detect.items():
         if k != "match":
-            _number(v, f"{where} {k}")
+            detect[k] = _detect_value(k, v, where)
     if t and est is None:
         raise ConfigError(f"{where}: parameters {', '.join(sorted(t))} need estimator = \"NAME\"")
     return {"estimator": est, "params": t, "compare": compare, "detect": detect}
@@ -398,12 +451,12 @@ def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None 
         w = f"{where} [calibration]"
         cal = _check_keys(raw["calibration"], _CAL_KEYS, w)
         if "px_um" in cal:
-            px_um = _number(cal["px_um"], f"{w} px_um")
+            px_um = _physical(cal["px_um"], f"{w} px_um", "px_um")
         for rel, value in _check_keys(cal.get("files", {}), tuple(cal.get("files", {})), f"{w} files").items():
             path = (folder / rel).resolve()
             if not path.is_file():
                 raise ConfigError(f"{w} files: {rel!r} is not a file in {folder}; keys are paths relative to the experiment folder")
-            px_files[path] = _number(value, f"{w} files {rel!r}")
+            px_files[path] = _physical(value, f"{w} files {rel!r}", "px_um")
 
     b = _check_keys(raw["before"], _SET_KEYS, f"{where} [before]")
     if "images" not in b:

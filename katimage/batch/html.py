@@ -142,5 +142,6 @@ def write_html(report: dict[str, Any], out_dir: Path, path: Path, *, embed_budge
     run = report.get("run", {})
     parts.append(f"<p class='mono'>run: {html.escape(', '.join(f'{k} = {v}' for k, v in run.items()))}</p>")
     parts.append("</body></html>\n")
-    with atomic_write(path, "w", encoding="utf-8") as fh:
+    # a file name that is not valid UTF-8 shows as backslash escapes; the page stays UTF-8
+    with atomic_write(path, "w", encoding="utf-8", errors="backslashreplace") as fh:
         fh.write("".join(parts))

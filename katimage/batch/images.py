@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from katimage.batch.cache import cache_key, entry_paths, file_sha256, load_entry, store_meta
+from katimage.batch.cache import bytes_sha256, cache_key, entry_paths, file_sha256, load_entry, store_meta
 
 __all__ = ["ImageTask", "make_tasks", "measure_file", "run_tasks"]
 
@@ -42,7 +42,9 @@ class ImageTask:
     px_um : float or None
         Calibration override [um/px].
     key : str
-        Cache key.
+        Cache key of the file's content when the task was made.
+    version : str
+        katimage version (part of the key).
     """
 
     set_name: str
@@ -50,6 +52,7 @@ class ImageTask:
     rel_path: str
     px_um: float | None
     key: str
+    version: str = ""
 
 
 def make_tasks(experiment, pipeline_toml: str, version: str) -> list[ImageTask]:
@@ -63,7 +66,7 @@ def make_tasks(experiment, pipeline_toml: str, version: str) -> list[ImageTask]:
             except OSError as exc:  # unreadable: the task reports it
                 digest = f"unreadable:{exc}"
             rel = os.path.relpath(p, experiment.folder).replace(os.sep, "/")
-            tasks.append(ImageTask(s.name, str(p), rel, px, cache_key(digest, pipeline_toml, px, version)))
+            tasks.append(ImageTask(s.name, str(p), rel, px, cache_key(digest, pipeline_toml, px, version), version))
     return tasks
 
 
@@ -96,30 +99,46 @@ def measure_file(task: ImageTask, pipeline_toml: str, cache_dir: str, overlay_ma
     dict
         ``status`` ("ok", "empty" or "failed"), ``error``, ``warnings``, ``frames``
         (``frame, name, px_um, calibration_source, h_px, w_px, n_particles``).
+        ``key``: the cache key of the bytes measured. The file is read once and those
+        bytes are hashed and decoded, so a file replaced during the run is cached under
+        the key of the content actually measured, never under the old one.
         User errors (unreadable file, no calibration ...) are cached like results;
         internal errors are returned with ``cacheable = False``.
     """
     from katimage.batch.overlay import flag_of, render_overlay
-    from katimage.errors import KatimageError
-    from katimage.imageio import read_micrographs
+    from katimage.errors import KatimageError, OutputError
+    from katimage.imageio import display_name, read_micrographs
+
+    from katimage.errors import ImageReadError
 
     cdir = Path(cache_dir)
     meta: dict[str, Any] = {"status": "ok", "error": None, "warnings": [], "frames": []}
+    key = task.key
     try:
         pipe = _pipeline(pipeline_toml)
-        frames = read_micrographs(task.path, px_um=task.px_um)
+        try:
+            raw = Path(task.path).read_bytes()
+        except OSError as exc:
+            raise ImageReadError(f"{task.path}: cannot read the file ({exc.strerror or exc})") from None
+        if task.version:  # the key of the bytes measured (the file may have changed since the task was made)
+            key = cache_key(bytes_sha256(raw), pipeline_toml, task.px_um, task.version)
+            if key != task.key:
+                meta["warnings"].append("the file changed during the run; the content read now was measured")
+        frames = read_micrographs(task.path, px_um=task.px_um, data=raw)
+        del raw
         for mg in frames:
             res = pipe.run(mg.data, mg.px_um, name=mg.name, keep_intermediates=False)
             table = res.table
-            csv_path, png_path = entry_paths(cdir, task.key, mg.frame)
-            table.to_csv(csv_path)
+            csv_path, png_path = entry_paths(cdir, key, mg.frame)
+            text = table.to_csv(csv_path)
             render_overlay(
                 png_path, mg.data, res.labels, table["label"], flag_of(table["edge"], table["resolved"]),
-                title=f"{task.rel_path}{f' [{mg.frame}]' if mg.n_frames > 1 else ''}", max_px=overlay_max_px,
+                title=f"{display_name(task.rel_path)}{f' [{mg.frame}]' if mg.n_frames > 1 else ''}", max_px=overlay_max_px,
             )
             meta["frames"].append({
                 "frame": mg.frame, "name": mg.name, "px_um": mg.px_um, "calibration_source": mg.calibration_source,
                 "h_px": int(mg.data.shape[0]), "w_px": int(mg.data.shape[1]), "n_particles": len(table), "overlay": True,
+                "csv_sha256": bytes_sha256(text.encode("utf-8", "surrogateescape")), "png_sha256": file_sha256(png_path),
             })
             for w in list(mg.warnings) + list(getattr(res, "warnings", []) or []):
                 if w not in meta["warnings"]:
@@ -127,18 +146,67 @@ def measure_file(task: ImageTask, pipeline_toml: str, cache_dir: str, overlay_ma
         if not any(f["n_particles"] for f in meta["frames"]):
             meta["status"] = "empty"
             meta["warnings"].append("no particles found in this image (counted as imaged area with zero particles)")
+    except OutputError:
+        raise  # the results folder cannot be written: the run stops, the entries stored so far stay
     except KatimageError as exc:
         meta.update(status="failed", error=str(exc), frames=[])
     except (MemoryError, RecursionError, ArithmeticError, ValueError, TypeError, IndexError, KeyError, OSError) as exc:
         meta.update(status="failed", error=f"internal error ({type(exc).__name__}: {exc}); please report it", frames=[])
         meta["cacheable"] = False
+        meta["key"] = key
         return meta
-    store_meta(cdir, task.key, meta)
+    store_meta(cdir, key, meta)
+    meta["key"] = key
     return meta
 
 
 def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C for everyone
+    die_with_parent()
+
+
+#: prctl option: signal delivered to this process when its parent dies (linux/prctl.h)
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(poll_s: float = 1.0) -> str:
+    """Make this (worker) process end when its parent process dies, even by kill -9.
+
+    On Linux the kernel does it: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``. Elsewhere (or
+    if prctl fails) a daemon thread polls the parent's pid every ``poll_s`` seconds and
+    exits the process when it changes. Outputs are atomic, so a killed worker leaves at
+    most a ``*.part`` file, which the next run sweeps.
+
+    Returns
+    -------
+    str
+        "prctl" or "watch thread".
+    """
+    import threading
+
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
+                if os.getppid() != parent:  # the parent died before prctl took effect
+                    os._exit(1)
+                return "prctl"
+        except (OSError, AttributeError):
+            pass
+
+    def watch() -> None:
+        import time
+
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="katimage-parent-watch", daemon=True).start()
+    return "watch thread"
 
 
 #: the interrupting signal of the running run_tasks call, if one arrived

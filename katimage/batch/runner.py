@@ -188,6 +188,7 @@ def run_batch(
 
     ricm_cfg = ricm_settings(exp)
     bars = _Progress(progress)
+    _start_outputs(out_dir, started)
 
     # 1. images
     tasks = make_tasks(exp, pipeline_toml, __version__)
@@ -198,6 +199,9 @@ def run_batch(
 
     # 2. particle tables, per set
     images, frames_by_set, tables, warnings = [], {}, [], []
+    for s in exp.image_sets + ((exp.ricm.images,) if exp.ricm is not None else ()):
+        rel = os.path.relpath(s.folder, exp.folder).replace(os.sep, "/")
+        warnings += [f"{rel}/{note}" for note in s.skipped]
     overlays: dict[str, str] = {}
     for task, meta in zip(tasks, metas):
         n_frames = len(meta.get("frames", []))
@@ -211,7 +215,7 @@ def run_batch(
             warnings.append(f"{task.rel_path}: {w}")
         for fr in meta.get("frames", []):
             frames_by_set.setdefault(task.set_name, []).append(fr)
-            csv_path, png_path = entry_paths(cache_dir, task.key, fr["frame"])
+            csv_path, png_path = entry_paths(cache_dir, meta.get("key", task.key), fr["frame"])
             t = read_csv(csv_path)
             n = len(t)
             t = Table({"set": np.full(n, task.set_name, dtype=object), "file": np.full(n, task.rel_path, dtype=object),
@@ -293,9 +297,34 @@ def run_batch(
     report = json_safe(report)
     from katimage.batch.html import write_html
 
-    write_json(out_dir / "report.json", report, indent=2)
     write_html(report, out_dir, out_dir / "report.html")
+    write_json(out_dir / "report.json", report, indent=2)  # last: report.json present = this run is complete
+    (out_dir / INCOMPLETE_NAME).unlink(missing_ok=True)
     return BatchResult(report, out_dir, exit_code)
+
+
+#: marker of a run that started writing its outputs and has not finished
+INCOMPLETE_NAME = "RUN-INCOMPLETE.txt"
+
+
+def _start_outputs(out_dir: Path, started: str) -> None:
+    """Before the first output: the folder is writable, no leftover ``*.part``, the old report stale.
+
+    The report of an earlier run is removed and a marker written, so a run killed halfway
+    (after a kat.toml edit, say) never leaves an old report.json beside new figures: the
+    folder then holds ``RUN-INCOMPLETE.txt`` and no report until a run completes. The
+    per-image cache is kept (every entry is whole), so the next run resumes.
+    """
+    from katimage.imageio import atomic_write, check_writable, sweep_partial_files
+
+    check_writable(out_dir / "report.json")
+    sweep_partial_files(out_dir)
+    with atomic_write(out_dir / INCOMPLETE_NAME, "w", encoding="utf-8") as fh:
+        fh.write(f"A katimage run started at {started} (UTC) and has not finished writing this folder: the files "
+                 "here may mix two runs and report.json is absent until one completes. Run katimage again on the "
+                 "experiment folder; measured images are reused from .cache/.\n")
+    for name in ("report.json", "report.html"):
+        (out_dir / name).unlink(missing_ok=True)
 
 
 def _copy_atomic(src: Path, dst: Path) -> None:

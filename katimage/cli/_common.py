@@ -20,6 +20,17 @@ def positive_float(text: str) -> float:
     return value
 
 
+def nonnegative_float(text: str) -> float:
+    """argparse type: a finite number >= 0 (an uncertainty, a width that may be zero)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
+    return value
+
+
 def add_material_args(parser: argparse.ArgumentParser, *, required: bool = True) -> None:
     """--particle/--substrate NAME, or --particle-rho/-E/-nu (and the substrate's)."""
     g = parser.add_argument_group("materials (built-in: 316L, borosilicate, UPVC)")
@@ -60,3 +71,35 @@ def print_json(obj: Any) -> None:
     """Print one JSON object; refuses NaN/inf (they are not JSON)."""
     json.dump(obj, sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
+
+
+def physical_float(quantity: str):
+    """argparse type: a number in the physical range of ``quantity`` (katimage._validate.PHYSICAL_RANGES)."""
+    from katimage._validate import in_physical_range
+
+    def parse(text: str) -> float:
+        value = positive_float(text)
+        try:
+            return in_physical_range("value", value, quantity)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = quantity  # argparse names the type in its messages
+    return parse
+
+
+def whole_number(minimum: int = 0, maximum: int | None = None):
+    """argparse type: a whole number in [minimum, maximum]."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            rng = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+            raise argparse.ArgumentTypeError(f"{text!r} must be a whole number {rng}")
+        return value
+
+    parse.__name__ = "whole number"
+    return parse

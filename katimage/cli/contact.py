@@ -9,8 +9,9 @@ errors are 0 and the status says why.
 from __future__ import annotations
 
 import argparse
+import sys
 
-from katimage.cli._common import add_material_args, materials_from_args, positive_float, print_json
+from katimage.cli._common import add_material_args, materials_from_args, nonnegative_float, physical_float, positive_float, print_json
 
 
 def add_parser(sub) -> None:
@@ -26,20 +27,20 @@ def add_parser(sub) -> None:
                "--n-sphere 316L --n-substrate 1.54 --csv contacts.csv",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="RICM image(s)")
-    p.add_argument("--px-um", type=positive_float, metavar="UM", help="pixel size [um/px] (default: the file's calibration)")
+    p.add_argument("--px-um", type=physical_float("px_um"), metavar="UM", help="pixel size [um/px] (default: the file's calibration)")
     r = p.add_mutually_exclusive_group()
-    r.add_argument("--diameter-um", type=positive_float, metavar="UM", help="particle diameter [um] (R = d/2)")
+    r.add_argument("--diameter-um", type=physical_float("d_um"), metavar="UM", help="particle diameter [um] (R = d/2)")
     r.add_argument("--focus-image", metavar="F", help="focused image of the same field: R of each contact from the sizing chain")
     r.add_argument("--fit-R", action="store_true", help="fit R from the ring spacing")
-    p.add_argument("--sigma-diameter-um", type=float, default=0.0, metavar="UM", help="uncertainty of the diameter [um]")
+    p.add_argument("--sigma-diameter-um", type=nonnegative_float, default=0.0, metavar="UM", help="uncertainty of the diameter [um]")
     p.add_argument("--wavelength-nm", type=positive_float, default=546.0, help="wavelength [nm] (default 546)")
     p.add_argument("--ina", type=float, default=0.5, help="illumination numerical aperture (default 0.5)")
     p.add_argument("--n-substrate", default="1.52", help="substrate index (default 1.52; UPVC 1.54)")
     p.add_argument("--n-medium", default="1.0", help="gap medium index (default 1.0, air)")
     p.add_argument("--n-sphere", default="1.51", help="sphere index or name (default 1.51; 316L = 2.7+3.7j)")
     p.add_argument("--method", default="jkr_fit", help="edge method: jkr_fit (default), first_ring, threshold_area")
-    p.add_argument("--psf-sigma-um", type=float, default=0.0, help="PSF sigma of the optics for jkr_fit [um]")
-    p.add_argument("--a0-max-um", type=positive_float, default=8.0, help="largest a0 searched [um] (default 8)")
+    p.add_argument("--psf-sigma-um", type=nonnegative_float, default=0.0, help="PSF sigma of the optics for jkr_fit [um]")
+    p.add_argument("--a0-max-um", type=physical_float("a0_um"), default=8.0, help="largest a0 searched [um] (default 8)")
     add_material_args(p, required=False)
     p.add_argument("--csv", required=True, metavar="OUT", help="contact table to write")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -48,7 +49,9 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from katimage.errors import ConfigError
-    from katimage.imageio import atomic_path, read_micrographs
+    from katimage.batch.contacts import MIN_CONTACT_SIDE_PX
+    from katimage.errors import KatimageError, OutputError
+    from katimage.imageio import atomic_path, check_measurable, check_writable, read_micrographs
     from katimage.ricm.measure import measure_contacts, summarize
     from katimage.ricm.optics import Optics
     from katimage.table import Table
@@ -63,28 +66,44 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--fit-R needs --method jkr_fit (got {args.method})")
     if args.diameter_um is None and args.focus_image is None and not args.fit_R:
         raise ConfigError("no particle radius: give --diameter-um D, --focus-image F or --fit-R")
+    check_writable(args.csv)  # before any work
     focus = None
     if args.focus_image:
         from katimage.segment.pipeline import measure_micrograph
 
         focus = Table.concat([measure_micrograph(m) for m in read_micrographs(args.focus_image, args.px_um)])
-    tables = []
+    tables, failed = [], []
     for path in args.images:
-        for mg in read_micrographs(path, args.px_um):
+        try:
+            frames = [check_measurable(mg, min_side_px=MIN_CONTACT_SIDE_PX, what="RICM contact image")
+                      for mg in read_micrographs(path, args.px_um)]
+        except OutputError:
+            raise
+        except KatimageError as exc:  # a bad file is reported; the others are measured
+            failed.append(str(path))
+            print(f"katimage contact: {path}: failed: {exc}", file=sys.stderr)
+            continue
+        for mg in frames:
             tables.append(measure_contacts(
                 mg.data, mg.px_um, R_um=None if args.diameter_um is None else args.diameter_um / 2,
                 R_err_um=args.sigma_diameter_um / 2, focus=focus, pair=pair, optics=optics, method=method,
                 image_name=mg.name, a0_max_um=args.a0_max_um))
+    if not tables:
+        print(f"katimage contact: no image could be measured ({len(failed)} failed); {args.csv} not written",
+              file=sys.stderr)
+        return 1
     table = Table.concat(tables)
     with atomic_path(args.csv) as tmp:
         table.to_csv(tmp)
     summary = summarize(table)
     summary["a0_um"] = summarize(table, column="a0_um")
     if args.json:
-        print_json(summary)
+        print_json({**summary, "failed": failed})
     else:
         print(f"{len(table)} contacts, {summary['n']} ok -> {args.csv}")
         if summary["n"] and pair is not None:
             print(f"Gamma (Eq. 14) = {summary['mean']:.4g} +/- {summary['sd']:.3g} J/m2 (sd), median {summary['median']:.4g}, "
                   f"{summary['level']:.0%} interval of the mean [{summary['ci_low']:.4g}, {summary['ci_high']:.4g}]")
-    return 0
+        if failed:
+            print(f"{len(failed)} file(s) failed: {', '.join(failed)}")
+    return 1 if failed else 0

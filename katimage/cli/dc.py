@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from katimage.cli._common import add_material_args, materials_from_args, positive_float, print_json
+from katimage.cli._common import add_material_args, materials_from_args, physical_float, print_json, whole_number
 
 
 def add_parser(sub) -> None:
@@ -22,24 +22,24 @@ def add_parser(sub) -> None:
     )
     p.add_argument("before", metavar="BEFORE.csv", help="particles before the impact")
     p.add_argument("after", metavar="AFTER.csv", nargs="+", help="particles after the impact (one CSV per impact)")
-    p.add_argument("--velocity", "--velocity-m-s", dest="v_m_s", type=positive_float, nargs="+", required=True,
+    p.add_argument("--velocity", "--velocity-m-s", dest="v_m_s", type=physical_float("v_m_s"), nargs="+", required=True,
                    metavar="M_S", help="impact velocity [m/s] (one for all, or one per AFTER.csv)")
     p.add_argument("--sigma-velocity", type=float, default=0.0, metavar="M_S", help="standard uncertainty of v [m/s]")
     p.add_argument("--estimator", default="survival_fit", metavar="NAME",
                    help="survival_fit (default), removal_50, largest_attached, or a plugin ('katimage plugins')")
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="estimator parameter (repeatable), e.g. --param k=3")
-    p.add_argument("--area-before-mm2", type=positive_float, metavar="MM2",
+    p.add_argument("--area-before-mm2", type=physical_float("area_mm2"), metavar="MM2",
                    help="imaged area before [mm2] (default: from BEFORE.images.csv beside the CSV, which "
                         "'katimage measure' writes, else from the CSV's image-size columns)")
-    p.add_argument("--area-after-mm2", type=positive_float, nargs="+", metavar="MM2",
+    p.add_argument("--area-after-mm2", type=physical_float("area_mm2"), nargs="+", metavar="MM2",
                    help="imaged area after [mm2] (one for all, or one per AFTER.csv)")
     p.add_argument("--match", action="store_true", help="the after fields are the before fields: match particles by position")
-    p.add_argument("--match-tol-um", type=positive_float, metavar="UM", help="matching distance [um] (default 0.25 d)")
+    p.add_argument("--match-tol-um", type=physical_float("d_um"), metavar="UM", help="matching distance [um] (default 0.25 d)")
     p.add_argument("--confidence", type=float, default=0.9, help="coverage of the intervals (default 0.9)")
-    p.add_argument("--min-above", type=int, default=10, metavar="N",
+    p.add_argument("--min-above", type=whole_number(1), default=10, metavar="N",
                    help="fewest particles above d_C for a located cut (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    p.add_argument("--seed", type=whole_number(0), default=0, help="bootstrap seed (default 0)")
     add_material_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object (a list under 'impacts' for several)")
     p.add_argument("--plot", metavar="OUT.png", help="write the Q0/Q3 + retention figure (several impacts: OUT_1.png, ...)")
@@ -99,7 +99,7 @@ def compute(args: argparse.Namespace) -> tuple:
     """(list of DcResult, one per impact; the before Sample; the after Samples)."""
     from katimage.dc import detect_impacts
     from katimage.errors import ConfigError
-    from katimage.table import read_csv
+    from katimage.table import check_column, read_csv
 
     if not (args.sigma_velocity >= 0 and args.sigma_velocity < float("inf")):
         raise ConfigError(f"--sigma-velocity = {args.sigma_velocity!r} must be a finite number >= 0")
@@ -112,6 +112,9 @@ def compute(args: argparse.Namespace) -> tuple:
     estimator = {"use": args.estimator, **_parse_params(args.param)}
     before = read_csv(args.before, required=("d_um",))
     afters = [read_csv(path, required=("d_um",)) for path in args.after]
+    for path, t in zip([args.before, *args.after], [before, *afters]):
+        check_column(t, path, "d_um")
+        check_column(t, path, "ml_weight", low_open=False)
     labels = [str(p) for p in args.after] if n > 1 else [""]
     s_before = _sample(args.before, before, args.area_before_mm2, "before")
     s_afters = [_sample(path, t, ar, lab or "after") for path, t, ar, lab in zip(args.after, afters, areas, labels)]
@@ -128,6 +131,10 @@ def _fmt_iv(iv, unit: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.plot:
+        from katimage.imageio import check_writable
+
+        check_writable(args.plot)  # before any work
     results, before, afters = compute(args)
     if args.plot:
         from pathlib import Path

@@ -72,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    _printable_streams()
     # `katimage FOLDER ...` is `katimage run FOLDER ...`
     if argv and not argv[0].startswith("-") and argv[0] not in SUBCOMMANDS:
         if not os.path.exists(argv[0]):
@@ -94,6 +95,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("katimage: interrupted", file=sys.stderr)
         return 130
+
+
+def _printable_streams() -> None:
+    """File names that are not valid UTF-8 (surrogate escapes) print as escapes, never raise."""
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure") and getattr(stream, "errors", "strict") == "strict":
+            try:
+                stream.reconfigure(errors="backslashreplace")
+            except (ValueError, OSError):  # a closed or detached stream
+                pass
 
 
 if __name__ == "__main__":  # pragma: no cover

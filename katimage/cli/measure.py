@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from katimage.cli._common import positive_float, print_json
+from katimage.cli._common import physical_float, print_json, whole_number
 
 
 def add_parser(sub) -> None:
@@ -21,13 +21,13 @@ def add_parser(sub) -> None:
         epilog="example: katimage measure field_*.tif --px-um 0.93 --csv particles.csv",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="micrographs (TIFF, PNG, BMP, JPEG)")
-    p.add_argument("--px-um", type=positive_float, metavar="X", help="pixel size [um/px], overrides the file's calibration")
+    p.add_argument("--px-um", type=physical_float("px_um"), metavar="X", help="pixel size [um/px], overrides the file's calibration")
     p.add_argument("--pipeline", metavar="FILE", help="pipeline TOML ([[stages]] tables); default: the built-in pipeline")
     p.add_argument("--csv", required=True, metavar="OUT.csv",
                    help="particle table to write (plus OUT.images.csv: one row per image, for the imaged area)")
     p.add_argument("--psd-csv", metavar="FILE", help="also write the PSD class table")
     p.add_argument("--include-unresolved", action="store_true", help="keep particles under min_px_per_d in the PSD")
-    p.add_argument("--bootstrap", type=int, default=0, metavar="N", help="bootstrap resamples for confidence intervals")
+    p.add_argument("--bootstrap", type=whole_number(0, 100000), default=0, metavar="N", help="bootstrap resamples for confidence intervals")
     p.add_argument("--json", action="store_true", help="print the PSD summary as one JSON object")
     p.set_defaults(func=run)
 
@@ -53,12 +53,15 @@ def write_images_sidecar(csv_path, rows) -> None:
 
 def run(args) -> int:
     from katimage.errors import KatimageError
-    from katimage.imageio import read_micrographs
+    from katimage.imageio import check_writable, read_micrographs
     from katimage.psd import psd
     from katimage.segment import Pipeline, default_pipeline, measure_micrograph
     from katimage.table import Table
 
     pipeline = Pipeline.from_toml(args.pipeline) if args.pipeline else default_pipeline()
+    for out in (args.csv, args.psd_csv):  # before any work: an output that cannot be written
+        if out:
+            check_writable(out)
     tables, failed, images = [], [], []
     for path in args.images:
         try:

@@ -91,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
                   f"n = {r['n']} of {r['n_contacts']} contacts{iv})")
         else:
             print(f"RICM: {r.get('status')}: {r.get('reason') or ''}")
+    for w in rep["warnings"]:
+        if w.endswith("; skipped"):
+            print(f"SKIPPED {w[: -len('; skipped')]}")
     for im in rep["images"]:
         if im["status"] == "failed":
             print(f"FAILED {im['path']}: {im['error']}")

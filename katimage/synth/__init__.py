@@ -116,7 +116,9 @@ def synthesize(source, outdir: str | os.PathLike, *, seed: int | None = None) ->
         data = {**data, "scene": {**data.get("scene", {}), "seed": int(seed)}}
     scene = _load_from(data, where)
     mod = scene_module(data["scene"]["type"], where=where)
-    Path(outdir).mkdir(parents=True, exist_ok=True)
+    from katimage.imageio import check_writable
+
+    check_writable(Path(outdir) / "truth.json")  # before rendering: an unwritable folder fails at once
     return mod.write(mod.render(scene), Path(outdir))
 
 

@@ -163,6 +163,9 @@ class RicmScene:
         if not isinstance(self.shape_px, (list, tuple)) or len(self.shape_px) != 2 or min(self.shape_px) < 8:
             raise ConfigError(f"shape_px = {self.shape_px!r}: expected [height, width] of at least 8 px")
         object.__setattr__(self, "shape_px", tuple(int(v) for v in self.shape_px))
+        from katimage.synth.scene import check_pixel_budget
+
+        check_pixel_budget(self.shape_px)
         for name in ("px_um", "level", "taper_h_um", "dr_um", "sub_um"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

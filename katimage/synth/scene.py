@@ -181,6 +181,18 @@ def parse_effects(items, where: str) -> tuple:
     return tuple(out)
 
 
+
+def check_pixel_budget(shape_px) -> None:
+    """Refuse a scene whose images katimage could not read back (the pixel budget of
+    :func:`katimage.imageio.max_pixels`), before anything is allocated."""
+    from katimage.imageio import max_pixels
+
+    n, budget = int(shape_px[0]) * int(shape_px[1]), max_pixels()
+    if n > budget:
+        raise ConfigError(f"shape_px = {list(shape_px)!r}: {n:.3g} px per image exceed the pixel budget of {budget:.3g} "
+                          "(the images would not be readable, and rendering would need "
+                          f"{n * 8 * 4 / 2**30:.0f} GiB or more); use a smaller field or several fields")
+
 @dataclass(frozen=True)
 class FieldScene:
     """One field of view of particles (``[scene] type = "particles"``).
@@ -216,6 +228,7 @@ class FieldScene:
         if not isinstance(self.shape_px, (list, tuple)) or len(self.shape_px) != 2:
             raise ConfigError(f"shape_px = {self.shape_px!r}: expected [height, width] in px")
         object.__setattr__(self, "shape_px", tuple(check_number("shape_px[]", v, lo=8, integer=True) for v in self.shape_px))
+        check_pixel_budget(self.shape_px)
         object.__setattr__(self, "px_um", check_number("px_um", self.px_um, lo=0, lo_open=True))
         object.__setattr__(self, "seed", check_number("seed", self.seed, lo=0, integer=True))
         object.__setattr__(self, "supersample", check_number("supersample", self.supersample, lo=2, hi=64, integer=True))
