@@ -52,8 +52,8 @@ def _project(tmp_path: Path) -> Path:
     return proj
 
 
-def _pytest(proj: Path, **env) -> subprocess.CompletedProcess:
-    full = {k: v for k, v in os.environ.items() if k not in ("KATIMAGE_REQUIRE_GUI", "PYTEST_ADDOPTS")}
+def _pytest(proj: Path, drop=(), **env) -> subprocess.CompletedProcess:
+    full = {k: v for k, v in os.environ.items() if k not in ("KATIMAGE_REQUIRE_GUI", "PYTEST_ADDOPTS", *drop)}
     full.update(env)
     return subprocess.run([sys.executable, "-m", "pytest", str(proj), "-q"], cwd=proj, env=full,
                           capture_output=True, text=True, timeout=600)
@@ -70,6 +70,18 @@ def test_qt_abort_skips_with_one_reason_naming_the_debian_packages(tmp_path):
     assert len(skipped) == 1 and skipped[0].startswith("SKIPPED [2]"), skipped
     for deb in ("xvfb", "xauth", "libxcb-icccm4", "libxcb-keysyms1", "libxcb-xinerama0", "libegl1", "libxcb-cursor0"):
         assert deb in skipped[0], deb
+
+
+def test_no_display_and_no_xvfb_skips_cleanly(tmp_path):
+    """A machine without Xvfb (pytest-xvfb finds none on PATH) and without a display."""
+    proj = _project(tmp_path)
+    res = _pytest(proj, drop=("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM", "XAUTHORITY"),
+                  PATH=str(Path(sys.executable).parent))
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out
+    assert "Fatal Python error" not in out
+    assert "1 passed, 2 skipped" in out, out
+    assert "DISPLAY=unset" in out and "libxcb-cursor0" in out
 
 
 def test_require_gui_turns_the_skip_into_a_failure(tmp_path):

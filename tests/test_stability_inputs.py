@@ -112,15 +112,19 @@ def test_measure_px_um_at_the_ends_of_the_range_gives_finite_json(capsys, field_
         assert data["n_images"] == 1
 
 
-def test_ome_physical_size_outside_the_range(capsys, tmp_path):
-    path = tmp_path / "ome.ome.tif"
-    tifffile.imwrite(path, discs(), ome=True, metadata={"PhysicalSizeX": 1e300, "PhysicalSizeXUnit": "µm",
-                                                        "PhysicalSizeY": 1e300, "PhysicalSizeYUnit": "µm"})
+@pytest.mark.parametrize("source", ["OME", "ImageJ"])
+def test_file_calibration_outside_the_range(capsys, tmp_path, source):
+    path = tmp_path / "cal.ome.tif"
+    if source == "OME":
+        tifffile.imwrite(path, discs(), ome=True, metadata={"PhysicalSizeX": 1e300, "PhysicalSizeXUnit": "µm",
+                                                            "PhysicalSizeY": 1e300, "PhysicalSizeYUnit": "µm"})
+    else:  # 1e-7 px per um: 1e7 um/px
+        tifffile.imwrite(path, discs(), imagej=True, resolution=(1e-7, 1e-7), metadata={"unit": "um"})
     rc, out, err = run_cli(capsys, ["measure", path, "--csv", tmp_path / "o.csv"])
     assert rc == 1  # a bad file among the inputs: reported, exit 1
     assert "Traceback" not in err
-    line = [ln for ln in err.splitlines() if "ome.ome.tif" in ln]
-    assert len(line) == 1 and "OME" in line[0] and "physical range" in line[0] and "--px-um" in line[0], err
+    line = [ln for ln in err.splitlines() if "cal.ome.tif" in ln]
+    assert len(line) == 1 and source in line[0] and "physical range" in line[0] and "--px-um" in line[0], err
 
 
 def test_kat_toml_px_um_outside_the_range(capsys, tmp_path):
