@@ -486,3 +486,16 @@ def test_synth_unwritable_output_folder(capsys, tmp_path):
     for out_dir in (Path("/proc/katimage-test"), scene):
         rc, out, err = run_cli(capsys, ["synth", scene, out_dir])
         assert_one_line_error(rc, err, str(out_dir), "cannot write")
+
+
+def test_napari_reader_opens_mixed_size_pages_as_layers(tmp_path):
+    pytest.importorskip("napari", reason="the napari extra is not installed (pip install katimage[test])")
+    from katimage.napari._reader import read_layers
+
+    path = tmp_path / "mixed.tif"
+    with tifffile.TiffWriter(path) as w:
+        w.write(discs((160, 160), n=5, seed=1))
+        w.write(discs((120, 200), n=4, seed=2))
+    with pytest.warns(UserWarning, match="no pixel size"):
+        layers = read_layers(path)
+    assert [d.shape for d, _, _ in layers] == [(160, 160), (120, 200)]

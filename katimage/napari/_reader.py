@@ -77,7 +77,14 @@ def read_layers(path: str | os.PathLike) -> list[LayerData]:
             f.px_um, f.calibration_source = None, ""
     for note in frames[0].warnings:
         warnings.warn(f"{path}: {note}", stacklevel=2)
-    return [layer_data(frames, path)]
+    # pages of different sizes (a TIFF with mixed-size pages): one layer per run of equal shapes
+    groups: list[list] = []
+    for f in frames:
+        if groups and groups[-1][0].data.shape == f.data.shape:
+            groups[-1].append(f)
+        else:
+            groups.append([f])
+    return [layer_data(g, path) for g in groups]
 
 
 def get_reader(path: str | list[str]) -> Callable[[Any], list[LayerData]] | None:
