@@ -78,6 +78,7 @@ PHYSICAL_RANGES = {
     "d_um": (2e-2, 2e4, "um", "particle diameter (R from 1e-8 to 1e-2 m)"),
     "a0_um": (1e-3, 1e4, "um", "contact radius"),
     "v_m_s": (1e-3, 1e3, "m/s", "impact velocity"),
+    "wavelength_nm": (100.0, 2000.0, "nm", "illumination wavelength (UV to near infrared)"),
     "area_mm2": (1e-12, 1e8, "mm2", "imaged area"),
 }
 

@@ -271,6 +271,14 @@ def _palette_to_grey(index: np.ndarray, rgb: np.ndarray, notes: list[str]) -> np
     return index
 
 
+def _bilevel_to_grey(arr: np.ndarray, notes: list[str]) -> np.ndarray:
+    """A 1-bit (bilevel) image as uint8 0/255 grey values; other images unchanged."""
+    if arr.dtype != np.bool_:
+        return arr
+    notes.append("1-bit (bilevel) image read as grey levels 0 and 255")
+    return arr.astype(np.uint8) * np.uint8(255)
+
+
 def _float32_safe(arr: np.ndarray, notes: list[str]) -> np.ndarray:
     """A float image whose values the float32 filters can hold: scaled by an exact power of two if needed.
 
@@ -446,7 +454,7 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None, *, dat
     for i, frame in enumerate(frames):
         if frame.ndim != 2 or min(frame.shape) < 1:
             raise ImageReadError(f"{path}: frame {i} has shape {frame.shape}; expected a 2-D image")
-        frame = _float32_safe(frame, notes)
+        frame = _float32_safe(_bilevel_to_grey(frame, notes), notes)
         out.append(Micrograph(frame, px, str(path), i, len(frames), source, list(notes)))
     return out
 
@@ -555,6 +563,8 @@ def _temp_beside(path: Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         if path.is_dir():
             raise IsADirectoryError(errno.EISDIR, "is a folder", str(path))
+        if path.exists() and not path.is_file():  # a device, pipe or socket: never replaced by a file
+            raise OSError(errno.EINVAL, "not a regular file (a device, pipe or socket)", str(path))
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
         os.close(fd)
     except OSError as exc:

@@ -314,7 +314,7 @@ def test_the_cache_key_is_the_hash_of_the_bytes_measured(tmp_path):
     assert hits == len(tasks) and again[0]["frames"][0]["n_particles"] == 3
 
 
-@pytest.mark.parametrize("damage", ["truncate_csv", "garbage_json", "delete_png"])
+@pytest.mark.parametrize("damage", ["truncate_csv", "garbage_json", "delete_png", "json_without_status"])
 def test_a_damaged_cache_entry_is_a_miss(capsys, tmp_path, damage):
     folder = experiment(tmp_path)
     rc, out, err = run_cli(capsys, ["run", folder, "--workers", "1"])
@@ -327,6 +327,11 @@ def test_a_damaged_cache_entry_is_a_miss(capsys, tmp_path, damage):
         victim.write_bytes(victim.read_bytes()[:40])
     elif damage == "garbage_json":
         sorted(cache.glob("*.json"))[0].write_text("{not json", encoding="utf-8")
+    elif damage == "json_without_status":
+        victim = sorted(cache.glob("*.json"))[0]
+        meta = json.loads(victim.read_text(encoding="utf-8"))
+        del meta["status"], meta["frames"][0]["n_particles"]
+        victim.write_text(json.dumps(meta), encoding="utf-8")
     else:
         sorted(cache.glob("*.png"))[0].unlink()
     rc, out, err = run_cli(capsys, ["run", folder, "--workers", "1"])
@@ -499,3 +504,58 @@ def test_napari_reader_opens_mixed_size_pages_as_layers(tmp_path):
     with pytest.warns(UserWarning, match="no pixel size"):
         layers = read_layers(path)
     assert [d.shape for d, _, _ in layers] == [(160, 160), (120, 200)]
+
+
+# --- more of the same kinds ----------------------------------------------------------------------
+
+def test_device_or_pipe_as_output_is_never_replaced(capsys, tmp_path):
+    img = tmp_path / "f.tif"
+    tifffile.imwrite(img, discs())
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    for target in (fifo, Path("/dev/null")):
+        rc, out, err = run_cli(capsys, ["measure", img, "--px-um", "1", "--csv", target])
+        assert_one_line_error(rc, err, str(target), "not a regular file")
+        assert not target.is_file()  # still the pipe / device
+
+
+def test_a_file_named_cache_in_the_results_folder(capsys, tmp_path):
+    folder = experiment(tmp_path)
+    res = folder / "katimage-results"
+    res.mkdir()
+    (res / ".cache").write_text("not a folder", encoding="utf-8")
+    rc, out, err = run_cli(capsys, ["run", folder, "--workers", "1"])
+    assert_one_line_error(rc, err, ".cache", "cannot write")
+
+
+def test_one_bit_tiff_is_read_as_grey(capsys, tmp_path):
+    path = tmp_path / "bits.tif"
+    tifffile.imwrite(path, discs() > 120)
+    rc, out, err = run_cli(capsys, ["measure", path, "--px-um", "1", "--csv", tmp_path / "o.csv"])
+    assert rc == 0, err
+    assert "1-bit" in err and _csv_rows(tmp_path / "o.csv") == 8
+
+
+@pytest.mark.parametrize("extra_impact, words", [
+    ("sigma_velocity_m_s = 1e300", ["sigma_velocity_m_s", "<= 1000"]),
+])
+def test_kat_toml_sigma_velocity_exit_2(capsys, tmp_path, extra_impact, words):
+    folder = experiment(tmp_path, velocity=f"1.4\n{extra_impact}")
+    rc, out, err = run_cli(capsys, ["run", folder, "--workers", "1"])
+    assert_one_line_error(rc, err, *words)
+
+
+@pytest.mark.parametrize("argv, flag", [(["--wavelength-nm", "1e300"], "--wavelength-nm"),
+                                        (["--sigma-diameter-um", "1e300"], "--sigma-diameter-um")])
+def test_contact_optics_numbers_outside_the_range(capsys, tmp_path, argv, flag):
+    img = tmp_path / "f.tif"
+    tifffile.imwrite(img, discs())
+    rc, out, err = run_cli(capsys, ["contact", img, "--px-um", "0.1", "--diameter-um", "46", *MATS, *argv,
+                                    "--csv", tmp_path / "c.csv"])
+    assert_one_line_error(rc, err, flag, "physical range")
+
+
+def test_dc_sigma_velocity_outside_the_range(capsys, tmp_path):
+    rc, out, err = run_cli(capsys, ["dc", tmp_path / "b.csv", tmp_path / "a.csv", "--velocity", "1.4",
+                                    "--sigma-velocity", "1e300", *MATS])
+    assert_one_line_error(rc, err, "--sigma-velocity")

@@ -73,18 +73,27 @@ def entry_paths(cache_dir: Path, key: str, frame: int) -> tuple[Path, Path]:
     return cache_dir / f"{key}.{frame}.csv", cache_dir / f"{key}.{frame}.png"
 
 
-def load_entry(cache_dir: Path, key: str) -> dict[str, Any] | None:
+#: statuses an entry can have
+_STATUSES = ("ok", "empty", "failed")
+
+
+def load_entry(cache_dir: Path, key: str, frame_keys: tuple[str, ...] = ()) -> dict[str, Any] | None:
     """The entry's metadata, or None when absent, unreadable, incomplete or damaged.
 
     Every frame file must match the sha256 its metadata records (``csv_sha256``,
-    ``png_sha256`` for an overlay): a truncated or edited file makes the entry a miss.
+    ``png_sha256`` for an overlay): a truncated or edited file makes the entry a miss,
+    and so does metadata without a valid ``status``, ``warnings`` list or one of
+    ``frame_keys`` in a frame.
     """
     meta_path = cache_dir / f"{key}.json"
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        if not isinstance(meta, dict) or meta.get("key") != key or not isinstance(meta.get("frames", []), list):
+        if (not isinstance(meta, dict) or meta.get("key") != key or meta.get("status") not in _STATUSES
+                or not isinstance(meta.get("frames", []), list) or not isinstance(meta.get("warnings", []), list)):
             return None
         for fr in meta.get("frames", []):
+            if not isinstance(fr, dict) or any(k not in fr for k in frame_keys):
+                return None
             csv, png = entry_paths(cache_dir, key, fr["frame"])
             if file_sha256(csv) != fr["csv_sha256"]:
                 return None

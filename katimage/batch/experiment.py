@@ -335,13 +335,25 @@ def _velocity(t: dict[str, Any], where: str) -> tuple[float, float, float | None
             raise ConfigError(f"{where}: sigma_drop_height_m needs drop_height_m; with velocity_m_s use sigma_velocity_m_s")
         v = _physical(t["velocity_m_s"], f"{where} velocity_m_s", "v_m_s")
         s = _number(t.get("sigma_velocity_m_s", 0.0), f"{where} sigma_velocity_m_s", allow_zero=True)
+        _sigma_v(s, f"{where} sigma_velocity_m_s")
         return v, s, None
     if "sigma_velocity_m_s" in t:
         raise ConfigError(f"{where}: with drop_height_m give its uncertainty as sigma_drop_height_m")
     h = _number(t["drop_height_m"], f"{where} drop_height_m")
     sh = _number(t.get("sigma_drop_height_m", 0.0), f"{where} sigma_drop_height_m", allow_zero=True)
     v = _physical(float(velocity_from_drop_height(h)), f"{where} drop_height_m = {h!r} gives velocity_m_s", "v_m_s")
-    return v, v * sh / (2.0 * h), h  # v = sqrt(2 g h): sigma_v / v = sigma_h / (2 h)
+    sv = v * sh / (2.0 * h)  # v = sqrt(2 g h): sigma_v / v = sigma_h / (2 h)
+    _sigma_v(sv, f"{where} sigma_drop_height_m = {sh!r} gives sigma_velocity_m_s")
+    return v, sv, h
+
+
+def _sigma_v(value: float, where: str) -> None:
+    """An uncertainty of the velocity: at most the largest velocity of the physical range."""
+    from katimage._validate import PHYSICAL_RANGES
+
+    v_max = PHYSICAL_RANGES["v_m_s"][1]
+    if value > v_max:
+        raise ConfigError(f"{where} = {value!r} m/s must be <= {v_max:g} m/s (the physical range of the velocity)")  # v = sqrt(2 g h): sigma_v / v = sigma_h / (2 h)
 
 
 def _pipeline(table: Any, base: Path, where: str) -> dict[str, Any] | None:

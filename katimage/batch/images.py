@@ -70,6 +70,9 @@ def make_tasks(experiment, pipeline_toml: str, version: str) -> list[ImageTask]:
     return tasks
 
 
+#: what every frame of a sizing entry records (the report reads these)
+FRAME_KEYS = ("frame", "name", "px_um", "calibration_source", "h_px", "w_px", "n_particles", "overlay")
+
 _PIPELINES: dict[str, Any] = {}  # per-process: pipeline TOML -> built pipeline
 
 
@@ -260,7 +263,7 @@ def run_tasks(
     metas: list[dict[str, Any] | None] = [None] * len(tasks)
     todo = []
     for i, t in enumerate(tasks):
-        meta = None if force else load_entry(cache_dir, t.key)
+        meta = None if force else load_entry(cache_dir, t.key, FRAME_KEYS)
         if meta is None:
             todo.append(i)
         else:

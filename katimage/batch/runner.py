@@ -318,6 +318,7 @@ def _start_outputs(out_dir: Path, started: str) -> None:
     from katimage.imageio import atomic_write, check_writable, sweep_partial_files
 
     check_writable(out_dir / "report.json")
+    check_writable(out_dir / CACHE_DIR / "entry.json")  # a file named .cache is in the way: say so now
     sweep_partial_files(out_dir)
     with atomic_write(out_dir / INCOMPLETE_NAME, "w", encoding="utf-8") as fh:
         fh.write(f"A katimage run started at {started} (UTC) and has not finished writing this folder: the files "

@@ -73,12 +73,17 @@ def print_json(obj: Any) -> None:
     sys.stdout.write("\n")
 
 
-def physical_float(quantity: str):
-    """argparse type: a number in the physical range of ``quantity`` (katimage._validate.PHYSICAL_RANGES)."""
+def physical_float(quantity: str, *, allow_zero: bool = False):
+    """argparse type: a number in the physical range of ``quantity`` (katimage._validate.PHYSICAL_RANGES).
+
+    With ``allow_zero`` (an uncertainty) 0 is accepted too.
+    """
     from katimage._validate import in_physical_range
 
     def parse(text: str) -> float:
-        value = positive_float(text)
+        value = nonnegative_float(text) if allow_zero else positive_float(text)
+        if value == 0:
+            return value
         try:
             return in_physical_range("value", value, quantity)
         except ValueError as exc:

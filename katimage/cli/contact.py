@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from katimage.cli._common import add_material_args, materials_from_args, nonnegative_float, physical_float, positive_float, print_json
+from katimage.cli._common import add_material_args, materials_from_args, nonnegative_float, physical_float, print_json
 
 
 def add_parser(sub) -> None:
@@ -32,8 +32,8 @@ def add_parser(sub) -> None:
     r.add_argument("--diameter-um", type=physical_float("d_um"), metavar="UM", help="particle diameter [um] (R = d/2)")
     r.add_argument("--focus-image", metavar="F", help="focused image of the same field: R of each contact from the sizing chain")
     r.add_argument("--fit-R", action="store_true", help="fit R from the ring spacing")
-    p.add_argument("--sigma-diameter-um", type=nonnegative_float, default=0.0, metavar="UM", help="uncertainty of the diameter [um]")
-    p.add_argument("--wavelength-nm", type=positive_float, default=546.0, help="wavelength [nm] (default 546)")
+    p.add_argument("--sigma-diameter-um", type=physical_float("d_um", allow_zero=True), default=0.0, metavar="UM", help="uncertainty of the diameter [um]")
+    p.add_argument("--wavelength-nm", type=physical_float("wavelength_nm"), default=546.0, help="wavelength [nm] (default 546)")
     p.add_argument("--ina", type=float, default=0.5, help="illumination numerical aperture (default 0.5)")
     p.add_argument("--n-substrate", default="1.52", help="substrate index (default 1.52; UPVC 1.54)")
     p.add_argument("--n-medium", default="1.0", help="gap medium index (default 1.0, air)")

@@ -101,8 +101,11 @@ def compute(args: argparse.Namespace) -> tuple:
     from katimage.errors import ConfigError
     from katimage.table import check_column, read_csv
 
-    if not (args.sigma_velocity >= 0 and args.sigma_velocity < float("inf")):
-        raise ConfigError(f"--sigma-velocity = {args.sigma_velocity!r} must be a finite number >= 0")
+    from katimage._validate import PHYSICAL_RANGES
+
+    v_max = PHYSICAL_RANGES["v_m_s"][1]
+    if not (0 <= args.sigma_velocity <= v_max):
+        raise ConfigError(f"--sigma-velocity = {args.sigma_velocity!r} must be a number in [0, {v_max:g}] m/s")
     if not 0 < args.confidence < 1:
         raise ConfigError(f"--confidence = {args.confidence!r} must lie in (0, 1), e.g. 0.9")
     pair = materials_from_args(args)
