@@ -559,3 +559,14 @@ def test_dc_sigma_velocity_outside_the_range(capsys, tmp_path):
     rc, out, err = run_cli(capsys, ["dc", tmp_path / "b.csv", tmp_path / "a.csv", "--velocity", "1.4",
                                     "--sigma-velocity", "1e300", *MATS])
     assert_one_line_error(rc, err, "--sigma-velocity")
+
+
+def test_a_newline_in_a_file_name_keeps_the_error_on_one_line(capsys, tmp_path):
+    bad = tmp_path / "two\nlines.tif"
+    bad.write_bytes(b"not a tiff")
+    good = tmp_path / "good.tif"
+    tifffile.imwrite(good, discs())
+    rc, out, err = run_cli(capsys, ["measure", bad, good, "--px-um", "1", "--csv", tmp_path / "o.csv"])
+    assert rc == 1
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "two\\nlines.tif" in lines[0], err

@@ -108,3 +108,8 @@ def whole_number(minimum: int = 0, maximum: int | None = None):
 
     parse.__name__ = "whole number"
     return parse
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line: control characters (a newline in a file name ...) shown as escapes."""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in str(text))

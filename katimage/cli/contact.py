@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from katimage.cli._common import add_material_args, materials_from_args, nonnegative_float, physical_float, print_json
+from katimage.cli._common import add_material_args, materials_from_args, nonnegative_float, one_line, physical_float, print_json
 
 
 def add_parser(sub) -> None:
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             raise
         except KatimageError as exc:  # a bad file is reported; the others are measured
             failed.append(str(path))
-            print(f"katimage contact: {path}: failed: {exc}", file=sys.stderr)
+            print(one_line(f"katimage contact: {path}: failed: {exc}"), file=sys.stderr)
             continue
         for mg in frames:
             tables.append(measure_contacts(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from katimage.cli._common import physical_float, print_json, whole_number
+from katimage.cli._common import one_line, physical_float, print_json, whole_number
 
 
 def add_parser(sub) -> None:
@@ -67,14 +67,14 @@ def run(args) -> int:
         try:
             for mg in read_micrographs(path, px_um=args.px_um):
                 for note in mg.warnings:
-                    print(f"katimage measure: {mg.name}: {note}", file=sys.stderr)
+                    print(one_line(f"katimage measure: {mg.name}: {note}"), file=sys.stderr)
                 t = measure_micrograph(mg, pipeline)
                 tables.append(t)
                 images.append((mg.name, *mg.data.shape[:2], mg.px_um, len(t), "ok" if len(t) else "empty"))
         except (KatimageError, MemoryError) as exc:
             failed.append(path)
             images.append((str(path), 0, 0, 0.0, 0, "failed"))
-            print(f"katimage measure: {path}: failed: {exc}", file=sys.stderr)
+            print(one_line(f"katimage measure: {path}: failed: {exc}"), file=sys.stderr)
     if not tables:
         print(f"katimage measure: no image could be measured ({len(failed)} failed); {args.csv} not written", file=sys.stderr)
         return 1

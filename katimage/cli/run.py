@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from katimage.cli._common import one_line
+
 
 def _workers(text: str) -> int:
     try:
@@ -93,9 +95,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"RICM: {r.get('status')}: {r.get('reason') or ''}")
     for w in rep["warnings"]:
         if w.endswith("; skipped"):
-            print(f"SKIPPED {w[: -len('; skipped')]}")
+            print(one_line(f"SKIPPED {w[: -len('; skipped')]}"))
     for im in rep["images"]:
         if im["status"] == "failed":
-            print(f"FAILED {im['path']}: {im['error']}")
+            print(one_line(f"FAILED {im['path']}: {im['error']}"))
     print(f"results: {res.out_dir}/report.html")
     return res.exit_code
