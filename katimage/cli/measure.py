@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from katimage.cli._common import positive_float, print_json
+from katimage.cli._common import one_line, physical_float, print_json, whole_number
 
 
 def add_parser(sub) -> None:
@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
         epilog="example: katimage measure field_*.tif --px-um 0.93 --csv particles.csv",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="micrographs (TIFF, PNG, BMP, JPEG)")
-    p.add_argument("--px-um", type=positive_float, metavar="X", help="pixel size [um/px], overrides the file's calibration")
+    p.add_argument("--px-um", type=physical_float("px_um"), metavar="X", help="pixel size [um/px], overrides the file's calibration")
     p.add_argument("--magnification-table", metavar="FILE.csv",
                    help="magnification -> pixel size table for microscope files whose metadata give a magnification only")
     p.add_argument("--roi", metavar="Y0,X0,Y1,X1|MASK",
@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
                         "without it only the summary is printed")
     p.add_argument("--psd-csv", metavar="FILE", help="also write the PSD class table")
     p.add_argument("--include-unresolved", action="store_true", help="keep particles under min_px_per_d in the PSD")
-    p.add_argument("--bootstrap", type=int, default=0, metavar="N", help="bootstrap resamples for confidence intervals")
+    p.add_argument("--bootstrap", type=whole_number(0, 100000), default=0, metavar="N", help="bootstrap resamples for confidence intervals")
     p.add_argument("--json", action="store_true", help="print the PSD summary as one JSON object")
     p.set_defaults(func=run)
 
@@ -67,9 +67,9 @@ def worst_status_of(statuses) -> str:
 
 def run(args) -> int:
     from katimage.errors import KatimageError
-    from katimage.imageio import read_micrographs
+    from katimage.imageio import check_writable, read_micrographs
     from katimage.psd import psd
-    from katimage.segment import Pipeline, default_pipeline, measure_micrograph
+    from katimage.segment import Pipeline, default_pipeline
     from katimage.table import Table
 
     from katimage.segment.roi import parse_roi, run_pipeline
@@ -77,12 +77,15 @@ def run(args) -> int:
 
     pipeline = Pipeline.from_toml(args.pipeline) if args.pipeline else default_pipeline()
     roi = parse_roi(args.roi, where="--roi") if args.roi else None
+    for out in (args.csv, args.psd_csv):  # before any work: an output that cannot be written
+        if out:
+            check_writable(out)
     tables, failed, images, verdicts = [], [], [], []
     for path in args.images:
         try:
             for mg in read_micrographs(path, px_um=args.px_um, magnification_table=args.magnification_table):
                 for note in mg.warnings:
-                    print(f"katimage measure: {mg.name}: {note}", file=sys.stderr)
+                    print(one_line(f"katimage measure: {mg.name}: {note}"), file=sys.stderr)
                 res = run_pipeline(pipeline, mg.data, mg.px_um, name=mg.name, roi=roi, keep_intermediates=False)
                 t = res.table
                 tables.append(t)
@@ -100,7 +103,7 @@ def run(args) -> int:
             images.append((str(path), 0, 0, 0.0, 0, "failed"))
             verdicts.append({"path": str(path), "name": str(path), "status": "failed", "error": str(exc),
                              "warnings": [], "findings": [], "n_particles": 0})
-            print(f"katimage measure: {path}: failed: {exc}", file=sys.stderr)
+            print(one_line(f"katimage measure: {path}: failed: {exc}"), file=sys.stderr)
     if not tables:
         if args.json:
             print_json({"csv": None, "n_images": 0, "failed": failed, "images": verdicts})

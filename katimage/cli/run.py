@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from katimage.cli._common import one_line
+
 
 def _workers(text: str) -> int:
     try:
@@ -124,9 +126,12 @@ def run(args: argparse.Namespace) -> int:
                   f"n = {r['n']} of {r['n_contacts']} contacts{iv})")
         else:
             print(f"RICM: {r.get('status')}: {r.get('reason') or ''}")
+    for w in rep["warnings"]:
+        if w.endswith("; skipped"):
+            print(one_line(f"SKIPPED {w[: -len('; skipped')]}"))
     for im in rep["images"]:
         if im["status"] == "failed":
-            print(f"FAILED {im['path']}: {im['error']}")
+            print(one_line(f"FAILED {im['path']}: {im['error']}"))
         elif im.get("verdict", "ok") != "ok":
             print(f"{im['path']}: {im['verdict']}")
             for f in im.get("findings") or []:
