@@ -26,21 +26,47 @@ def field_tif(tmp_path_factory):
     return path
 
 
-def _open(viewer, path):
-    [layer] = viewer.open(str(path), plugin="katimage")
+def _open(viewer, path, plugin="katimage"):
+    [layer] = viewer.open(str(path), plugin=plugin)
     return layer
+
+
+def _wait(qtbot, widget, timeout=120_000):
+    """Until the widget's worker has delivered its result (and its thread has ended)."""
+    from qtpy.QtCore import QThreadPool
+
+    qtbot.waitUntil(lambda: not widget.busy, timeout=timeout)
+    QThreadPool.globalInstance().waitForDone(timeout)
+    qtbot.wait(10)
+
+
+def _run(qtbot, widget, method="run"):
+    """Start ``widget.<method>()`` and wait for it; the layer it drew (segmentation)."""
+    worker = getattr(widget, method)()
+    assert worker is not None, widget.status.value
+    _wait(qtbot, widget)
+    return getattr(widget, "last_layer", None)
+
+
+def _feats(layer):
+    """The particle rows of a Labels layer's features (row k = label value k; row 0 is background)."""
+    feats = layer.features
+    assert feats["flag"][0] == "background"
+    return feats.iloc[1:].reset_index(drop=True)
 
 
 def _same_column(a, b, name):
     a, b = np.asarray(a), np.asarray(b)
     assert a.shape == b.shape, name
+    if b.dtype == object and a.dtype.kind in "iub":
+        b = b.astype(a.dtype)
     if a.dtype.kind == "f" or b.dtype.kind == "f":
         np.testing.assert_allclose(b.astype(float), a.astype(float), rtol=1e-9, atol=1e-12, err_msg=name)
     else:
         assert (a.astype(str) == b.astype(str)).all(), name
 
 
-def test_segmentation_widget_equals_katimage_measure(make_napari_viewer, field_tif, tmp_path):
+def test_segmentation_widget_equals_katimage_measure(make_napari_viewer, field_tif, tmp_path, qtbot):
     from katimage.cli.main import main
     from katimage.napari._segment_widget import SegmentationWidget
     from katimage.segment import default_pipeline
@@ -49,17 +75,19 @@ def test_segmentation_widget_equals_katimage_measure(make_napari_viewer, field_t
     image_layer = _open(viewer, field_tif)
     widget = SegmentationWidget(viewer)
     viewer.window.add_dock_widget(widget)
-    labels_layer = widget.run()
-    assert labels_layer is not None, widget.status.value
+    labels_layer = _run(qtbot, widget)
+    assert labels_layer is not None and labels_layer.name == "field particles", widget.status.value
 
     csv = tmp_path / "particles.csv"
     assert main(["measure", str(field_tif), "--csv", str(csv)]) == 0
     measured = read_csv(csv)
-    feats = labels_layer.features
+    feats = _feats(labels_layer)
     assert len(measured) > 30 and len(feats) == len(measured)
     for name in measured.columns:  # column by column, every column of the CLI's table
         _same_column(measured[name], feats[name].to_numpy(), name)
-    np.testing.assert_array_equal(feats["index"].to_numpy(), measured["label"])
+    # napari maps label value k to features row k: no "index" column next to napari's "Index"
+    assert "index" not in labels_layer.features.columns
+    np.testing.assert_array_equal(np.arange(1, len(feats) + 1), measured["label"])
 
     # the labels are the pipeline's, and each row's area is its label's pixel count
     mg = read_micrographs(field_tif)[0]
@@ -77,10 +105,11 @@ def test_segmentation_widget_equals_katimage_measure(make_napari_viewer, field_t
     k = int(measured["label"][np.argmax(measured["d_um"])])
     text = widget.show_particle(labels_layer, k)
     assert f"label = {k}" in text and f"d_um = {measured['d_um'].max():.6g}" in text
-    assert widget.row.value == text and labels_layer.selected_label == k
+    assert widget.row.value.endswith(text) and labels_layer.selected_label == k
+    assert "field.tif" in widget.status.value  # the status names the image
 
 
-def test_unresolved_particles_are_flagged_and_coloured(make_napari_viewer, field_tif):
+def test_unresolved_particles_are_flagged_and_coloured(make_napari_viewer, field_tif, qtbot):
     from katimage.batch.overlay import FLAG_COLOURS
     from katimage.napari._segment_widget import SegmentationWidget
 
@@ -90,15 +119,18 @@ def test_unresolved_particles_are_flagged_and_coloured(make_napari_viewer, field
     stages = widget.pipeline_dict()["stages"]
     stages[-1] = {**stages[-1], "min_px_per_d": 20.0}  # more particles below the resolution rule
     widget.set_pipeline({"stages": stages})
-    layer = widget.run()
-    feats = layer.features
+    layer = _run(qtbot, widget)
+    feats = _feats(layer)
     unresolved = feats["px_per_d"].to_numpy() < 20.0
     assert unresolved.any()
     expected = np.where(feats["edge"], "edge", np.where(unresolved, "unresolved", "accepted"))
     assert (feats["flag"].to_numpy() == expected).all()
-    lab = int(feats["index"][np.flatnonzero(expected == "unresolved")[0]])
+    lab = int(feats["label"][np.flatnonzero(expected == "unresolved")[0]])
     np.testing.assert_allclose(layer.colormap.map(lab)[:3], FLAG_COLOURS["unresolved"], atol=1e-6)
     assert "unresolved" in widget.status.value
+    # the legend names each flag colour with its count
+    n_unres = int(unresolved[~feats["edge"].to_numpy(bool)].sum())
+    assert f"unresolved ({n_unres})" in widget.legend.value and "accepted (" in widget.legend.value
 
 
 def test_pipeline_saved_by_the_widget_runs_in_the_batch(make_napari_viewer, field_tif, tmp_path):
@@ -136,7 +168,7 @@ def test_pipeline_saved_by_the_widget_runs_in_the_batch(make_napari_viewer, fiel
     assert other.pipeline() == widget.pipeline()
 
 
-def test_large_image_previews_the_tile_in_view_and_says_so(make_napari_viewer, tmp_path):
+def test_large_image_previews_the_tile_in_view_and_says_so(make_napari_viewer, tmp_path, qtbot):
     from katimage.napari import _segment_widget as sw
 
     img = np.full((1300, 1200), 200, np.uint8)
@@ -149,8 +181,8 @@ def test_large_image_previews_the_tile_in_view_and_says_so(make_napari_viewer, t
     viewer = make_napari_viewer()
     _open(viewer, path)
     widget = sw.SegmentationWidget(viewer)
-    layer = widget.preview()
-    assert layer is not None and layer.metadata["preview"]
+    layer = _run(qtbot, widget, "preview")
+    assert layer is not None and layer.metadata["preview"] and layer.name == "big preview"
     assert layer.data.shape == (sw.PREVIEW_MAX_PX, sw.PREVIEW_MAX_PX)
     assert "preview of the tile" in widget.status.value
     # the tile sits where it belongs: its translate is its offset in um
@@ -160,8 +192,14 @@ def test_large_image_previews_the_tile_in_view_and_says_so(make_napari_viewer, t
 
     tile = img[int(r0):int(r0) + 1024, int(c0):int(c0) + 1024]
     np.testing.assert_array_equal(layer.data, default_pipeline().run(tile, 0.5).labels)
-    full = widget.run()
-    assert full.data.shape == img.shape and not full.metadata["preview"]
+    full = _run(qtbot, widget)
+    assert full.data.shape == img.shape and not full.metadata["preview"] and full.name == "big particles"
+    # fault 7: a later preview goes to its own layer, never over the whole-image result
+    whole = full.data.copy()
+    again = _run(qtbot, widget, "preview")
+    assert again is layer and again.metadata["preview"]
+    assert viewer.layers["big particles"] is full and not full.metadata["preview"]
+    np.testing.assert_array_equal(full.data, whole)
 
 
 def test_live_preview_is_debounced(make_napari_viewer, field_tif, qtbot):
@@ -178,17 +216,18 @@ def test_live_preview_is_debounced(make_napari_viewer, field_tif, qtbot):
     qtbot.waitUntil(lambda: bool(calls), timeout=3000)
     qtbot.wait(100)
     assert calls == [1]
-    assert any(layer.name.endswith("particles") for layer in viewer.layers)
+    _wait(qtbot, widget)
+    assert "field preview" in viewer.layers and "field particles" not in viewer.layers
 
 
-def test_screenshot_shows_the_labels(make_napari_viewer, field_tif):
+def test_screenshot_shows_the_labels(make_napari_viewer, field_tif, qtbot):
     """The labels are drawn: a share of the canvas carries the flag colours."""
     from katimage.napari._segment_widget import SegmentationWidget
 
     viewer = make_napari_viewer(show=True)
     image_layer = _open(viewer, field_tif)
     widget = SegmentationWidget(viewer)
-    labels = widget.run()
+    labels = _run(qtbot, widget)
     viewer.reset_view()
     before = viewer.screenshot(canvas_only=True)
     labels.visible = False
@@ -215,7 +254,7 @@ def test_sample_data_opens_from_the_menu_contributions(make_napari_viewer):
     assert len(layers[0].metadata["truth"]) > 0
 
 
-def test_ricm_widget_measures_a_synthetic_contact(make_napari_viewer, tmp_path):
+def test_ricm_widget_measures_a_synthetic_contact(make_napari_viewer, tmp_path, qtbot):
     from katimage.napari._ricm_widget import RicmWidget
     from katimage.ricm.measure import measure_contacts
 
@@ -225,7 +264,8 @@ def test_ricm_widget_measures_a_synthetic_contact(make_napari_viewer, tmp_path):
     widget = RicmWidget(viewer)
     viewer.window.add_dock_widget(widget)
     widget.R_um.value = float(truth["R_um"][0])
-    table = widget.measure()
+    _run(qtbot, widget, "measure")
+    table = widget.table
     assert table is not None, widget.status.value
     assert len(table) == 1 and table["status"][0] == "ok"
     a0, a0_true = float(table["a0_um"][0]), float(truth["a0_um"][0])
@@ -252,9 +292,9 @@ def test_ricm_widget_measures_a_synthetic_contact(make_napari_viewer, tmp_path):
 
     # accept / reject by hand, then export
     assert widget.accepted.tolist() == [True]
-    assert "Gamma =" in widget.status.value
+    assert "Gamma =" in widget.status.value and "synthetic RICM contact" in widget.status.value
     widget.set_accepted(0, False)
-    assert widget.accepted.tolist() == [False] and "none accepted" in widget.status.value
+    assert widget.accepted.tolist() == [False] and "No accepted contact: no Gamma" in widget.status.value
     widget.set_accepted(0, True)
     out = tmp_path / "contacts.csv"
     widget.export(out)
@@ -280,7 +320,7 @@ def _field(tmp_path, name, seed, max_um=None):
     return path
 
 
-def test_dc_widget_gives_the_numbers_of_katimage_dc(make_napari_viewer, tmp_path, capsys):
+def test_dc_widget_gives_the_numbers_of_katimage_dc(make_napari_viewer, tmp_path, capsys, qtbot):
     import json
 
     from katimage.cli.main import main
@@ -295,7 +335,7 @@ def test_dc_widget_gives_the_numbers_of_katimage_dc(make_napari_viewer, tmp_path
     for p in before + after:
         _open(viewer, p)
         seg.source.layer_box.value = viewer.layers[p.stem]
-        layers[p.stem] = seg.run()
+        layers[p.stem] = _run(qtbot, seg)
     (tmp_path / "after").mkdir()
     for i, p in enumerate(after):  # the after set as a folder of `katimage measure` CSVs
         assert main(["measure", str(p), "--csv", str(tmp_path / "after" / f"a{i}.csv")]) == 0
@@ -308,7 +348,8 @@ def test_dc_widget_gives_the_numbers_of_katimage_dc(make_napari_viewer, tmp_path
     dock.after.folder.value = tmp_path / "after"
     dock.velocity.value = 1.4
     dock.estimator_box.value = "removal_50"
-    res = dock.compute()
+    _run(qtbot, dock, "compute")
+    res = dock.result
     assert res is not None, dock.result_box.value
     capsys.readouterr()
     assert main(["dc", str(tmp_path / "before.csv"), str(tmp_path / "after.csv"),
@@ -322,3 +363,20 @@ def test_dc_widget_gives_the_numbers_of_katimage_dc(make_napari_viewer, tmp_path
         assert "d_C =" in dock.result_box.value and "Gamma =" in dock.result_box.value
     assert (res.n_before, res.n_after) == (cli["n_before"], cli["n_after"])
     assert len(dock.plot.figure.axes) == 2 and dock.plot.figure.axes[0].lines
+    _figure_fits(dock.plot)
+
+
+def _figure_fits(box):
+    """Every title inside the figure, and no legend over the curves of its axes."""
+    fig = box.figure
+    box.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    W, H = fig.bbox.width, fig.bbox.height
+    for ax in fig.axes:
+        t = ax.title.get_window_extent(renderer)
+        assert not ax.get_title() or t.x0 >= -1 and t.x1 <= W + 1 and t.y1 <= H + 1, ("title clipped", ax.get_title(), t, W, H)
+        legend = ax.get_legend()
+        if legend is not None:
+            lb, ab = legend.get_window_extent(renderer), ax.get_window_extent(renderer)
+            assert lb.x0 >= ab.x1 - 1 or lb.y1 <= ab.y0 + 1, ("legend over the axes", lb, ab)
+            assert lb.x1 <= W + 1, ("legend clipped", lb, W)

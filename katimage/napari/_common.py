@@ -1,65 +1,328 @@
-"""Pieces shared by the katimage dock widgets: image-layer choice, pixel size, materials
-and an embedded matplotlib figure."""
+"""Pieces shared by the katimage dock widgets: the image-layer choice and its pixel size,
+long work in a napari ``thread_worker`` (progress, cancel, busy state), messages that reach
+napari's notifications, spin boxes that refuse instead of clamping, materials and an
+embedded matplotlib figure."""
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Callable, Iterator
 
 import numpy as np
 from magicgui import widgets
 
-from katimage.errors import KatimageError
+from katimage.errors import CalibrationError, ConfigError, KatimageError
 from katimage.napari._segmentation import image_name, layer_px_um
 
-__all__ = ["FigureBox", "ImageSource", "MaterialsBox"]
+__all__ = ["BoundedFloat", "FigureBox", "ImageSource", "MaterialsBox", "Runner", "Source", "notify",
+           "wrapping_label"]
+
+#: Relative difference above which a typed pixel size disagrees with the file's.
+PX_UM_RTOL = 1e-6
+
+#: ``calibration_source`` of a layer whose pixel size was typed in a katimage widget.
+TYPED = "typed in a katimage widget"
+
+
+def notify(severity: str, message: str) -> None:
+    """Show ``message`` as a napari notification (``"error"``, ``"warning"`` or ``"info"``)."""
+    from napari.utils import notifications
+
+    {"error": notifications.show_error, "warning": notifications.show_warning,
+     "info": notifications.show_info}[severity](message)
+
+
+def wrapping_label(value: str = "") -> widgets.Label:
+    """A label whose text wraps at the dock width (a long message never widens the window)."""
+    from qtpy.QtWidgets import QSizePolicy
+
+    label = widgets.Label(value=value)
+    label.native.setWordWrap(True)
+    label.native.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
+    label.native.setMinimumWidth(50)
+    label.native.setTextInteractionFlags(label.native.textInteractionFlags()
+                                         | _qt_flag("TextSelectableByMouse"))
+    return label
+
+
+def _qt_flag(name: str):
+    from qtpy.QtCore import Qt
+
+    return getattr(Qt.TextInteractionFlag, name)
+
+
+class BoundedFloat(widgets.FloatSpinBox):
+    """A float spin box that keeps what is typed: a value outside ``[lo, hi]`` is marked red
+    and :meth:`checked` refuses it with a one-line :class:`ConfigError` (no silent clamping).
+
+    Parameters
+    ----------
+    name : str
+        The parameter name (with its unit in the name, e.g. ``R_um``).
+    value : float
+    lo, hi : float or None
+        The valid range (None: unbounded).
+    unit : str
+        Shown as suffix and in the label (``"um"``, ``"m/s"``, ``"-"`` for dimensionless).
+    """
+
+    def __init__(self, name: str, value: float, lo: float | None, hi: float | None, unit: str, *,
+                 step: float = 0.01, decimals: int = 4, tooltip: str = "", **kwargs: Any) -> None:
+        self.lo, self.hi, self.unit = lo, hi, unit
+        rng = f"valid {'-inf' if lo is None else f'{lo:g}'} .. {'inf' if hi is None else f'{hi:g}'}"
+        super().__init__(label=f"{name} [{unit}]", value=value, min=-1e12, max=1e12, step=step,
+                         tooltip=f"{tooltip} [{unit}] ({rng})".strip(), name=name, **kwargs)
+        self.native.setDecimals(decimals)
+        self.value = value
+        if unit not in ("", "-"):
+            self.native.setSuffix(f" {unit}")
+        self.changed.connect(self._mark)
+
+    def in_range(self) -> bool:
+        v = self.value
+        return (self.lo is None or v >= self.lo) and (self.hi is None or v <= self.hi)
+
+    def _mark(self, *_: Any) -> None:
+        self.native.setStyleSheet("" if self.in_range() else "QDoubleSpinBox { border: 2px solid #d62728; }")
+
+    def checked(self) -> float:
+        """The value, or :class:`ConfigError` when it is out of range."""
+        if not self.in_range():
+            lo = "-inf" if self.lo is None else f"{self.lo:g}"
+            hi = "inf" if self.hi is None else f"{self.hi:g}"
+            raise ConfigError(f"{self.name} = {self.value:g} {self.unit} is outside {lo} .. {hi}; "
+                              f"enter a value in that range")
+        return float(self.value)
+
+
+@dataclass
+class Source:
+    """What a run works on, resolved on the main thread before the work starts.
+
+    Attributes
+    ----------
+    layer : napari Image layer
+    data : (M, N) or (F, M, N) array
+        The layer's data (not copied).
+    px_um : float
+        Pixel size [um/px] (the layer's scale carries it too).
+    frame : int or None
+        The frame in view (None for a 2-D image).
+    n_frames : int
+        1 for a 2-D image.
+    """
+
+    layer: Any
+    data: Any
+    px_um: float
+    frame: int | None
+    n_frames: int
+
+    def name(self, frame: int | None = None) -> str:
+        """The ``image`` column value of a frame, as ``katimage measure`` writes it."""
+        return image_name(self.layer.metadata, self.layer.name, frame, self.n_frames)
+
+    def plane(self, frame: int | None) -> np.ndarray:
+        """The 2-D image of ``frame`` (the image itself when 2-D)."""
+        return np.asarray(self.data if frame is None else self.data[frame])
+
+    @property
+    def label(self) -> str:
+        """Image name for messages: the file name (and the frame in view of a stack)."""
+        base = self.name(None)
+        return base if self.frame is None else f"{base} (frame {self.frame} of {self.n_frames})"
 
 
 class ImageSource(widgets.Container):
-    """An image-layer chooser and a ``px_um`` override (0 = the file's calibration)."""
+    """The image a widget works on, chosen explicitly, and its pixel size.
+
+    The chooser lists the image layers; a newly opened image becomes the choice, output
+    layers (labels, shapes) never change it, and the selected layer plays no part: a
+    re-run works on the image shown in the chooser. ``px_um`` (0 = the file's
+    calibration) typed for an uncalibrated image also sets that layer's scale, so the
+    image and every overlay are drawn in the same micrometres; a typed value that
+    disagrees with the file's calibration is refused.
+    """
 
     def __init__(self, viewer, **kwargs: Any) -> None:
         self.viewer = viewer
-        self.layer_box = widgets.ComboBox(label="image", choices=self._image_layers, nullable=True,
-                                          tooltip="image layer (default: the selected one)")
-        self.px_um = widgets.FloatSpinBox(label="px_um", value=0.0, min=0.0, max=1e6, step=0.01,
-                                          tooltip="pixel size [um/px]; 0 = from the file (overrides it when > 0)")
-        self.px_um.native.setDecimals(6)
-        self.px_um.native.setSuffix(" um/px")
+        self.layer_box = widgets.ComboBox(label="image", choices=self._image_layers, nullable=False,
+                                          tooltip="the image layer to work on (runs always use this one)")
+        self.px_um = BoundedFloat("px_um", 0.0, 0.0, None, "um/px", decimals=6,
+                                  tooltip="pixel size; 0 = from the file (uncalibrated image: sets its scale)")
         super().__init__(widgets=[self.layer_box, self.px_um], **kwargs)
         self.margins = (0, 0, 0, 0)
-        for ev in (viewer.layers.events.inserted, viewer.layers.events.removed):
-            ev.connect(lambda *_: self.layer_box.reset_choices())
+        viewer.layers.events.inserted.connect(self._inserted)
+        viewer.layers.events.removed.connect(lambda *_: self.layer_box.reset_choices())
 
     def _image_layers(self, *_: Any) -> list:
         from napari.layers import Image
 
         return [layer for layer in self.viewer.layers if isinstance(layer, Image) and not layer.rgb]
 
+    def _inserted(self, event) -> None:
+        from napari.layers import Image
+
+        self.layer_box.reset_choices()
+        new = getattr(event, "value", None)
+        if isinstance(new, Image) and new in self._image_layers():
+            self.layer_box.value = new
+
     def layer(self):
-        """The chosen image layer, else the selected one, else the first."""
+        """The chosen image layer (KatimageError when there is none)."""
+        self.layer_box.reset_choices()
         layer = self.layer_box.value
-        choices = self._image_layers()
-        if layer is None:
-            active = self.viewer.layers.selection.active
-            layer = active if active in choices else (choices[0] if choices else None)
         if layer is None:
             raise KatimageError("no image layer: open a micrograph first (File > Open, katimage reader)")
         return layer
 
-    def current(self) -> tuple[Any, np.ndarray, float, str, int | None]:
-        """(layer, 2-D image of the current frame, px_um, image name as the CLI writes it, frame)."""
+    def resolve(self) -> Source:
+        """The chosen layer, its pixel size and frame, with a typed ``px_um`` applied to the
+        layer's scale (main thread; raises :class:`CalibrationError` on a disagreement)."""
         layer = self.layer()
-        data = np.asarray(layer.data)
+        data = layer.data
+        if data.ndim not in (2, 3):
+            raise KatimageError(f"layer {layer.name!r} has shape {data.shape}; expected a 2-D image or a stack "
+                                f"of 2-D frames")
         frame = None
         if data.ndim == 3:
             step = self.viewer.dims.current_step
-            frame = min(max(int(step[0]) if len(step) == 3 else 0, 0), data.shape[0] - 1)
-            data = data[frame]
-        elif data.ndim != 2:
-            raise KatimageError(f"layer {layer.name!r} has shape {data.shape}; expected a 2-D image")
-        px = layer_px_um(layer.metadata, tuple(layer.scale), tuple(layer.units), self.px_um.value or None)
-        n_frames = layer.data.shape[0] if layer.data.ndim == 3 else 1
-        return layer, data, px, image_name(layer.metadata, layer.name, frame, n_frames), frame
+            axis = self.viewer.dims.ndim - 3
+            frame = min(max(int(step[axis]) if len(step) >= 3 else 0, 0), data.shape[0] - 1)
+        typed = self.px_um.checked()
+        if typed > 0:
+            self._apply_typed(layer, typed)
+        px = layer_px_um(layer.metadata, tuple(layer.scale), tuple(layer.units), None)
+        return Source(layer, data, px, frame, data.shape[0] if data.ndim == 3 else 1)
+
+    def _apply_typed(self, layer, typed: float) -> None:
+        meta = layer.metadata
+        name = image_name(meta, layer.name)
+        file_px = meta.get("px_um")
+        if file_px is not None and meta.get("calibration_source") != TYPED:
+            if abs(typed / file_px - 1) > PX_UM_RTOL:
+                raise CalibrationError(
+                    f"{name}: px_um = {typed:g} um/px typed, but the file gives {file_px:g} um/px "
+                    f"({meta.get('calibration_source') or 'file calibration'}); set px_um to 0 to use the file's, "
+                    f"or correct the file")
+            return
+        unit = str(layer.units[-1]) if len(layer.units) else ""
+        if file_px is None and unit in ("micrometer", "um", "µm") and abs(layer.scale[-1] / typed - 1) > PX_UM_RTOL:
+            raise CalibrationError(
+                f"{name}: px_um = {typed:g} um/px typed, but the layer is scaled {layer.scale[-1]:g} um/px; "
+                f"set px_um to 0 to use the layer's scale, or change the layer's scale")
+        if file_px == typed and tuple(layer.scale[-2:]) == (typed, typed):
+            return
+        changed = tuple(layer.scale[-2:]) != (typed, typed)
+        layer.scale = (*tuple(layer.scale[:-2]), typed, typed)
+        layer.units = (*tuple(layer.units[:-2]), "um", "um")
+        layer.metadata = {**meta, "px_um": typed, "calibration_source": TYPED}
+        if changed:
+            self.viewer.reset_view()
+
+
+class Runner:
+    """Runs a widget's long work in a napari ``thread_worker``: napari's progress bar, a
+    cancel button, the run button disabled while busy, results applied on the main thread.
+
+    Parameters
+    ----------
+    run_button : magicgui PushButton
+        Disabled while the work runs.
+    status : magicgui Label
+        Shows what runs, the step in progress, then the outcome.
+
+    Notes
+    -----
+    ``work`` is a generator function: each ``yield "message"`` is a step (the progress bar
+    advances, the status shows the message, and a cancel takes effect there) and its
+    return value goes to ``done`` on the main thread. A :class:`KatimageError` raised in
+    the work goes to ``failed`` (status line and a napari error notification); any other
+    exception also reaches napari's error notification with its traceback. A cancelled or
+    superseded run never applies its result.
+    """
+
+    def __init__(self, run_button, status) -> None:
+        self.run_button = run_button
+        self.status = status
+        self.cancel_button = widgets.PushButton(text="cancel", enabled=False, tooltip="stop the run in progress")
+        self.cancel_button.clicked.connect(self.cancel)
+        self.worker = None
+        self._token = 0
+
+    @property
+    def busy(self) -> bool:
+        return self.worker is not None
+
+    def start(self, work: Callable[[], Iterator[str]], *, desc: str, total: int,
+              done: Callable[[Any], None], failed: Callable[[Exception], None], progress: bool = True):
+        """Start ``work`` (see Notes); returns the worker."""
+        from napari.qt.threading import thread_worker
+
+        self.cancel()
+        self._token += 1
+        token = self._token
+
+        def guarded():
+            try:
+                result = yield from work()
+            except KatimageError as exc:
+                return exc
+            return result
+
+        worker = thread_worker(guarded, progress={"total": total, "desc": desc} if progress else None,
+                               ignore_errors=True)()
+        worker.yielded.connect(lambda msg: self._step(token, desc, msg))
+        worker.returned.connect(lambda res: self._returned(token, res, done, failed))
+        worker.errored.connect(lambda exc: self._errored(token, exc, failed))
+        worker.finished.connect(lambda: self._finished(token))
+        self.worker = worker
+        self.run_button.enabled = False
+        self.cancel_button.enabled = True
+        self.status.value = f"{desc}..."
+        worker.start()
+        return worker
+
+    def _current(self, token: int) -> bool:
+        return token == self._token and self.worker is not None
+
+    def _step(self, token: int, desc: str, msg: Any) -> None:
+        if self._current(token) and msg:
+            self.status.value = f"{desc}: {msg}"
+
+    def _returned(self, token: int, res: Any, done, failed) -> None:
+        if not self._current(token):
+            return
+        self._idle()
+        if isinstance(res, KatimageError):
+            failed(res)
+        else:
+            done(res)
+
+    def _errored(self, token: int, exc: Exception, failed) -> None:
+        if self._current(token):
+            self._idle()
+            failed(exc)
+
+    def _finished(self, token: int) -> None:
+        if self._current(token):
+            self._idle()
+
+    def _idle(self) -> None:
+        self.worker = None
+        self.run_button.enabled = True
+        self.cancel_button.enabled = False
+
+    def cancel(self, *_: Any) -> bool:
+        """Stop the run in progress (True if there was one): its result is never applied,
+        the widget is free at once, and the worker stops at its next step."""
+        if self.worker is None:
+            return False
+        self.worker.quit()
+        self._token += 1
+        self._idle()
+        self.status.value = "cancelled"
+        return True
 
 
 class MaterialsBox(widgets.Container):
@@ -84,17 +347,25 @@ class MaterialsBox(widgets.Container):
 
 
 class FigureBox(widgets.Container):
-    """A matplotlib figure inside a magicgui container (Qt canvas)."""
+    """A matplotlib figure inside a magicgui container (Qt canvas) that follows the dock
+    width (it never widens the window) and keeps a fixed height."""
 
     def __init__(self, height_in: float = 3.0, **kwargs: Any) -> None:
         from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg
         from matplotlib.figure import Figure
+        from qtpy.QtWidgets import QSizePolicy
 
         super().__init__(labels=False, **kwargs)
-        self.figure = Figure(figsize=(4.5, height_in), dpi=90, layout="constrained")
+        self.figure = Figure(figsize=(4.0, height_in), dpi=90, layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
         self.canvas.setMinimumHeight(int(height_in * 90))
+        self.canvas.setMinimumWidth(200)
+        self.canvas.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
         self.native.layout().addWidget(self.canvas)
+
+    def clear(self) -> None:
+        self.figure.clear()
+        self.canvas.draw_idle()
 
     def draw(self) -> None:
         self.canvas.draw_idle()

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 from magicgui import widgets
 
 from katimage.errors import KatimageError
-from katimage.napari._common import FigureBox, MaterialsBox
+from katimage.napari._common import BoundedFloat, FigureBox, MaterialsBox, Runner, notify, wrapping_label
 from katimage.napari._dc import folder_table, layers_table, result_text
 from katimage.napari._forms import PluginForm
 
@@ -38,7 +38,8 @@ class _SetBox(widgets.Container):
             ev.connect(lambda *_: self.layers.reset_choices())
 
     def _particle_layers(self, *_: Any) -> list:
-        return [layer for layer in self.viewer.layers if "particle_table" in layer.metadata]
+        return [layer for layer in self.viewer.layers
+                if "particle_table" in layer.metadata and not layer.metadata.get("preview")]
 
     def table(self, pipeline=None):
         if self.kind.value == "layers":
@@ -49,7 +50,9 @@ class _SetBox(widgets.Container):
 class DcWidget(widgets.Container):
     """napari dock widget: d_C and Gamma of one impact from particle sets before and after.
 
-    Testable entry point: :meth:`compute` (returns the :class:`katimage.dc.DcResult`).
+    Testable entry point: :meth:`compute` starts the worker and returns it (None when
+    refused at once); the :class:`katimage.dc.DcResult` is in :attr:`result` once
+    :attr:`busy` is False.
     """
 
     def __init__(self, napari_viewer: "napari.viewer.Viewer") -> None:
@@ -60,31 +63,35 @@ class DcWidget(widgets.Container):
         self.after = _SetBox(napari_viewer, "after")
         self.pipeline_file = widgets.FileEdit(label="pipeline (folders)", mode="r", filter="*.toml", value="",
                                               tooltip="pipeline TOML for folders of images (empty: default pipeline)")
-        self.velocity = widgets.FloatSpinBox(label="velocity_m_s", value=1.4, min=1e-3, max=1e3, step=0.01,
-                                             tooltip="impact velocity [m/s]")
-        self.velocity.native.setDecimals(4)
-        self.sigma_velocity = widgets.FloatSpinBox(label="sigma_velocity_m_s", value=0.0, min=0.0, max=1e3,
-                                                   step=0.01, tooltip="standard uncertainty of the velocity [m/s]")
-        self.sigma_velocity.native.setDecimals(4)
+        self.velocity = BoundedFloat("velocity_m_s", 1.4, 1e-3, 1e3, "m/s", tooltip="impact velocity")
+        self.sigma_velocity = BoundedFloat("sigma_velocity_m_s", 0.0, 0.0, 1e3, "m/s",
+                                           tooltip="standard uncertainty of the velocity")
         self.materials = MaterialsBox("316l", "upvc", label="materials")
         self.estimator_box = widgets.ComboBox(label="estimator", choices=list(available("estimator")),
                                               value="survival_fit")
         self.estimator_form = PluginForm("estimator", "survival_fit")
         self.form_holder = widgets.Container(widgets=[self.estimator_form], labels=False)
-        self.confidence = widgets.FloatSpinBox(label="confidence", value=0.9, min=0.5, max=0.999, step=0.01)
-        self.seed = widgets.SpinBox(label="seed", value=0, min=0, max=2**31 - 1, tooltip="bootstrap seed")
+        self.confidence = BoundedFloat("confidence", 0.9, 0.5, 0.999, "-", decimals=3,
+                                       tooltip="confidence level of the intervals")
+        self.seed = widgets.SpinBox(label="seed [-]", value=0, min=0, max=2**31 - 1, tooltip="bootstrap seed")
         self.compute_button = widgets.PushButton(text="compute d_C and Gamma")
-        self.result_box = widgets.TextEdit(value="")
-        self.result_box.native.setReadOnly(True)
-        self.plot = FigureBox(3.2)
+        self.result_box = wrapping_label()
+        self.runner = Runner(self.compute_button, self.result_box)
+        self.plot = FigureBox(6.4)
         super().__init__(widgets=[
             self.before, self.after, self.pipeline_file, self.velocity, self.sigma_velocity, self.materials,
-            self.estimator_box, self.form_holder, self.confidence, self.seed, self.compute_button,
+            self.estimator_box, self.form_holder, self.confidence, self.seed,
+            widgets.Container(widgets=[self.compute_button, self.runner.cancel_button], layout="horizontal",
+                              labels=False),
             self.result_box, self.plot,
         ])
         self.result = None
         self.estimator_box.changed.connect(self._new_estimator)
         self.compute_button.clicked.connect(self.compute)
+
+    @property
+    def busy(self) -> bool:
+        return self.runner.busy
 
     def _new_estimator(self, name: str) -> None:
         self.form_holder.clear()
@@ -98,26 +105,58 @@ class DcWidget(widgets.Container):
         return Pipeline.from_toml(path) if path and str(path) not in ("", ".") and path.is_file() else None
 
     def compute(self, *_: Any):
-        """Run :func:`katimage.dc.detect` on the two sets; show the numbers and the curves."""
+        """Run :func:`katimage.dc.detect` on the two sets in a worker; then show the
+        numbers, the verdict and the curves. Returns the worker."""
         from katimage.dc import detect, make_data
-        from katimage.dc.plot import draw_psd, draw_retention
 
         try:
             pipe = self._pipeline()
-            before, after = self.before.table(pipe), self.after.table(pipe)
-            data = make_data(before, after)
-            res = detect(data, pair=self.materials.pair(), v_m_s=self.velocity.value,
-                         sigma_v_m_s=self.sigma_velocity.value, estimator=self.estimator_form.plugin(),
-                         confidence=self.confidence.value, seed=int(self.seed.value))
+            kwargs = dict(pair=self.materials.pair(), v_m_s=self.velocity.checked(),
+                          sigma_v_m_s=self.sigma_velocity.checked(), estimator=self.estimator_form.plugin(),
+                          confidence=self.confidence.checked(), seed=int(self.seed.value))
+            # layer tables are read here (main thread); folders are read in the worker
+            sets = [s.table(pipe) if s.kind.value == "layers" else s for s in (self.before, self.after)]
         except KatimageError as exc:
-            self.result_box.value = f"error: {exc}"
+            self._failed(exc)
             return None
+
+        def work():
+            tables = []
+            for s in sets:
+                yield f"reading the {getattr(s, 'set_name', 'layer')} set"
+                tables.append(s if not isinstance(s, _SetBox) else s.table(pipe))
+            yield "detecting d_C"
+            data = make_data(*tables)
+            return data, detect(data, **kwargs)
+
+        return self.runner.start(work, desc="d_C and Gamma", total=3, done=self._show, failed=self._failed)
+
+    def _failed(self, exc: Exception) -> None:
+        self.result = None
+        self.plot.clear()
+        self.result_box.value = f"error: {exc}"
+        notify("error", f"katimage d_C: {exc}")
+
+    def _show(self, out) -> None:
+        from katimage.dc.plot import draw_psd, draw_retention
+
+        data, res = out
         self.result = res
-        self.result_box.value = result_text(res)
+        text = result_text(res)
+        self.result_box.value = text
+        if res.status != "ok" or res.warnings:
+            notify("warning", f"katimage d_C: {text}")
         fig = self.plot.figure
         fig.clear()
-        ax1, ax2 = fig.subplots(1, 2)
+        ax1, ax2 = fig.subplots(2, 1)
         draw_psd(ax1, data, res)
         draw_retention(ax2, data, res)
+        for ax in (ax1, ax2):  # legends beside the curves, not over them; a title that fits
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+                ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                          frameon=False)
+            title = ax.get_title()
+            if len(title) > 40:
+                ax.set_title(title.replace(", ", "\n", 1), fontsize=8)
         self.plot.draw()
-        return res

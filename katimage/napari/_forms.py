@@ -75,24 +75,30 @@ def widget_options(spec: ParamSpec, value: Any = MISSING) -> tuple[str, dict[str
     widget_type : str
         ``"FloatSpinBox"``, ``"SpinBox"``, ``"CheckBox"``, ``"ComboBox"`` or ``"LineEdit"``.
     options : dict
-        Keyword arguments for the magicgui widget (``value``, ``min``, ``max``, ``step``,
-        ``choices``, ``label``, ``tooltip``), plus ``suffix`` (the unit, for spin boxes)
-        and ``decimals`` (float spin boxes), which :class:`PluginForm` applies to the Qt
-        widget.
+        Keyword arguments for the magicgui widget (``value``, ``step``, ``choices``,
+        ``label``, ``tooltip``), plus ``min`` and ``max`` (the valid range: a spin box
+        spans far wider and :class:`PluginForm` marks and refuses a value outside it
+        instead of clamping it silently), ``suffix`` (the unit, for spin boxes) and
+        ``decimals`` (float spin boxes), which :class:`PluginForm` applies to the Qt
+        widget. The label carries the unit (``sigma_px [px]``; ``[-]`` for a
+        dimensionless number).
 
     Examples
     --------
     >>> from katimage.registry import ParamSpec
     >>> kind, opts = widget_options(ParamSpec("sigma_px", float, 1.5, unit="px", min=0.0, help="blur"))
-    >>> kind, opts["min"], opts["suffix"], opts["tooltip"]
-    ('FloatSpinBox', 0.0, ' px', 'blur [px]')
+    >>> kind, opts["label"], opts["min"], opts["suffix"], opts["tooltip"]
+    ('FloatSpinBox', 'sigma_px [px]', 0.0, ' px', 'blur [px]')
     """
     if value is MISSING:
         value = spec.default
     tp = _base_type(spec.type)
     unit = f" [{spec.unit}]" if spec.unit else ""
     tooltip = f"{spec.help}{unit}".strip() + (" (leave unticked for automatic)" if spec.allow_none else "")
-    opts: dict[str, Any] = {"name": spec.name, "label": spec.name, "tooltip": tooltip}
+    numeric = tp in (int, float) or typing.get_origin(tp) is tuple
+    shown_unit = spec.unit or ("-" if numeric and spec.choices is None else "")
+    label = f"{spec.name} [{shown_unit}]" if shown_unit else spec.name
+    opts: dict[str, Any] = {"name": spec.name, "label": label, "tooltip": tooltip}
     given = value is not MISSING and value is not None
     if spec.choices is not None:
         opts["choices"] = list(spec.choices)
@@ -144,11 +150,24 @@ class _Optional(widgets.Container):
             self.inner.value = v
 
 
+def _mark_range(wdg: widgets.Widget, lo: float, hi: float) -> None:
+    """Red border while the value is outside ``[lo, hi]`` (the plugin then refuses it)."""
+    ok = lo <= wdg.value <= hi
+    wdg.native.setStyleSheet("" if ok else "border: 2px solid #d62728;")
+    wdg.native.setToolTip(wdg.tooltip if ok else f"{wdg.value:g} is outside {lo:g} .. {hi:g}: the run will refuse it")
+
+
 def _make_widget(spec: ParamSpec, value: Any) -> widgets.Widget:
     kind, opts = widget_options(spec, value)
     suffix = opts.pop("suffix", "")
     decimals = opts.pop("decimals", None)
+    valid = None
+    if kind in ("SpinBox", "FloatSpinBox"):  # keep what is typed; the plugin's constructor validates
+        valid = (opts["min"], opts["max"])
+        opts["min"], opts["max"] = (-_INT_MAX, _INT_MAX) if kind == "SpinBox" else (-_BIG, _BIG)
     wdg = getattr(widgets, kind)(**opts)
+    if valid is not None:
+        wdg.changed.connect(lambda *_: _mark_range(wdg, *valid))
     native = wdg.native
     if decimals is not None and hasattr(native, "setDecimals"):
         native.setDecimals(decimals)
@@ -156,7 +175,7 @@ def _make_widget(spec: ParamSpec, value: Any) -> widgets.Widget:
     if suffix and hasattr(native, "setSuffix"):
         native.setSuffix(suffix)
     if spec.allow_none:
-        return _Optional(wdg, value is not None and value is not MISSING, name=spec.name, label=spec.name,
+        return _Optional(wdg, value is not None and value is not MISSING, name=spec.name, label=opts["label"],
                          tooltip=opts["tooltip"])
     return wdg
 

@@ -84,7 +84,10 @@ def get_reader(path: str | list[str]) -> Callable[[Any], list[LayerData]] | None
     """npe2 reader hook: a reader function for ``path``, or None when it is not ours.
 
     Returns None (and never raises) for a list of paths, a folder, an unknown suffix or
-    a file katimage cannot read, so napari can try its other readers.
+    a file katimage cannot read, so napari can try its other readers. When katimage
+    refuses a file it claims (a z-stack, a calibration it cannot trust, ...), its one-line
+    message goes to napari's notifications first: napari's own reader may still open the
+    pixels, but the user learns why katimage did not.
 
     Parameters
     ----------
@@ -104,7 +107,12 @@ def get_reader(path: str | list[str]) -> Callable[[Any], list[LayerData]] | None
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             layers = read_layers(p)
-    except (KatimageError, OSError, ValueError):
+    except KatimageError as exc:
+        from napari.utils.notifications import show_warning
+
+        show_warning(f"katimage reader: {exc}")
+        return None
+    except (OSError, ValueError):
         return None
 
     def reader(_path: Any) -> list[LayerData]:

@@ -7,11 +7,15 @@ behind ``katimage contact`` -- so the widget's a0, R and Gamma (Eq. 14) are the 
 
 from __future__ import annotations
 
+import re
+from collections import Counter
+
 import numpy as np
 
 from katimage.table import Table
 
-__all__ = ["accepted_default", "contact_ellipses", "nearest_contact", "summary_text", "with_accepted"]
+__all__ = ["accepted_default", "contact_ellipses", "nearest_contact", "reason_counts", "summary_text",
+           "with_accepted"]
 
 
 def contact_ellipses(table: Table, px_um: float) -> list[np.ndarray]:
@@ -37,9 +41,26 @@ def contact_ellipses(table: Table, px_um: float) -> list[np.ndarray]:
 
 
 def accepted_default(table: Table) -> np.ndarray:
-    """Contacts accepted before any hand edit: those with a number (status ok or flagged)."""
-    status = np.asarray(table["status"]).astype(str)
-    return ~np.char.startswith(status, "not resolvable")
+    """Contacts accepted before any hand edit: status ``ok`` only (a flagged contact can be
+    accepted by hand, a not resolvable one cannot)."""
+    return np.asarray(table["status"]).astype(str) == "ok"
+
+
+def reason_counts(table: Table, prefix: str = "flagged") -> dict[str, int]:
+    """``{reason: number of contacts}`` from the ``status`` column (``"flagged: a; b"``).
+
+    Figures in parentheses are dropped, so "window cut by the image border (83% inside)"
+    and "(71% inside)" count as one reason. Ordered by count, then name.
+    """
+    counts: Counter = Counter()
+    head = prefix + ":"
+    for status in np.asarray(table["status"]).astype(str):
+        if status.startswith(head):
+            for reason in status[len(head):].split(";"):
+                reason = re.sub(r"\s*\([^)]*\)", "", reason).strip()
+                if reason:
+                    counts[reason] += 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def with_accepted(table: Table, accepted: np.ndarray) -> Table:
@@ -55,13 +76,36 @@ def nearest_contact(table: Table, y_um: float, x_um: float) -> int | None:
     return int(np.argmin(d))
 
 
+def _reasons(counts: dict[str, int]) -> str:
+    return ", ".join(f"{n} {r}" for r, n in counts.items())
+
+
 def summary_text(table: Table, accepted: np.ndarray) -> str:
-    """Gamma (Eq. 14) over the accepted contacts: mean, sd, median, n and the 95 % interval."""
+    """Gamma (Eq. 14) over the accepted contacts only (mean, sd, median, n, 95 % interval),
+    and how many contacts were flagged or not resolvable, and why.
+
+    Flagged and not resolvable counts come from the table's ``status`` column; with no
+    accepted contact the summary is a verdict, not a number.
+    """
     from katimage.ricm.measure import summarize
 
     acc = np.asarray(accepted, dtype=bool)
+    status = np.asarray(table["status"]).astype(str)
+    flagged = np.char.startswith(status, "flagged")
+    unres = np.char.startswith(status, "not resolvable")
+    parts = [f"{len(table)} contacts: {int(np.sum(status == 'ok'))} ok"]
+    if flagged.any():
+        parts.append(f"{int(flagged.sum())} flagged ({_reasons(reason_counts(table, 'flagged'))})")
+    if unres.any():
+        parts.append(f"{int(unres.sum())} not resolvable ({_reasons(reason_counts(table, 'not resolvable'))})")
+    head = ", ".join(parts)
     if not acc.any():
-        return f"{len(table)} contacts, none accepted"
+        why = "flagged contacts are excluded; accept one by hand only if its profile convinces you" if flagged.any() \
+            else "no contact could be measured"
+        return f"{head}.\nNo accepted contact: no Gamma reported ({why})."
+    by_hand = int(np.sum(acc & flagged))
+    hand = f", {by_hand} of them flagged and accepted by hand" if by_hand else ""
     s = summarize(table.filter(acc), include_flagged=True)
-    return (f"{len(table)} contacts, {int(acc.sum())} accepted: Gamma = {s['mean']:.4g} +- {s['sd']:.3g} J/m2 "
-            f"(median {s['median']:.4g}, n = {s['n']}, 95 % CI of the mean [{s['ci_low']:.4g}, {s['ci_high']:.4g}])")
+    return (f"{head}.\n{int(acc.sum())} accepted{hand}: Gamma = {s['mean']:.4g} +- {s['sd']:.3g} J/m2 "
+            f"(median {s['median']:.4g} J/m2, n = {s['n']}, 95 % CI of the mean [{s['ci_low']:.4g}, "
+            f"{s['ci_high']:.4g}] J/m2); flagged contacts are excluded unless accepted by hand")

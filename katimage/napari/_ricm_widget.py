@@ -12,7 +12,7 @@ import numpy as np
 from magicgui import widgets
 
 from katimage.errors import KatimageError
-from katimage.napari._common import FigureBox, ImageSource, MaterialsBox
+from katimage.napari._common import BoundedFloat, FigureBox, ImageSource, MaterialsBox, Runner, notify, wrapping_label
 from katimage.napari._forms import PluginForm
 from katimage.napari._ricm import accepted_default, contact_ellipses, nearest_contact, summary_text, with_accepted
 
@@ -23,13 +23,20 @@ __all__ = ["RicmWidget"]
 
 _SHOWN = ("contact", "a0_um", "a0_err_um", "R_um", "gamma_J_m2", "gamma_err_J_m2", "status")
 _EDGE = {True: "lime", False: "red"}
+TABLE_ROWS = 6  # rows of the contact table visible without scrolling
+
+
+def _short(text: str, n: int = 60) -> str:
+    return text if len(text) <= n else text[: n - 3] + "..."
 
 
 class RicmWidget(widgets.Container):
     """napari dock widget measuring RICM contacts with :func:`katimage.ricm.measure.measure_contacts`.
 
-    Testable entry points: :meth:`measure` (returns the contact table), :meth:`set_accepted`,
+    Testable entry points: :meth:`measure` (starts the worker and returns it; the contact
+    table is in :attr:`table` once :attr:`busy` is False), :meth:`set_accepted`,
     :meth:`select`, :meth:`export`; :attr:`table` and :attr:`accepted` hold the state.
+    By default only contacts of status ``ok`` are accepted.
     """
 
     def __init__(self, napari_viewer: "napari.viewer.Viewer") -> None:
@@ -37,50 +44,61 @@ class RicmWidget(widgets.Container):
 
         self.viewer = napari_viewer
         self.source = ImageSource(napari_viewer)
-        self.R_um = widgets.FloatSpinBox(label="R_um", value=25.0, min=0.0, max=1e4, step=0.1,
-                                         tooltip="sphere radius R [um] (0 = none: the method must fit R)")
-        self.R_um.native.setSuffix(" um")
+        self.R_um = BoundedFloat("R_um", 25.0, 0.0, 1e4, "um", step=0.1, decimals=3,
+                                 tooltip="sphere radius R (0 = none: the method must fit R)")
         self.materials = MaterialsBox("borosilicate", "borosilicate", label="materials")
-        self.wavelength_um = widgets.FloatSpinBox(label="wavelength_um", value=0.546, min=0.2, max=2.0, step=0.001,
-                                                  tooltip="vacuum wavelength [um]")
-        self.wavelength_um.native.setDecimals(4)
-        self.n_substrate = widgets.FloatSpinBox(label="n_substrate", value=1.52, min=1.0, max=4.0, step=0.01)
-        self.n_medium = widgets.FloatSpinBox(label="n_medium", value=1.0, min=1.0, max=4.0, step=0.001,
-                                             tooltip="gap medium: air 1.0, water 1.333")
-        self.n_medium.native.setDecimals(4)
-        self.n_sphere = widgets.LineEdit(label="n_sphere", value="1.51",
+        self.wavelength_um = BoundedFloat("wavelength_um", 0.546, 0.2, 2.0, "um", step=0.001,
+                                          tooltip="vacuum wavelength")
+        self.n_substrate = BoundedFloat("n_substrate", 1.52, 1.0, 4.0, "-", step=0.01,
+                                        tooltip="refractive index of the substrate")
+        self.n_medium = BoundedFloat("n_medium", 1.0, 1.0, 4.0, "-", step=0.001,
+                                     tooltip="refractive index of the gap medium: air 1.0, water 1.333")
+        self.n_sphere = widgets.LineEdit(label="n_sphere [-]", value="1.51",
                                          tooltip="sphere index: 1.51 (glass), 316L or 2.7+3.7j (steel)")
-        self.ina = widgets.FloatSpinBox(label="ina", value=0.5, min=0.0, max=1.5, step=0.01,
-                                        tooltip="illumination numerical aperture (0 = plane wave)")
-        self.a0_max_um = widgets.FloatSpinBox(label="a0_max_um", value=8.0, min=0.1, max=100.0, step=0.1,
-                                              tooltip="largest contact radius searched [um]")
+        self.ina = BoundedFloat("ina", 0.5, 0.0, 1.5, "-", step=0.01,
+                                tooltip="illumination numerical aperture (0 = plane wave)")
+        self.a0_max_um = BoundedFloat("a0_max_um", 8.0, 0.1, 100.0, "um", step=0.1,
+                                      tooltip="largest contact radius searched")
         self.method_box = widgets.ComboBox(label="edge method", choices=list(available("edge_method")),
                                            value="jkr_fit")
         self.method_form = PluginForm("edge_method", "jkr_fit")
         self.measure_button = widgets.PushButton(text="detect and measure contacts")
         self.contact = widgets.SpinBox(label="contact", value=0, min=0, max=0, tooltip="contact shown in the plot")
-        self.accept = widgets.CheckBox(text="accepted", value=True, tooltip="use this contact in the summary")
+        self.accept = widgets.CheckBox(text="accepted", value=False,
+                                       tooltip="use this contact in the summary (default: status ok only)")
         self.csv = widgets.FileEdit(label="export", mode="w", filter="*.csv")
         self.export_button = widgets.PushButton(text="export CSV")
         self.results = widgets.Table(value={c: [] for c in _SHOWN})
-        self.status = widgets.Label(value="")
+        rows = self.results.native
+        rows.setMinimumHeight(rows.horizontalHeader().sizeHint().height()
+                              + TABLE_ROWS * rows.verticalHeader().defaultSectionSize() + 6)
+        self.status = wrapping_label()
+        self.runner = Runner(self.measure_button, self.status)
         self.plot = FigureBox(3.0)
         self.method_holder = widgets.Container(widgets=[self.method_form], labels=False)
         super().__init__(widgets=[
             self.source, self.R_um, self.materials, self.wavelength_um, self.n_substrate, self.n_medium,
-            self.n_sphere, self.ina, self.a0_max_um, self.method_box, self.method_holder, self.measure_button,
-            self.results, widgets.Container(widgets=[self.contact, self.accept], layout="horizontal"),
-            self.plot, widgets.Container(widgets=[self.csv, self.export_button], layout="horizontal"), self.status,
+            self.n_sphere, self.ina, self.a0_max_um, self.method_box, self.method_holder,
+            widgets.Container(widgets=[self.measure_button, self.runner.cancel_button], layout="horizontal",
+                              labels=False),
+            self.status, self.results, widgets.Container(widgets=[self.contact, self.accept], layout="horizontal"),
+            self.plot, widgets.Container(widgets=[self.csv, self.export_button], layout="horizontal"),
         ])
         self.table = None
         self.accepted = np.zeros(0, bool)
         self.px_um_used = None
         self._image = None
+        self._layer = None
+        self.shapes = None
         self.method_box.changed.connect(self._new_method)
         self.measure_button.clicked.connect(self.measure)
         self.contact.changed.connect(lambda i: self.select(int(i)))
         self.accept.changed.connect(lambda v: self.set_accepted(int(self.contact.value), bool(v)))
         self.export_button.clicked.connect(lambda: self.export(self.csv.value))
+
+    @property
+    def busy(self) -> bool:
+        return self.runner.busy
 
     def _new_method(self, name: str) -> None:
         self.method_holder.clear()
@@ -90,51 +108,85 @@ class RicmWidget(widgets.Container):
     def optics(self):
         from katimage.ricm.optics import Optics
 
-        return Optics(self.wavelength_um.value, self.n_substrate.value, self.n_medium.value,
-                      self.n_sphere.value.strip(), self.ina.value)
+        return Optics(self.wavelength_um.checked(), self.n_substrate.checked(), self.n_medium.checked(),
+                      self.n_sphere.value.strip(), self.ina.checked())
 
     # -- measuring ------------------------------------------------------------------
     def measure(self, *_: Any):
-        """Detect and measure the contacts of the current image; returns the contact table."""
+        """Detect and measure the contacts of the frame in view of the chosen image in a
+        worker; returns the worker (None when refused at once)."""
         from katimage.ricm.measure import measure_contacts
 
         try:
-            layer, image, px, name, _ = self.source.current()
-            R = self.R_um.value or None
-            table = measure_contacts(image, px, R_um=R, pair=self.materials.pair(), optics=self.optics(),
-                                     method=self.method_form.plugin(), image_name=name,
-                                     a0_max_um=self.a0_max_um.value)
+            src = self.source.resolve()
+            R = self.R_um.checked() or None
+            kwargs = dict(R_um=R, pair=self.materials.pair(), optics=self.optics(), method=self.method_form.plugin(),
+                          image_name=src.name(src.frame), a0_max_um=self.a0_max_um.checked())
         except KatimageError as exc:
-            self.status.value = f"error: {exc}"
+            self._failed(exc)
             return None
-        self.table, self.px_um_used, self._image, self._layer = table, px, image, layer
+        image = src.plane(src.frame)
+
+        def work():
+            yield "detecting and measuring"
+            table = measure_contacts(image, src.px_um, **kwargs)
+            yield "drawing"
+            return table
+
+        return self.runner.start(work, desc=f"RICM contacts of {src.label}", total=2,
+                                 done=lambda table: self._show(src, image, table), failed=self._failed)
+
+    def _clear(self) -> None:
+        """Remove the previous result (table, overlay, plot): nothing stale stays on screen."""
+        if self.shapes is not None and self.shapes in self.viewer.layers:
+            self.viewer.layers.remove(self.shapes)
+        self.shapes = None
+        self.table = None
+        self.accepted = np.zeros(0, bool)
+        self.results.value = {c: [] for c in _SHOWN}
+        self.plot.clear()
+
+    def _failed(self, exc: Exception) -> None:
+        self._clear()
+        self.status.value = f"error: {exc}"
+        notify("error", f"katimage RICM: {exc}")
+
+    def _show(self, src, image, table) -> None:
+        self._clear()
+        self.table, self.px_um_used, self._image, self._layer = table, src.px_um, image, src.layer
+        self._frame, self._name = src.frame, src.name(src.frame)
         self.accepted = accepted_default(table)
         self._draw_shapes()
         self._fill_table()
         self.contact.max = max(len(table) - 1, 0)
         self.select(0)
+        if not self.accepted.all():
+            notify("warning", f"katimage RICM, {src.name(src.frame)}: {self.status.value}")
         return table
 
     def _draw_shapes(self) -> None:
-        name = f"{self._layer.name} contacts"
+        layer = self._layer
+        name = f"{layer.name} contacts"
         ellipses = contact_ellipses(self.table, self.px_um_used)
+        if self._frame is not None:  # on the measured frame of a stack only
+            ellipses = [np.column_stack([np.full(len(e), float(self._frame)), e]) for e in ellipses]
         colours = [_EDGE[bool(a)] for a in self.accepted]
-        translate = tuple(self._layer.translate[-2:])
         if name in self.viewer.layers:
             self.viewer.layers.remove(name)
-        layer = self.viewer.add_shapes(ellipses, shape_type="ellipse", name=name, edge_color=colours or "lime",
-                                       face_color="transparent", edge_width=max(0.5, 0.1 * self.px_um_used),
-                                       scale=(self.px_um_used, self.px_um_used), translate=translate,
-                                       units=("um", "um"), metadata={"contact_table": self.table})
-        layer.mouse_drag_callbacks.append(self._clicked)
-        self.shapes = layer
+        shapes = self.viewer.add_shapes(ellipses, shape_type="ellipse", name=name, edge_color=colours or "lime",
+                                        face_color="transparent", edge_width=max(0.5, 0.1 * self.px_um_used),
+                                        scale=tuple(layer.scale), translate=tuple(layer.translate),
+                                        units=tuple(layer.units), ndim=layer.ndim,
+                                        metadata={"contact_table": self.table, "source_layer": layer.name})
+        shapes.mouse_drag_callbacks.append(self._clicked)
+        self.shapes = shapes
 
     def _fill_table(self) -> None:
         t = self.table
         cols = {c: [f"{v:.4g}" if isinstance(v, float) else v for v in t[c].tolist()] for c in _SHOWN}
         cols["accepted"] = self.accepted.tolist()
         self.results.value = cols
-        self.status.value = summary_text(self.table, self.accepted)
+        self.status.value = f"{self._name}: {summary_text(self.table, self.accepted)}"
 
     def select(self, i: int) -> None:
         """Show contact ``i``: its radial profile with a0 (and r1) marked."""
@@ -168,8 +220,8 @@ class RicmWidget(widgets.Container):
         ax.set_xlabel("r [um]")
         ax.set_ylabel("intensity")
         g = f", Gamma = {row['gamma_J_m2']:.3g} J/m2" if row["gamma_J_m2"] > 0 else ""
-        ax.set_title(f"contact {row['contact']}: R = {R:.3g} um{g}\n{row['status']}", fontsize=8)
-        ax.legend(fontsize=7)
+        ax.set_title(f"contact {row['contact']}: R = {R:.3g} um{g}\n{_short(row['status'])}", fontsize=8)
+        ax.legend(fontsize=7, loc="best", framealpha=0.7)
         self.plot.draw()
 
     def set_accepted(self, i: int, accepted: bool) -> None:
@@ -198,11 +250,12 @@ class RicmWidget(widgets.Container):
             self.status.value = f"wrote {Path(path).name}"
         except KatimageError as exc:
             self.status.value = f"error: {exc}"
+            notify("error", f"katimage RICM export: {exc}")
 
     def _clicked(self, layer, event) -> None:
-        if self.table is None:
+        if self.table is None or self._layer is None:
             return
-        y, x = np.asarray(event.position)[-2:]
+        y, x = (np.asarray(self._layer.world_to_data(event.position))[-2:] + 0.5) * self.px_um_used
         i = nearest_contact(self.table, float(y), float(x))
         if i is not None:
             self.select(i)

@@ -18,13 +18,15 @@ import numpy as np
 from magicgui import widgets
 
 from katimage.errors import KatimageError
-from katimage.napari._common import ImageSource
+from katimage.napari._common import ImageSource, Runner, notify, wrapping_label
 from katimage.napari._forms import PluginForm
 from katimage.napari._segmentation import (
+    add_position,
+    combine_results,
     features_of,
     flag_colour_dict,
-    flags_of,
-    insert_position,
+    flag_counts,
+    legend_html,
     preview_window,
     row_text,
     stage_kind_of,
@@ -37,7 +39,7 @@ __all__ = ["SegmentationWidget"]
 
 PREVIEW_MAX_PX = 1024
 DEBOUNCE_MS = 400
-
+ROW_LINES = 14  # lines of the clicked-particle box
 
 class _StageRow(widgets.Container):
     """One stage: name chooser, move up/down, remove, and its parameter form."""
@@ -84,8 +86,11 @@ class SegmentationWidget(widgets.Container):
 
     Notes
     -----
-    Testable entry points: :meth:`pipeline`, :meth:`set_pipeline`, :meth:`run`
-    (whole image), :meth:`preview` (tile), :meth:`save_pipeline`, :meth:`load_pipeline`.
+    Testable entry points: :meth:`pipeline`, :meth:`set_pipeline`, :meth:`run` (whole
+    image, every frame of a stack) and :meth:`preview` (the tile in view of the frame in
+    view) start a worker and return it (None when refused at once); :attr:`busy` is
+    False again when the result is on screen, in :attr:`last_layer`.
+    :meth:`save_pipeline`, :meth:`load_pipeline`, :meth:`show_particle`.
     """
 
     def __init__(self, napari_viewer: "napari.viewer.Viewer") -> None:
@@ -96,7 +101,9 @@ class SegmentationWidget(widgets.Container):
         self.viewer = napari_viewer
         self.source = ImageSource(napari_viewer)
         self.stages_box = widgets.Container(labels=False)
-        self.add_box = widgets.ComboBox(label="add stage", choices=list(available("stage")))
+        self.add_box = widgets.ComboBox(label="add stage", choices=list(available("stage")),
+                                        tooltip="a threshold, split, label or measure stage replaces the one "
+                                                "of its kind; filters add up")
         self.add_button = widgets.PushButton(text="add")
         add_row = widgets.Container(widgets=[self.add_box, self.add_button], layout="horizontal", labels=False)
         self.pipeline_file = widgets.FileEdit(label="pipeline", mode="w", filter="*.toml",
@@ -107,17 +114,29 @@ class SegmentationWidget(widgets.Container):
         file_row = widgets.Container(widgets=[self.load_button, self.save_button, self.default_button],
                                      layout="horizontal", labels=False)
         self.live = widgets.CheckBox(value=False, text="live preview",
-                                     tooltip=f"re-segment {DEBOUNCE_MS} ms after an edit (large images: the tile in view)")
+                                     tooltip=f"re-segment {DEBOUNCE_MS} ms after an edit, into the layer "
+                                             f"'<image> preview' (large images: the tile in view)")
         self.outline = widgets.CheckBox(value=False, text="outline particles", tooltip="contours instead of filled labels")
-        self.run_button = widgets.PushButton(text="run on the whole image")
-        self.status = widgets.Label(value="")
+        self.run_button = widgets.PushButton(text="run on the whole image",
+                                             tooltip="segment the chosen image (every frame of a stack)")
+        self.status = wrapping_label()
+        self.runner = Runner(self.run_button, self.status)
+        self.legend = wrapping_label()
+        self.legend.tooltip = ("flag colours: accepted (used for the PSD), unresolved (below the resolution "
+                               "rule min_px_per_d), edge (cut by the image border)")
         self.row = widgets.TextEdit(value="", tooltip="particle-table row of the clicked particle")
         self.row.native.setReadOnly(True)
+        self.row.native.setPlaceholderText("click a particle of a '... particles' layer to see its row")
+        self.row.native.setMinimumHeight(int(self.row.native.fontMetrics().lineSpacing() * ROW_LINES) + 12)
+        run_row = widgets.Container(widgets=[self.run_button, self.runner.cancel_button], layout="horizontal",
+                                    labels=False)
         super().__init__(widgets=[
             self.source, self.stages_box, add_row, self.pipeline_file, file_row,
             widgets.Container(widgets=[self.live, self.outline], layout="horizontal", labels=False),
-            self.run_button, self.status, self.row,
+            run_row, self.status, self.legend, self.row,
         ])
+        self.last_layer = None
+        self._kind = None  # "run" or "preview" while the runner is busy
         self._timer = QTimer()
         self._timer.setSingleShot(True)
         self._timer.setInterval(DEBOUNCE_MS)
@@ -129,8 +148,14 @@ class SegmentationWidget(widgets.Container):
         self.run_button.clicked.connect(self.run)
         self.outline.changed.connect(self._restyle)
         self.source.changed.connect(self._edited)
+        self.source.layer_box.changed.connect(self._image_switched)
         self.live.changed.connect(self._edited)
         self.set_default_pipeline()
+
+    @property
+    def busy(self) -> bool:
+        """True while a run or a preview is in progress."""
+        return self.runner.busy
 
     # -- stages ---------------------------------------------------------------------
     def _rows(self) -> list[_StageRow]:
@@ -161,8 +186,17 @@ class SegmentationWidget(widgets.Container):
         self.set_pipeline(default_pipeline())
 
     def add_stage(self, name: str) -> None:
+        """Add stage ``name``: it replaces the stage of its kind (threshold, split, label,
+        measure), or goes after the last filter (filters add up)."""
         kinds = [stage_kind_of(r.name_box.value) for r in self._rows()]
-        self.stages_box.insert(insert_position(kinds, stage_kind_of(name)), _StageRow(self, {"use": name}))
+        kind = stage_kind_of(name)
+        pos, replace = add_position(kinds, kind)
+        if replace:
+            specs = [r.to_dict() if i != pos else {"use": name} for i, r in enumerate(self._rows())]
+            self.set_pipeline({"stages": specs})
+            self.status.value = f"'{name}' replaced the {kind} stage"
+            return
+        self.stages_box.insert(pos, _StageRow(self, {"use": name}))
         self._edited()
 
     def _move(self, row: _StageRow, step: int) -> None:
@@ -200,75 +234,175 @@ class SegmentationWidget(widgets.Container):
         if self.live.value:
             self._timer.start()
 
-    def _error(self, exc: Exception) -> None:
-        self.status.value = f"error: {exc}"
+    def _error(self, exc: Exception, image: str = "") -> None:
+        """An error: status line and napari notification (the stale preview goes)."""
+        where = f"{image}: " if image and image not in str(exc) else ""
+        self.status.value = f"error: {where}{exc}"
+        notify("error", f"katimage segmentation: {where}{exc}")
+        self.legend.value = ""
+        self.row.value = ""
+
+    def _resolve(self):
+        pipe = self.pipeline()
+        return pipe, self.source.resolve()
 
     def run(self, *_: Any):
-        """Segment the whole current image; returns the Labels layer (None on error)."""
-        return self._segment(tile=False)
-
-    def preview(self, *_: Any):
-        """Segment the current image, or its tile in view when it is large."""
-        return self._segment(tile=True)
-
-    def _segment(self, tile: bool):
+        """Segment the whole chosen image (every frame of a stack) in a worker; returns it."""
         try:
-            pipe = self.pipeline()
-            layer, image, px, name, frame = self.source.current()
-            window = None
-            if tile:
-                camera = self.viewer.scene.camera if hasattr(self.viewer, "scene") else self.viewer.camera  # napari >= 0.9
-                centre = layer.world_to_data(camera.center)[-2:]
-                window = preview_window(image.shape, centre, PREVIEW_MAX_PX)
-            sub = image if window is None else image[window]
-            res = pipe.run(sub, px, name=name, keep_intermediates=False)
+            pipe, src = self._resolve()
         except KatimageError as exc:
             self._error(exc)
             return None
-        offset = (0, 0) if window is None else (window[0].start, window[1].start)
-        labels_layer = self._show(layer, res, px, offset, name, preview=tile, frame=frame)
-        n = len(res.table)
-        flags = flags_of(res.table)
-        counts = ", ".join(f"{int(np.sum(flags == f))} {f}" for f in ("accepted", "unresolved", "edge"))
-        where = "" if window is None else (
-            f" - preview of the tile rows {window[0].start}:{window[0].stop}, cols "
-            f"{window[1].start}:{window[1].stop} of {image.shape[0]}x{image.shape[1]} px (run for the whole image)")
-        self.status.value = f"{n} particles ({counts}) at {px:g} um/px{where}"
-        return labels_layer
+        frames = [None] if src.frame is None else list(range(src.n_frames))
+        names = [src.name(f) for f in frames]
+        data, px = src.data, src.px_um
 
-    def _show(self, image_layer, res, px_um: float, offset, name: str, *, preview: bool, frame):
-        from napari.utils.colormaps import DirectLabelColormap
+        def work():
+            results = []
+            for k, f in enumerate(frames):
+                yield "" if f is None else f"frame {f + 1} of {len(frames)}"
+                results.append(pipe.run(np.asarray(data if f is None else data[f]), px, name=names[k],
+                                        keep_intermediates=False))
+            yield "drawing"
+            return combine_results(results, names, stacked=frames[0] is not None)
 
-        layer_name = f"{image_layer.name} particles"
-        scale = (px_um, px_um)
-        translate = tuple(np.asarray(image_layer.translate[-2:]) + np.asarray(offset) * px_um)
-        meta = {"particle_table": res.table, "px_um": px_um, "image": name, "preview": preview, "frame": frame,
-                "pipeline": self.pipeline_dict(), "source": image_layer.metadata.get("path")}
-        colormap = DirectLabelColormap(color_dict=flag_colour_dict(res.table))
-        if layer_name in self.viewer.layers:
-            out = self.viewer.layers[layer_name]
-            out.data = res.labels
-            out.scale, out.translate = scale, translate
+        self._kind = "run"
+        return self.runner.start(work, desc=f"segmenting {src.name(None)}", total=len(frames) + 1,
+                                 done=lambda out: self._show_run(src, out, pipe),
+                                 failed=lambda exc: self._error(exc, src.name(None)))
+
+    def preview(self, *_: Any):
+        """Segment the frame in view of the chosen image, or its tile in view when it is
+        large, into the layer '<image> preview' (never the whole-image result); returns
+        the worker (None when a whole-image run is in progress)."""
+        if self.runner.busy and self._kind == "run":
+            return None
+        try:
+            pipe, src = self._resolve()
+        except KatimageError as exc:
+            self._error(exc)
+            return None
+        image = src.plane(src.frame)
+        camera = self.viewer.scene.camera if hasattr(self.viewer, "scene") else self.viewer.camera  # napari >= 0.9
+        point = list(self.viewer.dims.point)
+        point[-2:] = list(camera.center)[-2:]
+        centre = src.layer.world_to_data(point[-src.layer.ndim:])[-2:]
+        window = preview_window(image.shape, centre, PREVIEW_MAX_PX)
+        sub = image if window is None else image[window]
+        name = src.name(src.frame)
+
+        def work():
+            yield ""
+            return pipe.run(sub, src.px_um, name=name, keep_intermediates=False)
+
+        self._kind = "preview"
+        return self.runner.start(work, desc=f"preview of {name}", total=0, progress=False,
+                                 done=lambda res: self._show_preview(src, res, window, image.shape),
+                                 failed=lambda exc: self._error(exc, name))
+
+    def _verdicts(self, verdicts) -> str:
+        """Status text of the verdicts, each finding also as a napari notification."""
+        lines = []
+        for name, status, findings in verdicts:
+            for f in findings:
+                notify("error" if f.severity == "refused" else "warning", f"{name}: {f.line()}")
+                lines.append(f"{name}: {f.line()}")
+            if status != "ok" and not findings:
+                lines.append(f"{name}: {status}")
+        return "\n".join(lines)
+
+    def _layer_kwargs(self, src, translate=None) -> dict[str, Any]:
+        layer = src.layer
+        return {"scale": tuple(layer.scale), "translate": tuple(layer.translate if translate is None else translate),
+                "units": tuple(layer.units)}
+
+    def _put(self, name: str, data: np.ndarray, kwargs: dict[str, Any], features, colormap, meta):
+        if name in self.viewer.layers:
+            out = self.viewer.layers[name]
+            if out.data.ndim != data.ndim or "particle_table" not in out.metadata:
+                self.viewer.layers.remove(name)
+        if name in self.viewer.layers:
+            out.data = data
+            out.scale, out.translate, out.units = kwargs["scale"], kwargs["translate"], kwargs["units"]
             out.metadata = meta
-            out.features = features_of(res.table)
+            out.features = features
             out.colormap = colormap
         else:
-            out = self.viewer.add_labels(res.labels, name=layer_name, scale=scale, translate=translate,
-                                         units=("um", "um"), features=features_of(res.table), metadata=meta,
-                                         colormap=colormap, opacity=0.6)
+            out = self.viewer.add_labels(data, name=name, features=features, metadata=meta, colormap=colormap,
+                                         opacity=0.6, **kwargs)
             out.mouse_drag_callbacks.append(self._clicked)
         out.contour = 2 if self.outline.value else 0
         return out
+
+    def _show_run(self, src, out, pipe) -> None:
+        from napari.utils.colormaps import DirectLabelColormap
+
+        image = src.name(None)
+        meta = {"particle_table": out.table, "label_index": out.index, "px_um": src.px_um, "image": image,
+                "preview": False, "frames": src.n_frames, "pipeline": pipe.to_dict(),
+                "source": src.layer.metadata.get("path"), "source_layer": src.layer.name,
+                "verdicts": out.verdicts}
+        colormap = DirectLabelColormap(color_dict=flag_colour_dict(out.table, index=out.index))
+        self.last_layer = self._put(f"{src.layer.name} particles", out.labels, self._layer_kwargs(src),
+                                    features_of(out.table, out.index), colormap, meta)
+        counts = ", ".join(f"{n} {f}" for f, n in flag_counts(out.table).items())
+        frames = "" if src.frame is None else f", {src.n_frames} frames (one label plane each)"
+        statuses = [s for _, s, _ in out.verdicts]
+        worst = "refused" if "refused" in statuses else "warning" if "warning" in statuses else "ok"
+        text = (f"{image}: {len(out.table)} particles ({counts}) at {src.px_um:g} um/px{frames}; "
+                f"status {worst} -> layer '{self.last_layer.name}'")
+        detail = self._verdicts(out.verdicts)
+        self.status.value = text + (f"\n{detail}" if detail else "")
+        self.legend.value = legend_html(out.table)
+        self.row.value = ""
+
+    def _show_preview(self, src, res, window, shape) -> None:
+        from napari.utils.colormaps import DirectLabelColormap
+
+        offset = np.zeros(src.layer.ndim)
+        if window is not None:
+            offset[-2:] = (window[0].start, window[1].start)
+        labels = res.labels
+        if src.frame is not None:  # a one-plane stack at its frame: drawn on that frame only
+            offset[0] = src.frame
+            labels = labels[None]
+        translate = np.asarray(src.layer.translate) + offset * np.asarray(src.layer.scale)
+        name = src.name(src.frame)
+        meta = {"particle_table": res.table, "label_index": np.asarray(res.table["label"]), "px_um": src.px_um,
+                "image": name, "preview": True, "frame": src.frame, "source_layer": src.layer.name}
+        colormap = DirectLabelColormap(color_dict=flag_colour_dict(res.table))
+        self.last_layer = self._put(f"{src.layer.name} preview", labels, self._layer_kwargs(src, translate),
+                                    features_of(res.table), colormap, meta)
+        where = "" if window is None else (
+            f" - preview of the tile rows {window[0].start}:{window[0].stop}, cols "
+            f"{window[1].start}:{window[1].stop} of {shape[0]}x{shape[1]} px")
+        counts = ", ".join(f"{n} {f}" for f, n in flag_counts(res.table).items())
+        detail = self._verdicts([(name, res.status, list(res.findings))]) if hasattr(res, "findings") else ""
+        self.status.value = (f"preview of {name}: {len(res.table)} particles ({counts}) at {src.px_um:g} um/px"
+                             f"{where} -> layer '{self.last_layer.name}' (run for the whole image)"
+                             + (f"\n{detail}" if detail else ""))
+        self.legend.value = legend_html(res.table)
 
     def _restyle(self, *_: Any) -> None:
         for layer in self.viewer.layers:
             if "particle_table" in layer.metadata and hasattr(layer, "contour"):
                 layer.contour = 2 if self.outline.value else 0
 
+    def _image_switched(self, *_: Any) -> None:
+        """Another image chosen: show the row of its particles layer's selected particle."""
+        image = self.source.layer_box.value
+        name = f"{image.name} particles" if image is not None else None
+        if name in self.viewer.layers:
+            layer = self.viewer.layers[name]
+            self.show_particle(layer, layer.selected_label if layer.selected_label else 0)
+        else:
+            self.row.value = ""
+
     def show_particle(self, layer, label: int) -> str:
         """Show (and return) the particle-table row of ``label`` of a particles layer."""
-        text = row_text(layer.metadata["particle_table"], int(label or 0))
-        self.row.value = text
+        meta = layer.metadata
+        text = row_text(meta["particle_table"], int(label or 0), meta.get("label_index"))
+        self.row.value = f"{layer.name}\n{text}" if text else ""
         if label:
             layer.selected_label = int(label)
         return text

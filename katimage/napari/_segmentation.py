@@ -7,6 +7,7 @@ same ``[[stages]]`` tables -- so what a user tunes by eye is what the batch runs
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -17,12 +18,17 @@ from katimage.table import Table
 
 __all__ = [
     "TRANSPARENT",
+    "Output",
+    "add_position",
+    "combine_results",
     "features_of",
+    "flag_counts",
     "flag_colour_dict",
     "flags_of",
     "image_name",
     "insert_position",
     "layer_px_um",
+    "legend_html",
     "preview_window",
     "row_text",
     "stage_kind_of",
@@ -128,6 +134,25 @@ def insert_position(kinds: Sequence[str], new_kind: str) -> int:
     return pos
 
 
+def add_position(kinds: Sequence[str], new_kind: str) -> tuple[int, bool]:
+    """Where "add" puts a stage of ``new_kind``: ``(index, replace)``.
+
+    A pipeline has one threshold, at most one split, one label and one measure stage:
+    adding one of those replaces the stage of the same kind. Filters add up (inserted
+    after the last filter, see :func:`insert_position`).
+
+    Examples
+    --------
+    >>> add_position(["filter", "threshold", "label", "measure"], "threshold")
+    (1, True)
+    >>> add_position(["filter", "threshold", "label", "measure"], "filter")
+    (1, False)
+    """
+    if new_kind != "filter" and new_kind in kinds:
+        return list(kinds).index(new_kind), True
+    return insert_position(kinds, new_kind), False
+
+
 def flags_of(table: Table) -> np.ndarray:
     """Per-particle flag ("accepted", "unresolved" or "edge"), as the batch's QA overlay."""
     from katimage.batch.overlay import flag_of
@@ -135,34 +160,96 @@ def flags_of(table: Table) -> np.ndarray:
     return flag_of(table["edge"], table["resolved"])
 
 
-def flag_colour_dict(table: Table, opacity: float = 1.0) -> dict[Any, tuple]:
+def flag_counts(table: Table) -> dict[str, int]:
+    """``{flag: number of particles}`` for accepted, unresolved and edge."""
+    from katimage.batch.overlay import FLAG_COLOURS
+
+    flags = flags_of(table) if len(table) else np.zeros(0, str)
+    return {f: int(np.sum(flags == f)) for f in FLAG_COLOURS}
+
+
+def legend_html(table: Table) -> str:
+    """The flag legend (rich text): a square of each flag colour, its name and its count."""
+    from katimage.batch.overlay import FLAG_COLOURS
+
+    parts = []
+    for flag, n in flag_counts(table).items():
+        r, g, b = (int(round(255 * c)) for c in FLAG_COLOURS[flag])
+        parts.append(f'<span style="color:#{r:02x}{g:02x}{b:02x}; font-size:14pt">&#9632;</span> {flag} ({n})')
+    return "&nbsp;&nbsp; ".join(parts)
+
+
+def _index_of(table: Table, index: np.ndarray | None) -> np.ndarray:
+    return np.asarray(table["label"] if index is None else index, dtype=np.int64)
+
+
+def flag_colour_dict(table: Table, opacity: float = 1.0, index: np.ndarray | None = None) -> dict[Any, tuple]:
     """``{label: RGBA}`` colouring each particle by its flag (the QA overlay's colours).
 
-    Background (0) and unknown labels (None key) are transparent.
+    ``index`` is the layer's label value of each table row (default: the ``label``
+    column). Background (0) and unknown labels (None key) are transparent.
     """
     from katimage.batch.overlay import FLAG_COLOURS
 
     colours: dict[Any, tuple] = {None: TRANSPARENT, 0: TRANSPARENT}
-    for lab, flag in zip(np.asarray(table["label"]).tolist(), flags_of(table).tolist()):
+    for lab, flag in zip(_index_of(table, index).tolist(), flags_of(table).tolist()):
         colours[int(lab)] = (*FLAG_COLOURS[flag], float(opacity))
     return colours
 
 
-def features_of(table: Table) -> dict[str, np.ndarray]:
-    """The napari ``features`` of a Labels layer: every particle-table column, plus
-    ``index`` (the label value, so napari maps label -> row) and ``flag``."""
-    cols = {"index": np.asarray(table["label"], dtype=np.int64)}
-    for name in table.columns:
-        cols[name] = np.asarray(table[name])
-    cols["flag"] = flags_of(table)
-    return cols
+def features_of(table: Table, index: np.ndarray | None = None):
+    """The napari ``features`` of a Labels layer: row ``k`` is the particle of label value ``k``.
+
+    Every particle-table column, plus ``flag``. napari maps a label value to the row of
+    that number when there is no ``index`` column, and its features table shows that row
+    number as "Index": Index is the layer's label value, and there is no second index
+    column. Row 0 (background) and values without a particle are empty (``<NA>``), with
+    flag "background".
+
+    Parameters
+    ----------
+    table : Table
+        The particle table (of all frames, for a stack).
+    index : (n,) int array, optional
+        The layer's label value of each row (default: ``table["label"]``; for a stack, the
+        labels made unique across frames).
+
+    Returns
+    -------
+    pandas.DataFrame
+    """
+    import pandas as pd
+
+    idx = _index_of(table, index)
+    n = int(idx.max()) + 1 if idx.size else 1
+    cols = {}
+    for name in [*table.columns, "flag"]:
+        v = flags_of(table) if name == "flag" else np.asarray(table[name])
+        if v.dtype.kind in "iu":
+            col = pd.array(np.zeros(n, np.int64), dtype="Int64")
+            col[:] = pd.NA
+            col[idx] = v
+        elif v.dtype.kind == "b":
+            col = pd.array(np.zeros(n, bool), dtype="boolean")
+            col[:] = pd.NA
+            col[idx] = v
+        elif v.dtype.kind == "f":
+            col = np.full(n, np.nan)
+            col[idx] = v
+        else:
+            col = np.full(n, "", dtype=object)
+            col[idx] = v.astype(str)
+        cols[name] = col
+    cols["flag"][0] = "background"
+    return pd.DataFrame(cols)
 
 
-def row_text(table: Table, label: int) -> str:
-    """The particle-table row of ``label``, one ``column = value`` per line ("" for background)."""
+def row_text(table: Table, label: int, index: np.ndarray | None = None) -> str:
+    """The particle-table row of layer label ``label``, one ``column = value`` per line
+    ("" for background)."""
     if not label:
         return ""
-    hit = np.flatnonzero(np.asarray(table["label"]) == int(label))
+    hit = np.flatnonzero(_index_of(table, index) == int(label))
     if hit.size == 0:
         return f"label {label}: not in the particle table"
     row = next(table.filter(hit[:1]).rows())
@@ -171,3 +258,46 @@ def row_text(table: Table, label: int) -> str:
     for k, v in row.items():
         lines.append(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}")
     return "\n".join(lines)
+
+
+@dataclass
+class Output:
+    """A whole run, ready for a Labels layer (built in the worker thread).
+
+    Attributes
+    ----------
+    labels : (M, N) or (F, M, N) int32 ndarray
+        One label plane per frame for a stack; labels are unique across the planes.
+    table : Table
+        The particle tables of the frames, stacked (the CLI's rows: ``label`` is the
+        label within its frame, ``image`` names the frame).
+    index : (n,) int64 ndarray
+        The layer's label value of each table row.
+    verdicts : list of (str, str, list of Finding)
+        ``(image name, status, findings)`` per frame.
+    """
+
+    labels: np.ndarray
+    table: Table
+    index: np.ndarray
+    verdicts: list = field(default_factory=list)
+
+
+def combine_results(results: Sequence[Any], names: Sequence[str], stacked: bool) -> Output:
+    """One :class:`Output` from the :class:`~katimage.segment.SegmentationResult` of each frame.
+
+    ``stacked`` (a stack image): plane ``f`` holds frame ``f``'s labels shifted by the
+    number of labels of the frames before it, so each particle has its own label value.
+    """
+    verdicts = [(n, getattr(r, "status", "ok"), list(getattr(r, "findings", []))) for r, n in zip(results, names)]
+    if not stacked:
+        (res,) = results
+        return Output(res.labels, res.table, np.asarray(res.table["label"], np.int64), verdicts)
+    planes, index, offset = [], [], 0
+    for res in results:
+        lab = np.asarray(res.labels)
+        planes.append(np.where(lab > 0, lab + offset, 0).astype(np.int32))
+        index.append(np.asarray(res.table["label"], np.int64) + offset)
+        offset += int(lab.max()) if lab.size else 0
+    return Output(np.stack(planes), Table.concat(r.table for r in results),
+                  np.concatenate(index) if index else np.zeros(0, np.int64), verdicts)
