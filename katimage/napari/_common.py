@@ -152,6 +152,10 @@ class ImageSource(widgets.Container):
                                   tooltip="pixel size; 0 = from the file (uncalibrated image: sets its scale)")
         super().__init__(widgets=[self.layer_box, self.px_um], **kwargs)
         self.margins = (0, 0, 0, 0)
+        images = self._image_layers()
+        active = viewer.layers.selection.active
+        if images:  # at start: the selected image, else the image opened last
+            self.layer_box.value = active if active in images else images[-1]
         viewer.layers.events.inserted.connect(self._inserted)
         viewer.layers.events.removed.connect(lambda *_: self.layer_box.reset_choices())
 

@@ -139,8 +139,8 @@ class RicmWidget(widgets.Container):
     def _clear(self) -> None:
         """Remove the previous result (table, overlay, plot): nothing stale stays on screen."""
         if self.shapes is not None and self.shapes in self.viewer.layers:
-            self.viewer.layers.remove(self.shapes)
-        self.shapes = None
+            self.shapes.data = []  # emptied, not removed: the layer keeps its place and settings
+            self.shapes.metadata = {**self.shapes.metadata, "contact_table": None}
         self.table = None
         self.accepted = np.zeros(0, bool)
         self.results.value = {c: [] for c in _SHOWN}
@@ -165,20 +165,31 @@ class RicmWidget(widgets.Container):
         return table
 
     def _draw_shapes(self) -> None:
+        """Draw the contact edges in the layer '<image> contacts', on the image's scale,
+        translate and frame (the layer is updated in place when it exists)."""
         layer = self._layer
         name = f"{layer.name} contacts"
         ellipses = contact_ellipses(self.table, self.px_um_used)
         if self._frame is not None:  # on the measured frame of a stack only
             ellipses = [np.column_stack([np.full(len(e), float(self._frame)), e]) for e in ellipses]
         colours = [_EDGE[bool(a)] for a in self.accepted]
-        if name in self.viewer.layers:
-            self.viewer.layers.remove(name)
-        shapes = self.viewer.add_shapes(ellipses, shape_type="ellipse", name=name, edge_color=colours or "lime",
-                                        face_color="transparent", edge_width=max(0.5, 0.1 * self.px_um_used),
-                                        scale=tuple(layer.scale), translate=tuple(layer.translate),
-                                        units=tuple(layer.units), ndim=layer.ndim,
-                                        metadata={"contact_table": self.table, "source_layer": layer.name})
-        shapes.mouse_drag_callbacks.append(self._clicked)
+        width = max(0.5, 0.1 * self.px_um_used)
+        meta = {"contact_table": self.table, "source_layer": layer.name}
+        shapes = self.viewer.layers[name] if name in self.viewer.layers else None
+        if shapes is not None and shapes.ndim != layer.ndim:
+            self.viewer.layers.remove(shapes)
+            shapes = None
+        if shapes is None:
+            shapes = self.viewer.add_shapes(ndim=layer.ndim, name=name, scale=tuple(layer.scale),
+                                            translate=tuple(layer.translate), units=tuple(layer.units),
+                                            face_color="transparent", metadata=meta)
+            shapes.mouse_drag_callbacks.append(self._clicked)
+        else:
+            shapes.data = []
+            shapes.scale, shapes.translate, shapes.units = tuple(layer.scale), tuple(layer.translate), tuple(layer.units)
+            shapes.metadata = meta
+        if ellipses:
+            shapes.add_ellipses(ellipses, edge_width=width, edge_color=colours, face_color="transparent")
         self.shapes = shapes
 
     def _fill_table(self) -> None:

@@ -41,6 +41,19 @@ PREVIEW_MAX_PX = 1024
 DEBOUNCE_MS = 400
 ROW_LINES = 14  # lines of the clicked-particle box
 
+def _layer_pieces(labels: np.ndarray, table, index):
+    """What a Labels layer needs, built in the worker so the main thread only assigns it:
+    the labels (uint16 when they fit: napari then draws them without remapping every
+    pixel), the features and the flag colour map (with its lookup table built)."""
+    from napari.utils.colormaps import DirectLabelColormap
+
+    if labels.size and int(labels.max()) < 2**16:
+        labels = labels.astype(np.uint16)
+    colormap = DirectLabelColormap(color_dict=flag_colour_dict(table, index=index))
+    colormap.map(np.zeros(1, labels.dtype))  # napari caches the value -> colour map of this dtype: build it here
+    return labels, features_of(table, index), colormap
+
+
 class _StageRow(widgets.Container):
     """One stage: name chooser, move up/down, remove, and its parameter form."""
 
@@ -264,11 +277,12 @@ class SegmentationWidget(widgets.Container):
                 results.append(pipe.run(np.asarray(data if f is None else data[f]), px, name=names[k],
                                         keep_intermediates=False))
             yield "drawing"
-            return combine_results(results, names, stacked=frames[0] is not None)
+            out = combine_results(results, names, stacked=frames[0] is not None)
+            return out, _layer_pieces(out.labels, out.table, out.index)
 
         self._kind = "run"
         return self.runner.start(work, desc=f"segmenting {src.name(None)}", total=len(frames) + 1,
-                                 done=lambda out: self._show_run(src, out, pipe),
+                                 done=lambda got: self._show_run(src, *got, pipe),
                                  failed=lambda exc: self._error(exc, src.name(None)))
 
     def preview(self, *_: Any):
@@ -293,11 +307,12 @@ class SegmentationWidget(widgets.Container):
 
         def work():
             yield ""
-            return pipe.run(sub, src.px_um, name=name, keep_intermediates=False)
+            res = pipe.run(sub, src.px_um, name=name, keep_intermediates=False)
+            return res, _layer_pieces(res.labels, res.table, None)
 
         self._kind = "preview"
         return self.runner.start(work, desc=f"preview of {name}", total=0, progress=False,
-                                 done=lambda res: self._show_preview(src, res, window, image.shape),
+                                 done=lambda got: self._show_preview(src, *got, window, image.shape),
                                  failed=lambda exc: self._error(exc, name))
 
     def _verdicts(self, verdicts) -> str:
@@ -317,16 +332,19 @@ class SegmentationWidget(widgets.Container):
                 "units": tuple(layer.units)}
 
     def _put(self, name: str, data: np.ndarray, kwargs: dict[str, Any], features, colormap, meta):
+        """Put a result into layer ``name`` (updated in place with one redraw, or added)."""
         if name in self.viewer.layers:
             out = self.viewer.layers[name]
             if out.data.ndim != data.ndim or "particle_table" not in out.metadata:
                 self.viewer.layers.remove(name)
         if name in self.viewer.layers:
-            out.data = data
-            out.scale, out.translate, out.units = kwargs["scale"], kwargs["translate"], kwargs["units"]
-            out.metadata = meta
-            out.features = features
-            out.colormap = colormap
+            with out._block_refresh():  # one redraw of the new labels, not one per attribute
+                out.colormap = colormap
+                out.features = features
+                out.metadata = meta
+                out.scale, out.translate, out.units = kwargs["scale"], kwargs["translate"], kwargs["units"]
+                out.data = data
+            out.refresh()
         else:
             out = self.viewer.add_labels(data, name=name, features=features, metadata=meta, colormap=colormap,
                                          opacity=0.6, **kwargs)
@@ -334,17 +352,15 @@ class SegmentationWidget(widgets.Container):
         out.contour = 2 if self.outline.value else 0
         return out
 
-    def _show_run(self, src, out, pipe) -> None:
-        from napari.utils.colormaps import DirectLabelColormap
-
+    def _show_run(self, src, out, pieces, pipe) -> None:
         image = src.name(None)
         meta = {"particle_table": out.table, "label_index": out.index, "px_um": src.px_um, "image": image,
                 "preview": False, "frames": src.n_frames, "pipeline": pipe.to_dict(),
                 "source": src.layer.metadata.get("path"), "source_layer": src.layer.name,
                 "verdicts": out.verdicts}
-        colormap = DirectLabelColormap(color_dict=flag_colour_dict(out.table, index=out.index))
-        self.last_layer = self._put(f"{src.layer.name} particles", out.labels, self._layer_kwargs(src),
-                                    features_of(out.table, out.index), colormap, meta)
+        labels, features, colormap = pieces
+        self.last_layer = self._put(f"{src.layer.name} particles", labels, self._layer_kwargs(src),
+                                    features, colormap, meta)
         counts = ", ".join(f"{n} {f}" for f, n in flag_counts(out.table).items())
         frames = "" if src.frame is None else f", {src.n_frames} frames (one label plane each)"
         statuses = [s for _, s, _ in out.verdicts]
@@ -356,13 +372,11 @@ class SegmentationWidget(widgets.Container):
         self.legend.value = legend_html(out.table)
         self.row.value = ""
 
-    def _show_preview(self, src, res, window, shape) -> None:
-        from napari.utils.colormaps import DirectLabelColormap
-
+    def _show_preview(self, src, res, pieces, window, shape) -> None:
         offset = np.zeros(src.layer.ndim)
         if window is not None:
             offset[-2:] = (window[0].start, window[1].start)
-        labels = res.labels
+        labels, features, colormap = pieces
         if src.frame is not None:  # a one-plane stack at its frame: drawn on that frame only
             offset[0] = src.frame
             labels = labels[None]
@@ -370,9 +384,8 @@ class SegmentationWidget(widgets.Container):
         name = src.name(src.frame)
         meta = {"particle_table": res.table, "label_index": np.asarray(res.table["label"]), "px_um": src.px_um,
                 "image": name, "preview": True, "frame": src.frame, "source_layer": src.layer.name}
-        colormap = DirectLabelColormap(color_dict=flag_colour_dict(res.table))
         self.last_layer = self._put(f"{src.layer.name} preview", labels, self._layer_kwargs(src, translate),
-                                    features_of(res.table), colormap, meta)
+                                    features, colormap, meta)
         where = "" if window is None else (
             f" - preview of the tile rows {window[0].start}:{window[0].stop}, cols "
             f"{window[1].start}:{window[1].stop} of {shape[0]}x{shape[1]} px")
