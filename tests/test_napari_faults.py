@@ -12,32 +12,15 @@ import pytest
 
 pytest.importorskip("napari", reason="the napari extra is not installed (pip install katimage[test])")
 
+from _napari_helpers import open_layer as _open  # noqa: E402
+from _napari_helpers import run_and_wait as _run  # noqa: E402
+from _napari_helpers import wait_idle as _wait  # noqa: E402
 from katimage.imageio import write_tiff  # noqa: E402
 
 pytestmark = pytest.mark.napari
 
 
 # -- helpers ---------------------------------------------------------------------
-def _open(viewer, path, plugin="katimage"):
-    [layer] = viewer.open(str(path), plugin=plugin)
-    return layer
-
-
-def _wait(qtbot, widget, timeout=180_000):
-    from qtpy.QtCore import QThreadPool
-
-    qtbot.waitUntil(lambda: not widget.busy, timeout=timeout)
-    QThreadPool.globalInstance().waitForDone(timeout)
-    qtbot.wait(10)
-
-
-def _run(qtbot, widget, method="run"):
-    worker = getattr(widget, method)()
-    assert worker is not None, widget.status.value
-    _wait(qtbot, widget)
-    return getattr(widget, "last_layer", None)
-
-
 def _discs(shape, n, r_px, seed, bright=200, dark=60, noise=8.0):
     """Dark discs at random places on a bright, noisy background (drawn here, not with katimage)."""
     rng = np.random.default_rng(seed)

@@ -9,6 +9,9 @@ import pytest
 
 pytest.importorskip("napari", reason="the napari extra is not installed (pip install katimage[test])")
 
+from _napari_helpers import open_layer as _open  # noqa: E402
+from _napari_helpers import run_and_wait as _run  # noqa: E402
+from _napari_helpers import wait_idle as _wait  # noqa: E402
 from katimage.imageio import read_micrographs, write_tiff  # noqa: E402
 from katimage.table import read_csv  # noqa: E402
 
@@ -26,32 +29,10 @@ def field_tif(tmp_path_factory):
     return path
 
 
-def _open(viewer, path, plugin="katimage"):
-    [layer] = viewer.open(str(path), plugin=plugin)
-    return layer
-
-
-def _wait(qtbot, widget, timeout=120_000):
-    """Until the widget's worker has delivered its result (and its thread has ended)."""
-    from qtpy.QtCore import QThreadPool
-
-    qtbot.waitUntil(lambda: not widget.busy, timeout=timeout)
-    QThreadPool.globalInstance().waitForDone(timeout)
-    qtbot.wait(10)
-
-
-def _run(qtbot, widget, method="run"):
-    """Start ``widget.<method>()`` and wait for it; the layer it drew (segmentation)."""
-    worker = getattr(widget, method)()
-    assert worker is not None, widget.status.value
-    _wait(qtbot, widget)
-    return getattr(widget, "last_layer", None)
-
-
 def _feats(layer):
     """The particle rows of a Labels layer's features (row k = label value k; row 0 is background)."""
     feats = layer.features
-    assert feats["flag"][0] == "background"
+    assert feats["flag"].isna()[0] and np.isnan(feats["d_um"][0])  # background: empty
     return feats.iloc[1:].reset_index(drop=True)
 
 

@@ -75,9 +75,10 @@ class DcWidget(widgets.Container):
                                        tooltip="confidence level of the intervals")
         self.seed = widgets.SpinBox(label="seed [-]", value=0, min=0, max=2**31 - 1, tooltip="bootstrap seed")
         self.compute_button = widgets.PushButton(text="compute d_C and Gamma")
+        self.compute_button.native.setText("compute d_C and Gamma")  # magicgui turns "_" into a space
         self.result_box = wrapping_label()
         self.runner = Runner(self.compute_button, self.result_box)
-        self.plot = FigureBox(6.4)
+        self.plot = FigureBox(7.0)
         super().__init__(widgets=[
             self.before, self.after, self.pipeline_file, self.velocity, self.sigma_velocity, self.materials,
             self.estimator_box, self.form_holder, self.confidence, self.seed,
@@ -151,11 +152,17 @@ class DcWidget(widgets.Container):
         ax1, ax2 = fig.subplots(2, 1)
         draw_psd(ax1, data, res)
         draw_retention(ax2, data, res)
-        for ax in (ax1, ax2):  # legends beside the curves, not over them; a title that fits
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+        for ax in (ax1, ax2):  # legends under the axes, not over the curves; a title that fits
             if ax.get_legend() is not None:
                 ax.get_legend().remove()
-                ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
-                          frameon=False)
+                ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3, frameon=False,
+                          borderaxespad=0.0, handlelength=1.5, columnspacing=1.0)
+            if ax.get_xscale() == "log":  # plain 10, 20, 50 um labels that do not overlap
+                ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+                ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+                ax.xaxis.set_minor_formatter(NullFormatter())
             title = ax.get_title()
             if len(title) > 40:
                 ax.set_title(title.replace(", ", "\n", 1), fontsize=8)

@@ -21,7 +21,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["RicmWidget"]
 
-_SHOWN = ("contact", "a0_um", "a0_err_um", "R_um", "gamma_J_m2", "gamma_err_J_m2", "status")
+_SHOWN = ("contact", "status", "a0_um", "a0_err_um", "R_um", "gamma_J_m2", "gamma_err_J_m2")
 _EDGE = {True: "lime", False: "red"}
 TABLE_ROWS = 6  # rows of the contact table visible without scrolling
 
@@ -74,7 +74,7 @@ class RicmWidget(widgets.Container):
                               + TABLE_ROWS * rows.verticalHeader().defaultSectionSize() + 6)
         self.status = wrapping_label()
         self.runner = Runner(self.measure_button, self.status)
-        self.plot = FigureBox(3.0)
+        self.plot = FigureBox(3.6)
         self.method_holder = widgets.Container(widgets=[self.method_form], labels=False)
         super().__init__(widgets=[
             self.source, self.R_um, self.materials, self.wavelength_um, self.n_substrate, self.n_medium,
@@ -145,6 +145,8 @@ class RicmWidget(widgets.Container):
         self.accepted = np.zeros(0, bool)
         self.results.value = {c: [] for c in _SHOWN}
         self.plot.clear()
+        with self.accept.changed.blocked():
+            self.accept.value = False
 
     def _failed(self, exc: Exception) -> None:
         self._clear()
@@ -161,7 +163,7 @@ class RicmWidget(widgets.Container):
         self.contact.max = max(len(table) - 1, 0)
         self.select(0)
         if not self.accepted.all():
-            notify("warning", f"katimage RICM, {src.name(src.frame)}: {self.status.value}")
+            notify("warning", f"katimage RICM, {self.status.value}")
         return table
 
     def _draw_shapes(self) -> None:
@@ -173,7 +175,7 @@ class RicmWidget(widgets.Container):
         if self._frame is not None:  # on the measured frame of a stack only
             ellipses = [np.column_stack([np.full(len(e), float(self._frame)), e]) for e in ellipses]
         colours = [_EDGE[bool(a)] for a in self.accepted]
-        width = max(0.5, 0.1 * self.px_um_used)
+        width = max(2.0, min(layer.data.shape[-2:]) / 250)  # [px of the image]: visible at any zoom-out
         meta = {"contact_table": self.table, "source_layer": layer.name}
         shapes = self.viewer.layers[name] if name in self.viewer.layers else None
         if shapes is not None and shapes.ndim != layer.ndim:
@@ -195,7 +197,7 @@ class RicmWidget(widgets.Container):
     def _fill_table(self) -> None:
         t = self.table
         cols = {c: [f"{v:.4g}" if isinstance(v, float) else v for v in t[c].tolist()] for c in _SHOWN}
-        cols["accepted"] = self.accepted.tolist()
+        cols = {"contact": cols.pop("contact"), "accepted": self.accepted.tolist(), **cols}
         self.results.value = cols
         self.status.value = f"{self._name}: {summary_text(self.table, self.accepted)}"
 
@@ -232,7 +234,7 @@ class RicmWidget(widgets.Container):
         ax.set_ylabel("intensity")
         g = f", Gamma = {row['gamma_J_m2']:.3g} J/m2" if row["gamma_J_m2"] > 0 else ""
         ax.set_title(f"contact {row['contact']}: R = {R:.3g} um{g}\n{_short(row['status'])}", fontsize=8)
-        ax.legend(fontsize=7, loc="best", framealpha=0.7)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2, frameon=False)
         self.plot.draw()
 
     def set_accepted(self, i: int, accepted: bool) -> None:

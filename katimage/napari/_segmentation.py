@@ -225,22 +225,13 @@ def features_of(table: Table, index: np.ndarray | None = None):
     cols = {}
     for name in [*table.columns, "flag"]:
         v = flags_of(table) if name == "flag" else np.asarray(table[name])
-        if v.dtype.kind in "iu":
-            col = pd.array(np.zeros(n, np.int64), dtype="Int64")
-            col[:] = pd.NA
-            col[idx] = v
-        elif v.dtype.kind == "b":
-            col = pd.array(np.zeros(n, bool), dtype="boolean")
-            col[:] = pd.NA
-            col[idx] = v
-        elif v.dtype.kind == "f":
+        if v.dtype.kind == "f":
             col = np.full(n, np.nan)
-            col[idx] = v
-        else:
-            col = np.full(n, "", dtype=object)
-            col[idx] = v.astype(str)
+        else:  # Python values, None where there is no particle (napari's status bar skips None)
+            col = np.full(n, None, dtype=object)
+            v = v.tolist()
+        col[idx] = v
         cols[name] = col
-    cols["flag"][0] = "background"
     return pd.DataFrame(cols)
 
 
