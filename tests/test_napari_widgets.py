@@ -286,19 +286,9 @@ def test_ricm_widget_measures_a_synthetic_contact(make_napari_viewer, tmp_path, 
 
 def _field(tmp_path, name, seed, max_um=None):
     """A rendered particle field (the sample scene with another seed / a truncated size range)."""
-    from katimage.napari._sample_data import KAT_FIELD_SCENE
-    from katimage.synth.particles import load, render
-    from katimage.tomlio import loads_toml
+    from katimage.napari._sample_data import kat_field_tiff
 
-    doc = loads_toml(KAT_FIELD_SCENE)
-    doc["scene"]["seed"] = seed
-    doc["population"]["count"] = 120
-    if max_um is not None:
-        doc["population"]["max_um"] = max_um
-    scene = load(doc)
-    path = tmp_path / f"{name}.tif"
-    write_tiff(path, render(scene).image, scene.px_um)
-    return path
+    return kat_field_tiff(tmp_path / f"{name}.tif", seed=seed, count=120, max_um=max_um)
 
 
 def test_dc_widget_gives_the_numbers_of_katimage_dc(make_napari_viewer, tmp_path, capsys, qtbot):

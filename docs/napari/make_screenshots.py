@@ -52,20 +52,9 @@ def _shot(app, viewer, name: str) -> Path:
 
 
 def _field(tmp: Path, name: str, seed: int, max_um: float | None = None, count: int = 120) -> Path:
-    from katimage.imageio import write_tiff
-    from katimage.napari._sample_data import KAT_FIELD_SCENE
-    from katimage.synth.particles import load, render
-    from katimage.tomlio import loads_toml
+    from katimage.napari._sample_data import kat_field_tiff
 
-    doc = loads_toml(KAT_FIELD_SCENE)
-    doc["scene"]["seed"] = seed
-    doc["population"]["count"] = count
-    if max_um is not None:
-        doc["population"]["max_um"] = max_um
-    scene = load(doc)
-    path = tmp / f"{name}.tif"
-    write_tiff(path, render(scene).image, scene.px_um)
-    return path
+    return kat_field_tiff(tmp / f"{name}.tif", seed=seed, count=count, max_um=max_um)
 
 
 def main() -> int:

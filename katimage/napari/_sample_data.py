@@ -10,7 +10,7 @@ from typing import Any
 
 from katimage.tomlio import loads_toml
 
-__all__ = ["KAT_FIELD_SCENE", "RICM_CONTACT_SCENE", "kat_field", "ricm_contact"]
+__all__ = ["KAT_FIELD_SCENE", "RICM_CONTACT_SCENE", "kat_field", "kat_field_tiff", "ricm_contact"]
 
 #: A field like the paper's micrographs: 1.05 um/px, dark particles of about 22 um (21 px; a few under 10 px, flagged unresolved)
 #: on a bright background, some touching pairs, blur and noise; 8-bit.
@@ -113,6 +113,31 @@ def kat_field() -> list[tuple]:
     result = render(scene)
     return [_image_layer(result.image, scene.px_um, "synthetic KAT field",
                          {"scene": scene.to_dict(), "truth": result.truth})]
+
+
+def kat_field_tiff(path, *, seed: int, count: int | None = None, max_um: float | None = None):
+    """The sample field's scene with another ``seed`` (and ``count``, or a size range cut
+    at ``max_um``, as an after-impact field), written as an ImageJ-calibrated TIFF.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    from pathlib import Path
+
+    from katimage.imageio import write_tiff
+    from katimage.synth.particles import load, render
+
+    doc = loads_toml(KAT_FIELD_SCENE, where="katimage sample kat_field")
+    doc["scene"]["seed"] = seed
+    if count is not None:
+        doc["population"]["count"] = count
+    if max_um is not None:
+        doc["population"]["max_um"] = max_um
+    scene = load(doc, where="sample kat_field")
+    write_tiff(path, render(scene).image, scene.px_um)
+    return Path(path)
 
 
 def ricm_contact() -> list[tuple]:
