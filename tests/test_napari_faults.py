@@ -378,6 +378,14 @@ def test_errors_reach_napari_notifications_and_clear_stale_results(make_napari_v
     assert any(sev == "error" and "no image layer" in msg for sev, msg in notes)
     qtbot.wait(300)
 
+    # image verdicts (SegmentationResult.findings) go to the status line and to notifications
+    from katimage.verdict import Finding
+
+    found = Finding("warning", "specks", "62 % of the objects are below 10 px per diameter", "check the threshold")
+    text = seg._verdicts([("x.tif", "warning", [found])])
+    assert text == f"x.tif: {found.line()}"
+    assert ("warning", f"x.tif: {found.line()}") in notes
+
     # RICM: a good run, then a failing one -> the stale table, overlay and plot are gone
     from katimage.napari._sample_data import ricm_contact
 
