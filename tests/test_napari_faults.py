@@ -251,6 +251,61 @@ def test_3000px_run_keeps_the_event_loop_responsive_and_cancel_works(make_napari
     assert image.name == "big"
 
 
+def test_ricm_fit_R_and_dc_from_folders_keep_the_event_loop_responsive(make_napari_viewer, tmp_path, qtbot):
+    """RICM with fit_R and d_C from folders of images (the other two freezes of the issue)
+    run in workers: the main thread never works more than 0.2 s without returning to the
+    event loop (main-thread CPU between 10 ms QTimer ticks; the wall figure is printed),
+    beyond what napari and matplotlib cost by themselves, measured in the same test: a
+    napari progress bar, napari's first ``add_shapes`` (one ellipse) and a redraw of the
+    widget's figure."""
+    from napari.utils import progress
+
+    from katimage.napari._dc_widget import DcWidget
+    from katimage.napari._ricm_widget import RicmWidget
+    from katimage.napari._sample_data import kat_field_tiff, ricm_contact
+
+    viewer = make_napari_viewer(show=True)
+    [(data, kwargs, _)] = ricm_contact()
+    viewer.add_image(data, **kwargs)
+    ricm = RicmWidget(viewer)
+    viewer.window.add_dock_widget(ricm)
+    qtbot.wait(200)
+
+    def napari_progress_bar():
+        with progress(total=2, desc="probe") as bar:
+            bar.update(1)
+            qtbot.wait(50)
+            bar.update(1)
+
+    napari_cost = max(_largest_gap(qtbot, napari_progress_bar, lambda: True)[1], _largest_gap(
+        qtbot, lambda: viewer.add_shapes([np.array([[0, 0], [0, 5], [5, 5], [5, 0]], float)], shape_type="ellipse",
+                                         visible=False, name="probe"), lambda: True)[1])
+    ricm.method_form["fit_R"].value = True
+    ricm_gap = _largest_gap(qtbot, ricm.measure, lambda: not ricm.busy)
+    assert ricm.table is not None and len(ricm.table) == 1, ricm.status.value
+    ricm_fig = _largest_gap(qtbot, ricm.plot.canvas.draw, lambda: True)[1]
+
+    for sub, seeds, max_um in (("before", (11, 12), None), ("after", (21, 22), 24.0)):
+        (tmp_path / sub).mkdir()
+        for seed in seeds:
+            kat_field_tiff(tmp_path / sub / f"{seed}.tif", seed=seed, count=120, max_um=max_um)
+    dc = DcWidget(viewer)
+    viewer.window.add_dock_widget(dc)
+    for box, sub in ((dc.before, "before"), (dc.after, "after")):
+        box.kind.value = "folder"
+        box.folder.value = tmp_path / sub
+    dc.estimator_box.value = "removal_50"
+    dc_gap = _largest_gap(qtbot, dc.compute, lambda: not dc.busy)
+    assert dc.result is not None and dc.result.n_before > 100, dc.result_box.value
+    dc_fig = _largest_gap(qtbot, dc.plot.canvas.draw, lambda: True)[1]
+    print(f"\nlargest event-loop gap wall / main-thread CPU: RICM fit_R {ricm_gap[0] * 1000:.0f} / "
+          f"{ricm_gap[1] * 1000:.0f} ms ({ricm_gap[2]:.1f} s), d_C from folders {dc_gap[0] * 1000:.0f} / "
+          f"{dc_gap[1] * 1000:.0f} ms ({dc_gap[2]:.1f} s); napari alone {napari_cost * 1000:.0f} ms, figure "
+          f"redraws {ricm_fig * 1000:.0f} / {dc_fig * 1000:.0f} ms (CPU)")
+    assert ricm_gap[1] < 0.2 + napari_cost + ricm_fig, (ricm_gap, napari_cost, ricm_fig)
+    assert dc_gap[1] < 0.2 + napari_cost + dc_fig, (dc_gap, napari_cost, dc_fig)
+
+
 # -- 4: the window fits the screen -----------------------------------------------------
 def test_window_width_never_exceeds_the_screen(make_napari_viewer, field_tif, qtbot):
     from qtpy.QtWidgets import QApplication
