@@ -144,6 +144,16 @@ def test_rerun_targets_the_chosen_image_not_the_selected_layer(make_napari_viewe
 
 
 # -- 3: responsive, with progress and cancel --------------------------------------
+def _napari_progress_bar(qtbot):
+    """Show one of napari's own progress bars (what a run's progress costs napari)."""
+    from napari.utils import progress
+
+    with progress(total=2, desc="probe") as bar:
+        bar.update(1)
+        qtbot.wait(50)
+        bar.update(1)
+
+
 def _largest_gap(qtbot, start, done, tick_ms=10):
     """Largest interval between QTimer ticks (every ``tick_ms``) from ``start()`` until
     ``done()``: ``(wall [s], main-thread CPU [s], duration [s])``. The CPU figure is the
@@ -199,10 +209,7 @@ def test_3000px_run_keeps_the_event_loop_responsive_and_cancel_works(make_napari
     qtbot.wait(300)
 
     def napari_progress_bar():
-        with progress(total=2, desc="probe") as bar:
-            bar.update(1)
-            qtbot.wait(50)
-            bar.update(1)
+        _napari_progress_bar(qtbot)
 
     base = [_largest_gap(qtbot, image.refresh, lambda: True), _largest_gap(qtbot, napari_progress_bar, lambda: True)]
     base_wall, base_cpu = max(b[0] for b in base), max(b[1] for b in base)
@@ -258,8 +265,6 @@ def test_ricm_fit_R_and_dc_from_folders_keep_the_event_loop_responsive(make_napa
     beyond what napari and matplotlib cost by themselves, measured in the same test: a
     napari progress bar, napari's first ``add_shapes`` (one ellipse) and a redraw of the
     widget's figure."""
-    from napari.utils import progress
-
     from katimage.napari._dc_widget import DcWidget
     from katimage.napari._ricm_widget import RicmWidget
     from katimage.napari._sample_data import kat_field_tiff, ricm_contact
@@ -272,10 +277,7 @@ def test_ricm_fit_R_and_dc_from_folders_keep_the_event_loop_responsive(make_napa
     qtbot.wait(200)
 
     def napari_progress_bar():
-        with progress(total=2, desc="probe") as bar:
-            bar.update(1)
-            qtbot.wait(50)
-            bar.update(1)
+        _napari_progress_bar(qtbot)
 
     napari_cost = max(_largest_gap(qtbot, napari_progress_bar, lambda: True)[1], _largest_gap(
         qtbot, lambda: viewer.add_shapes([np.array([[0, 0], [0, 5], [5, 5], [5, 0]], float)], shape_type="ellipse",
