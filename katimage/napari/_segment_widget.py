@@ -248,7 +248,7 @@ class SegmentationWidget(widgets.Container):
             self._timer.start()
 
     def _error(self, exc: Exception, image: str = "") -> None:
-        """An error: status line and napari notification (the stale preview goes)."""
+        """An error: status line and napari notification; the legend and the row box are cleared."""
         where = f"{image}: " if image and image not in str(exc) else ""
         self.status.value = f"error: {where}{exc}"
         notify("error", f"katimage segmentation: {where}{exc}")
