@@ -22,6 +22,10 @@ px_um              pixel size [um/px]
 image_h_px         image height [px]
 image_w_px         image width [px]
 =================  =====================================================================
+
+Values that were not measured (``bg_grey``/``fg_grey`` of a particle without an
+annulus or a core: the columns of :data:`MAY_BE_EMPTY`) are NaN in memory and empty
+cells in a CSV file; NaN or inf anywhere else is refused.
 """
 
 from __future__ import annotations
@@ -36,7 +40,10 @@ import numpy as np
 
 from katimage.errors import InputError
 
-__all__ = ["Table", "read_csv"]
+__all__ = ["MAY_BE_EMPTY", "Table", "read_csv"]
+
+#: float columns whose unknown values are NaN (an empty CSV cell); elsewhere NaN is refused
+MAY_BE_EMPTY = frozenset({"bg_grey", "fg_grey"})
 
 
 class Table:
@@ -137,6 +144,8 @@ class Table:
     def to_csv(self, path: str | os.PathLike | None = None, *, float_format: str = "{:.10g}") -> str:
         """Write CSV (header + rows); NaN and inf are refused. Returns the text.
 
+        NaN in a column of :data:`MAY_BE_EMPTY` is written as an empty cell.
+
         The file is written atomically when ``path`` is given.
         """
         buf = io.StringIO()
@@ -145,7 +154,8 @@ class Table:
         cols = list(self._cols.values())
         for name, col in self._cols.items():
             if col.dtype.kind == "f" and not np.all(np.isfinite(col)):
-                raise InputError(f"column {name!r} has NaN or inf values; a table file never stores them")
+                if name not in MAY_BE_EMPTY or np.any(np.isinf(col)):
+                    raise InputError(f"column {name!r} has NaN or inf values; a table file never stores them")
         for i in range(self._n):
             w.writerow([_fmt(c[i], float_format) for c in cols])
         text = buf.getvalue()
@@ -161,6 +171,8 @@ def _fmt(v: Any, float_format: str) -> str:
     if isinstance(v, (bool, np.bool_)):
         return "true" if v else "false"
     if isinstance(v, (float, np.floating)):
+        if v != v:  # NaN (only in MAY_BE_EMPTY columns): an empty cell
+            return ""
         text = float_format.format(float(v))
         # keep a float column float on reading: "1" would come back as an integer
         return text if any(c in text for c in ".eEn") else text + ".0"
@@ -169,7 +181,12 @@ def _fmt(v: Any, float_format: str) -> str:
     return str(v)
 
 
-def _parse_column(values: list[str]) -> np.ndarray:
+def _parse_column(values: list[str], may_be_empty: bool = False) -> np.ndarray:
+    if may_be_empty:
+        try:
+            return np.array([float(v) if v.strip() else np.nan for v in values], dtype=np.float64)
+        except ValueError:
+            pass
     low = [v.strip().lower() for v in values]
     if low and all(v in ("true", "false") for v in low):
         return np.array([v == "true" for v in low], dtype=bool)
@@ -214,11 +231,11 @@ def read_csv(path: str | os.PathLike, *, required: Iterable[str] = ()) -> Table:
     for i, r in enumerate(rows, start=2):
         if len(r) != len(header):
             raise InputError(f"{path}:{i}: {len(r)} fields, header has {len(header)}")
-    cols = {h: _parse_column([r[j] for r in rows]) for j, h in enumerate(header)}
+    cols = {h: _parse_column([r[j] for r in rows], h in MAY_BE_EMPTY) for j, h in enumerate(header)}
     if not rows:
         cols = {h: np.array([], dtype=np.float64) for h in header}
     for name, col in cols.items():
-        if col.dtype.kind == "f" and not np.all(np.isfinite(col)):
+        if col.dtype.kind == "f" and not np.all(np.isfinite(col)) and (name not in MAY_BE_EMPTY or np.any(np.isinf(col))):
             raise InputError(f"{path}: column {name!r} has NaN or inf values")
     return Table(cols)
 

@@ -350,7 +350,7 @@ def test_experiment_options(tmp_path):
 def test_overlay_downsamples_big_images(tmp_path):
     from matplotlib.image import imread
 
-    from katimage.batch.overlay import FLAG_COLOURS, flag_of, render_overlay
+    from katimage.overlay import FLAG_COLOURS, flag_of, render_overlay
 
     yy, xx = np.mgrid[:2500, :1300]
     labels = np.zeros((2500, 1300), np.int32)

@@ -81,7 +81,7 @@ def test_segmentation_widget_equals_katimage_measure(make_napari_viewer, field_t
 
 
 def test_unresolved_particles_are_flagged_and_coloured(make_napari_viewer, field_tif):
-    from katimage.batch.overlay import FLAG_COLOURS
+    from katimage.overlay import FLAG_COLOURS
     from katimage.napari._segment_widget import SegmentationWidget
 
     viewer = make_napari_viewer()

@@ -7,7 +7,7 @@ import pytest
 
 from katimage.psd import class_table, moment_ratio, psd, weighted_quantile
 from katimage.table import Table
-from katimage.plugins.stages.measure import ml_weights
+from katimage.segment.geometry import ml_weights
 
 
 def _field_table(rng, W=400, H=400, n=100, name="f"):

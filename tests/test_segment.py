@@ -195,7 +195,7 @@ def test_trust_flags_and_ml_weights():
     assert t["edge"].sum() == 1 and np.all(t["ml_weight"][t["edge"]] == 0)
     inner = ~t["edge"]
     W, H = shape[1], shape[0]
-    expect = W * H / ((W - t["bbox_w_px"]) * (H - t["bbox_h_px"]))
+    expect = W * H / ((W - t["bbox_w_px"] - 1) * (H - t["bbox_h_px"] - 1))
     np.testing.assert_allclose(t["ml_weight"][inner], expect[inner])
     np.testing.assert_allclose(t["px_per_d"], t["d_um"] / 0.5)
     np.testing.assert_array_equal(t["resolved"], t["px_per_d"] >= 10)
@@ -232,7 +232,7 @@ def test_label_stage_slices_are_find_objects_of_the_labels():
     img = rng.normal(100.0, 5.0, m.shape)
     meas = create("stage", {"use": "measure"})
     a, b = meas.apply(img, lab, 0.5, "x"), meas.apply(img, lab, 0.5, "x", slices=sl)
-    assert all(np.array_equal(a[k], b[k]) for k in a.columns)
+    assert all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f") for k in a.columns)
 
 
 def test_subclass_overriding_only_apply_keeps_its_apply_in_the_pipeline():

@@ -54,10 +54,12 @@ IMAGES = list(_images())
 
 
 def _check_table(table):
-    assert table.to_csv() is not None  # refuses NaN/inf
+    from katimage.table import MAY_BE_EMPTY
+
+    assert table.to_csv() is not None  # refuses NaN/inf (NaN allowed as empty cells in MAY_BE_EMPTY)
     for name in table.columns:
         col = table[name]
-        if col.dtype.kind == "f":
+        if col.dtype.kind == "f" and name not in MAY_BE_EMPTY:
             assert np.all(np.isfinite(col)), name
     if len(table):
         assert np.all(table["d_um"] >= 0) and np.all(table["d_count_um"] > 0)

@@ -6,7 +6,7 @@
 - :func:`katimage.batch.experiment.load_experiment` ``(folder, config=None) -> Experiment``:
   ``kat.toml`` validated, images discovered; :func:`~katimage.batch.experiment.template`.
 - :mod:`katimage.batch.cache` (per-image cache), :mod:`katimage.batch.images` (process
-  pool), :mod:`katimage.batch.contacts` (RICM), :mod:`katimage.batch.overlay`,
+  pool), :mod:`katimage.batch.contacts` (RICM), :mod:`katimage.overlay`,
   :mod:`katimage.batch.figures`, :mod:`katimage.batch.html` (report.html).
 """
 

@@ -1,7 +1,7 @@
 """Summary figures of the batch that no single-step module draws.
 
 The PSD (Q3/Q0 with d_C marked) and retention figures come from :mod:`katimage.dc`'s
-plot helpers; the per-image QA overlays from :mod:`katimage.batch.overlay`. This module
+plot helpers; the per-image QA overlays from :mod:`katimage.overlay`. This module
 adds Gamma against impact velocity (the paper's Fig. 11 trend) for several impacts.
 All figures use :class:`matplotlib.figure.Figure` with the Agg canvas (no pyplot state)
 and are written atomically.

@@ -99,7 +99,7 @@ def measure_file(task: ImageTask, pipeline_toml: str, cache_dir: str, overlay_ma
         User errors (unreadable file, no calibration ...) are cached like results;
         internal errors are returned with ``cacheable = False``.
     """
-    from katimage.batch.overlay import flag_of, render_overlay
+    from katimage.overlay import flag_of, render_overlay
     from katimage.errors import KatimageError
     from katimage.imageio import read_micrographs
 

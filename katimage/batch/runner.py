@@ -35,7 +35,7 @@ import numpy as np
 from katimage.batch.cache import CACHE_DIR, entry_paths
 from katimage.batch.experiment import Experiment, load_experiment
 from katimage.batch.images import make_tasks, run_tasks
-from katimage.batch.overlay import flag_of
+from katimage.overlay import flag_of
 from katimage.jsonio import json_safe, write_json
 from katimage.table import Table, read_csv
 

@@ -130,7 +130,7 @@ def insert_position(kinds: Sequence[str], new_kind: str) -> int:
 
 def flags_of(table: Table) -> np.ndarray:
     """Per-particle flag ("accepted", "unresolved" or "edge"), as the batch's QA overlay."""
-    from katimage.batch.overlay import flag_of
+    from katimage.overlay import flag_of
 
     return flag_of(table["edge"], table["resolved"])
 
@@ -140,7 +140,7 @@ def flag_colour_dict(table: Table, opacity: float = 1.0) -> dict[Any, tuple]:
 
     Background (0) and unknown labels (None key) are transparent.
     """
-    from katimage.batch.overlay import FLAG_COLOURS
+    from katimage.overlay import FLAG_COLOURS
 
     colours: dict[Any, tuple] = {None: TRANSPARENT, 0: TRANSPARENT}
     for lab, flag in zip(np.asarray(table["label"]).tolist(), flags_of(table).tolist()):

@@ -363,14 +363,15 @@ class KatTables:
 
 def _measured_table(d_um, fld, y_um, x_um, spec: KatScene, rng, d_rel_sd: float, min_px_per_d: float) -> Table:
     """Measure-schema rows of round particles at given centroids (size noise, edge flags, ML weights)."""
-    from katimage.plugins.stages.measure import ml_weights
+    from katimage.segment.geometry import ml_weights
 
     H, W = spec.field.shape_px
     px = spec.field.px_um
     n = d_um.size
     d = d_um * np.maximum(1.0 + d_rel_sd * rng.standard_normal(n), 0.05)
     r = d / 2
-    edge = (y_um < r) | (x_um < r) | (y_um > H * px - r) | (x_um > W * px - r)
+    reach = r + 0.5 * px  # a drawn disc covers pixel 0 (centre at px / 2) when its centre lies within this
+    edge = (y_um < reach) | (x_um < reach) | (y_um > H * px - reach) | (x_um > W * px - reach)
     ext_px = np.minimum(d / px, min(H, W) - 1.0)
     return Table({
         "image": np.array([f"field_{f:02d}.tif" for f in fld], dtype=object),

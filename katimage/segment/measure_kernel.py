@@ -1,0 +1,283 @@
+"""The measure kernel: grey sums, moments and local levels of all particles in one pass.
+
+Every pixel near a particle gets a *class* from its Euclidean distance to the particle
+mask (``d1``, background pixels) or its depth inside the mask (distance to the nearest
+background pixel, particle pixels), and an *owner*: its own label (particle pixels) or the
+nearest label (background pixels). Classes:
+
+==  ======================================================================================
+1   outer zone: background, ``d1 <= margin_px``
+2   inner band: particle, depth ``< core_depth_px``
+3   foreground ring: particle, ``core_depth_px <= depth < core_depth_px + ring_px``
+4   deep core: particle, depth ``>= core_depth_px + ring_px``
+5   background annulus: background, ``margin_px < d1 <= margin_px + bg_width_px``
+==  ======================================================================================
+
+Per owner, the kernel returns the grey sum and pixel count of each class, the pixel
+count and centroid of the particle, and the medians of the ring, the deep core, the
+whole core (ring and deep) and the annulus. All particles are reduced at once
+(``np.bincount`` over (owner, class) and grey histograms), in row strips that bound the
+temporaries; a strip is padded by the reach of the classes, so its classes are those of
+the whole image.
+
+Owners: where no two particles lie within ``reach`` of each other's bounding box, a grey
+dilation of the label image gives the owner; elsewhere (any crowded particle in the
+strip), the nearest label of ``cv2.distanceTransformWithLabels`` (L2, 5 x 5 mask; ties
+and the few pixels where its approximate metric and the exact one disagree are at equal
+distance from two particles within a fraction of a pixel). Both rules give the same owner
+to every classed pixel of a particle without neighbours (test
+``tests/test_measure_kernel.py``), so a particle's sums do not depend on which rule its
+strip used, nor on the strip boundaries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from katimage.segment.geometry import crowded, disc
+
+__all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "nearest_owner", "particle_sums", "reach_px",
+           "subpixel_area"]
+
+N_CLASSES = 6  # 0 (unused) + the five classes of the module notes
+_ROWS_PER_STRIP = 512  # strips bound the temporaries (about 30 bytes per strip pixel)
+_MEDIANS = ("ring", "deep", "core", "annulus")
+
+
+@dataclass
+class ParticleSums:
+    """What the kernel measured per particle (rows in the order of ``ids``).
+
+    Attributes
+    ----------
+    ids : (n,) int64 ndarray
+        Label ids.
+    box : (n, 4) int64 ndarray
+        Bounding boxes ``y0, y1, x0, x1`` (end exclusive) [px].
+    count : (n,) float64 ndarray
+        Particle pixels.
+    cy, cx : (n,) float64 ndarray
+        Centroid (row, column of pixel centres at integers) [px].
+    grey_sum, n_px : (n, N_CLASSES) float64 ndarray
+        Sum of grey values and number of pixels of each class (column = class).
+    median : dict of str to (n,) float64 ndarray
+        Median grey of ``ring``, ``deep``, ``core`` (ring and deep) and ``annulus``
+        (NaN where the class has no pixel).
+    crowded : (n,) bool ndarray
+        Another particle within ``reach`` of the bounding box.
+    """
+
+    ids: np.ndarray
+    box: np.ndarray
+    count: np.ndarray
+    cy: np.ndarray
+    cx: np.ndarray
+    grey_sum: np.ndarray
+    n_px: np.ndarray
+    median: dict
+    crowded: np.ndarray
+
+
+def reach_px(margin_px: float, bg_width_px: float, core_depth_px: float, ring_px: float) -> int:
+    """Rows/columns of padding that contain every classed pixel of a particle (plus one)."""
+    return int(np.ceil(max(margin_px + bg_width_px, core_depth_px + ring_px))) + 1
+
+
+def hist_median(hist: np.ndarray) -> np.ndarray:
+    """Per-row median of grey values 0..255 from (n, 256) counts (as :func:`numpy.median`); NaN if empty."""
+    cnt = hist.sum(1)
+    cum = np.cumsum(hist, axis=1)
+    lo = np.argmax(cum >= ((cnt + 1) // 2)[:, None], axis=1)
+    hi = np.argmax(cum >= (cnt // 2 + 1)[:, None], axis=1)
+    return np.where(cnt > 0, 0.5 * (lo + hi), np.nan)
+
+
+def grouped_median(group: np.ndarray, values: np.ndarray, n_groups: int) -> np.ndarray:
+    """Median of ``values`` per group id 0..n_groups-1 (as :func:`numpy.median`); NaN if empty.
+
+    One sort by (group, value) for all groups.
+    """
+    order = np.lexsort((values, group))
+    v = values[order].astype(np.float64)
+    cnt = np.bincount(group, minlength=n_groups)
+    start = np.cumsum(cnt) - cnt
+    med = np.full(n_groups, np.nan)
+    ok = cnt > 0
+    lo = start[ok] + (cnt[ok] - 1) // 2
+    hi = start[ok] + cnt[ok] // 2
+    med[ok] = 0.5 * (v[lo] + v[hi])
+    return med
+
+
+def _boxes(labels: np.ndarray, slices) -> tuple[np.ndarray, np.ndarray]:
+    from scipy import ndimage
+
+    if slices is None:
+        slices = ndimage.find_objects(labels)
+    ids = np.array([i + 1 for i, s in enumerate(slices) if s is not None], dtype=np.int64)
+    box = np.array([(s[0].start, s[0].stop, s[1].start, s[1].stop) for s in slices if s is not None],
+                   dtype=np.int64).reshape(ids.size, 4)
+    return ids, box
+
+
+def nearest_owner(lab: np.ndarray) -> np.ndarray:
+    """(h, w) int32: each pixel's own label, or the label of its nearest particle pixel.
+
+    ``cv2.distanceTransformWithLabels`` (L2, 5 x 5 mask, one label per particle pixel),
+    mapped back to the particle labels. All zeros when ``lab`` has no particle.
+    """
+    bg = cv2.compare(lab, 0, cv2.CMP_EQ)
+    if not bg.size or bg.all():
+        return np.zeros(lab.shape, np.int32)
+    bg = cv2.bitwise_and(bg, 1)
+    _, idx = cv2.distanceTransformWithLabels(bg, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    part = bg == 0
+    lut = np.zeros(int(idx.max()) + 1, np.int32)
+    lut[idx[part]] = lab[part]
+    return lut[idx]
+
+
+def _dilated_owner(lab: np.ndarray, half: int) -> np.ndarray:
+    """(h, w) int32: the largest label within Chebyshev distance ``half`` (exact in float32 below 2^24)."""
+    k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * half + 1, 2 * half + 1))
+    return cv2.dilate(lab.astype(np.float32), k).astype(np.int32)
+
+
+def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg_width_px: float,
+                  core_depth_px: float, ring_px: float = 2.0, slices=None,
+                  owner_rule: str = "auto") -> ParticleSums:
+    """Sums, moments and local levels of every particle (module notes).
+
+    Parameters
+    ----------
+    image : (M, N) ndarray
+        Grey image (any real dtype; uint8 uses grey histograms for the medians).
+    labels : (M, N) int ndarray
+        Labels (0 = background).
+    margin_px, bg_width_px, core_depth_px, ring_px : float
+        Class limits [px] (module notes).
+    slices : list or None, optional
+        ``scipy.ndimage.find_objects(labels)`` when known.
+    owner_rule : {"auto", "nearest"}, optional
+        ``"nearest"`` takes the nearest-label owner in every strip (for tests; the result
+        is the same).
+
+    Returns
+    -------
+    ParticleSums
+    """
+    labels = np.ascontiguousarray(labels, dtype=np.int32)
+    H, W = labels.shape
+    ids, box = _boxes(labels, slices)
+    n = ids.size
+    m, R, D, w = float(margin_px), float(margin_px + bg_width_px), float(core_depth_px), float(ring_px)
+    reach = reach_px(m, R - m, D, w)
+    y0, y1, x0, x1 = box.T
+    crowd = crowded(y0, y1, x0, x1, reach)
+    out = ParticleSums(ids, box, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((n, N_CLASSES)),
+                       np.zeros((n, N_CLASSES)), {k: np.full(n, np.nan) for k in _MEDIANS}, crowd)
+    if not n:
+        return out
+    row = np.zeros(int(ids[-1]) + 1, np.int64)
+    row[ids] = np.arange(n)
+    ey0, ey1 = y0 - reach, y1 + reach
+    near_k, far_k = disc(m), disc(R)
+    core_k, deep_k = disc(D, strict=True), disc(D + w, strict=True)  # depth >= r <=> erosion by the open disc
+    u8 = image.dtype == np.uint8
+    sy = np.zeros(n)
+    sx = np.zeros(n)
+    pending: dict[int, np.ndarray] = {}  # u8: (3, 256) histograms of particles that span strips
+    samples: list[tuple] = []  # other dtypes: (row, median class, grey)
+    for r0 in range(0, H, _ROWS_PER_STRIP):
+        r1 = min(r0 + _ROWS_PER_STRIP, H)
+        hit = (ey0 < r1) & (ey1 > r0)
+        if not hit.any():
+            continue
+        a, b = max(r0 - reach, 0), min(r1 + reach, H)
+        inner = slice(r0 - a, r1 - a)
+        lab = labels[a:b]
+        fgm = cv2.bitwise_and(cv2.compare(lab, 0, cv2.CMP_NE), 1)
+        near = cv2.dilate(fgm, near_k)[inner]
+        far = cv2.dilate(fgm, far_k)[inner]
+        cls = cv2.add(near, fgm[inner])
+        cls = cv2.add(cls, cv2.erode(fgm, core_k)[inner])
+        cls = cv2.add(cls, cv2.erode(fgm, deep_k)[inner])
+        cls = cv2.scaleAdd(cv2.subtract(far, near), 5.0, cls)
+        del near, far, fgm
+        if owner_rule == "nearest" or (crowd & hit).any():
+            owner = nearest_owner(lab)[inner]
+        else:
+            owner = _dilated_owner(lab, reach)[inner]
+        px = np.flatnonzero(cls)
+        c = cls.ravel()[px].astype(np.int64)
+        j = row[owner.ravel()[px]]
+        del owner
+        g = image[r0:r1].ravel()[px]
+        key = j * N_CLASSES + c
+        out.grey_sum += np.bincount(key, weights=g.astype(np.float64), minlength=n * N_CLASSES).reshape(n, N_CLASSES)
+        out.n_px += np.bincount(key, minlength=n * N_CLASSES).reshape(n, N_CLASSES)
+        part = (c >= 2) & (c <= 4)
+        jp, pp = j[part], px[part]
+        sy += np.bincount(jp, weights=(pp // W + r0).astype(np.float64), minlength=n)
+        sx += np.bincount(jp, weights=(pp % W).astype(np.float64), minlength=n)
+        med = c >= 3
+        jm, cm, gm = j[med], c[med] - 3, g[med]
+        if not u8:
+            samples.append((jm, cm, gm))
+            continue
+        loc, inv = np.unique(jm, return_inverse=True)
+        hist = np.bincount((inv * 3 + cm) * 256 + gm, minlength=loc.size * 768).reshape(loc.size, 3, 256)
+        spans = (np.maximum(ey0[loc], 0) < r0) | (np.minimum(ey1[loc], H) > r1)  # classed pixels beyond this strip
+        for i in np.flatnonzero(spans).tolist():  # particles cut by a strip boundary (a few per strip)
+            k = int(loc[i])
+            pending[k] = pending[k] + hist[i] if k in pending else hist[i].astype(np.int64)
+        keep = ~spans
+        _fill_medians(out.median, loc[keep], hist[keep])
+    if pending:
+        keys = np.fromiter(pending, np.int64, len(pending))
+        _fill_medians(out.median, keys, np.stack([pending[k] for k in keys.tolist()]))
+    if samples:
+        jm, cm, gm = (np.concatenate(s) for s in zip(*samples))
+        for name, sel in (("ring", cm == 0), ("deep", cm == 1), ("core", cm <= 1), ("annulus", cm == 2)):
+            out.median[name] = grouped_median(jm[sel], gm[sel], n)
+    out.count = out.n_px[:, 2:5].sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out.cy = sy / out.count
+        out.cx = sx / out.count
+    return out
+
+
+def _fill_medians(median: dict, rows: np.ndarray, hist: np.ndarray) -> None:
+    """Medians of (k, 3, 256) histograms (ring, deep, annulus) into the rows ``rows``."""
+    if not rows.size:
+        return
+    median["ring"][rows] = hist_median(hist[:, 0])
+    median["deep"][rows] = hist_median(hist[:, 1])
+    median["core"][rows] = hist_median(hist[:, 0] + hist[:, 1])
+    median["annulus"][rows] = hist_median(hist[:, 2])
+
+
+def subpixel_area(s: ParticleSums) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Partial-area estimate of every particle from its own levels.
+
+    Returns
+    -------
+    area_px : (n,) ndarray
+        ``sum_zone (I - bg) / (fg - bg)`` (NaN where ``ok`` is False).
+    fg, bg : (n,) ndarray
+        The particle's foreground (core median) and background (annulus median) levels,
+        NaN where it has no core or no annulus (never another particle's level).
+    ok : (n,) bool ndarray
+        Both levels are the particle's own and differ.
+    """
+    fg, bg = s.median["core"], s.median["annulus"]
+    zone = s.grey_sum[:, 1:5].sum(1)
+    num = s.n_px[:, 1:5].sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        contrast = fg - bg
+        ok = np.isfinite(contrast) & (contrast != 0)
+        area = np.where(ok, np.clip((zone - num * bg) / np.where(ok, contrast, 1.0), 0.0, None), np.nan)
+    return area, fg, bg, ok

@@ -1,0 +1,198 @@
+"""The measure kernel (katimage.segment.measure_kernel) and core geometry (katimage.segment.geometry).
+
+- the whole-image pass equals a per-particle reference built from exact Euclidean
+  distances, crowded particles included (1e-12);
+- the isolated (dilated-owner) and crowded (nearest-label) owner rules agree on the same
+  particles (1e-12);
+- the Miles-Lantuejoul weight is unbiased (Monte Carlo);
+- unknown levels are NaN (empty CSV cells), never another particle's or 0.0;
+- the core never imports a plugin module.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from katimage.segment.geometry import ml_weights
+from katimage.segment.measure_kernel import N_CLASSES, nearest_owner, particle_sums
+
+KW = dict(margin_px=4.0, bg_width_px=3.0, core_depth_px=3.0, ring_px=2.0)
+
+
+def _field(rng, shape, n, r_lo, r_hi, dtype):
+    """Random overlapping discs (touching, crowded and isolated ones) and a noisy grey image."""
+    H, W = shape
+    lab = np.zeros(shape, np.int32)
+    yy, xx = np.mgrid[:H, :W]
+    for k in range(1, n + 1):
+        cy, cx, r = rng.uniform(0, H), rng.uniform(0, W), rng.uniform(r_lo, r_hi)
+        lab[(yy - cy) ** 2 + (xx - cx) ** 2 <= r * r] = k
+    u = np.unique(lab)
+    lut = np.zeros(lab.max() + 1, np.int32)
+    lut[u] = np.arange(u.size)
+    lab = lut[lab]
+    img = ndimage.gaussian_filter(np.where(lab > 0, 60.0, 200.0), 1.0) + rng.normal(0, 6, shape)
+    img = np.clip(img, 0, 255)
+    return lab, img.astype(dtype) if dtype != np.uint8 else np.rint(img).astype(np.uint8)
+
+
+def _reference(image, lab):
+    """Per-particle sums from exact distances (scipy EDT) and the kernel's owner rule, one particle at a time."""
+    m, R, D, w = KW["margin_px"], KW["margin_px"] + KW["bg_width_px"], KW["core_depth_px"], KW["ring_px"]
+    d1 = ndimage.distance_transform_edt(lab == 0)  # background: distance to the nearest particle pixel
+    depth = ndimage.distance_transform_edt(lab != 0)  # particle: distance to the nearest background pixel
+    part = lab > 0
+    cls = np.zeros(lab.shape, np.int64)
+    cls[~part & (d1 <= m)] = 1
+    cls[part & (depth < D)] = 2
+    cls[part & (depth >= D) & (depth < D + w)] = 3
+    cls[part & (depth >= D + w)] = 4
+    cls[~part & (d1 > m) & (d1 <= R)] = 5
+    owner = nearest_owner(lab)
+    out = {}
+    for k in range(1, lab.max() + 1):
+        own = owner == k
+        g = image.astype(np.float64)
+        sums = np.array([g[own & (cls == c)].sum() for c in range(N_CLASSES)])
+        nums = np.array([np.count_nonzero(own & (cls == c)) for c in range(N_CLASSES)], float)
+        ys, xs = np.nonzero(lab == k)
+        med = {}
+        for name, cs in (("ring", (3,)), ("deep", (4,)), ("core", (3, 4)), ("annulus", (5,))):
+            v = g[own & np.isin(cls, cs)]
+            med[name] = np.median(v) if v.size else np.nan
+        out[k] = (sums, nums, ys.mean(), xs.mean(), ys.size, med)
+    return out
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.float32, np.uint16])
+def test_whole_image_pass_equals_per_particle_reference(dtype, monkeypatch):
+    import katimage.segment.measure_kernel as mk
+
+    monkeypatch.setattr(mk, "_ROWS_PER_STRIP", 37)  # many strips: particles cut by strip boundaries
+    rng = np.random.default_rng(5)
+    lab, img = _field(rng, (150, 170), 45, 3.0, 13.0, dtype)
+    s = particle_sums(img, lab, **KW)
+    assert s.crowded.sum() > 10 and (~s.crowded).sum() >= 1  # both kinds present
+    ref = _reference(img, lab)
+    for j, k in enumerate(s.ids.tolist()):
+        sums, nums, cy, cx, count, med = ref[k]
+        np.testing.assert_allclose(s.grey_sum[j, 1:], sums[1:], rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(s.n_px[j, 1:], nums[1:])
+        assert s.count[j] == count
+        assert abs(s.cy[j] - cy) < 1e-12 * max(1.0, cy) and abs(s.cx[j] - cx) < 1e-12 * max(1.0, cx)
+        for name, v in med.items():
+            np.testing.assert_allclose(s.median[name][j], v, rtol=1e-12, equal_nan=True)
+
+
+def test_isolated_and_crowded_owner_rules_agree():
+    """Particles without neighbours: the dilated owner (fast path) and the nearest label (crowded path)."""
+    rng = np.random.default_rng(8)
+    H = W = 240
+    lab = np.zeros((H, W), np.int32)
+    yy, xx = np.mgrid[:H, :W]
+    k = 0
+    for cy in range(20, H - 10, 40):
+        for cx in range(20, W - 10, 40):
+            k += 1
+            r = rng.uniform(3.0, 11.0)
+            lab[(yy - cy - rng.uniform(-3, 3)) ** 2 + (xx - cx - rng.uniform(-3, 3)) ** 2 <= r * r] = k
+    img = np.clip(ndimage.gaussian_filter(np.where(lab > 0, 50.0, 190.0), 1.2) + rng.normal(0, 5, lab.shape), 0, 255)
+    for image in (np.rint(img).astype(np.uint8), img):
+        a = particle_sums(image, lab, **KW)
+        b = particle_sums(image, lab, owner_rule="nearest", **KW)
+        assert not a.crowded.any()
+        for x, y in ((a.grey_sum, b.grey_sum), (a.n_px, b.n_px), (a.cy, b.cy), (a.cx, b.cx)):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=0)
+        for name in a.median:
+            np.testing.assert_allclose(a.median[name], b.median[name], rtol=1e-12, atol=0, equal_nan=True)
+
+
+def test_measure_stage_isolated_and_crowded_particles_agree():
+    """The same particle gets the same sub-pixel diameter whether a neighbour sits within the reach or not."""
+    from katimage.registry import create
+
+    rng = np.random.default_rng(2)
+    yy, xx = np.mgrid[:120, :200]
+    disc = lambda cy, cx, r: (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r  # noqa: E731
+    img = np.full((120, 200), 200.0) + rng.normal(0, 3, (120, 200))
+    lab = np.zeros((120, 200), np.int32)
+    lab[disc(60, 50, 9)] = 1
+    lab[disc(60, 150, 9)] = 2
+    img[disc(60, 50, 9)] = img[disc(60, 150, 9)] = 60.0
+    # a neighbour 15 px right of particle 2 (beyond its classes and theirs, inside the reach): crowded
+    lab2 = lab.copy()
+    lab2[disc(60, 177, 2)] = 3
+    img2 = img.copy()
+    img2[disc(60, 177, 2)] = 60.0
+    meas = create("stage", {"use": "measure"})
+    t1, t2 = meas.apply(img, lab, 1.0), meas.apply(img2, lab2, 1.0)
+    from katimage.segment.geometry import crowded
+
+    box = np.array([[s[0].start, s[0].stop, s[1].start, s[1].stop] for s in ndimage.find_objects(lab2)])
+    assert crowded(*box.T, 8).tolist() == [False, True, True]
+    for col in ("d_um", "area_subpx_um2", "bg_grey", "fg_grey", "y_um", "x_um"):
+        np.testing.assert_allclose(t2[col][:2], t1[col], rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("d_px", [10.0, 40.0])
+def test_miles_lantuejoul_weight_is_unbiased(d_px):
+    """Disc centres thrown uniformly over a 100 px frame: the weighted count of the kept
+    particles (no pixel on row/column 0 or 99) equals the number thrown."""
+    rng = np.random.default_rng(int(d_px))
+    W = H = 100
+    r = rng.uniform(0.95, 1.05, 80000) * d_px / 2
+    n = r.size
+    cy, cx = rng.uniform(0, H, n), rng.uniform(0, W, n)  # a kept disc has its centre in the frame
+
+    def extent(c, c_other):
+        """First and last pixel row covered by the disc (pixel centres at i + 0.5)."""
+        near = np.abs(np.floor(c_other) + 0.5 - c_other)  # the column nearest the centre
+        half = np.sqrt(np.clip(r * r - near * near, 0, None))
+        return np.ceil(c - 0.5 - half), np.floor(c - 0.5 + half)
+
+    y0, y1 = extent(cy, cx)
+    x0, x1 = extent(cx, cy)
+    kept = (y0 >= 1) & (y1 <= H - 2) & (x0 >= 1) & (x1 <= W - 2)
+    fy, fx = y1 - y0 + 1, x1 - x0 + 1
+    w = ml_weights(fx, fy, W, H, ~kept)
+    expected = n
+    se = w.std() * np.sqrt(n) / expected
+    assert abs(w.sum() / expected - 1) < 4 * se, (w.sum() / expected, se)
+    old = np.where(kept, W * H / ((W - fx) * (H - fy)), 0.0)  # the former weight: biased low
+    assert old.sum() / expected < 1 - 4 * se
+
+
+def test_unknown_levels_are_empty_not_borrowed(tmp_path):
+    """A particle without core has fg_grey NaN (an empty CSV cell) and the pixel-count diameter."""
+    from katimage.registry import create
+    from katimage.table import read_csv
+
+    yy, xx = np.mgrid[:80, :80]
+    img = np.full((80, 80), 200.0)
+    lab = np.zeros((80, 80), np.int32)
+    big = (yy - 25) ** 2 + (xx - 25) ** 2 <= 10**2
+    small = (yy - 60) ** 2 + (xx - 60) ** 2 <= 1.5**2
+    img[big] = 40.0
+    img[small] = 100.0
+    lab[big], lab[small] = 1, 2
+    t = create("stage", {"use": "measure"}).apply(img, lab, 1.0)
+    assert t["fg_local"].tolist() == [True, False] and t["subpx_ok"].tolist() == [True, False]
+    assert t["fg_grey"][0] == 40.0 and np.isnan(t["fg_grey"][1]) and t["bg_grey"][1] == 200.0
+    assert t["d_um"][1] == t["d_count_um"][1]
+    t.to_csv(tmp_path / "p.csv")
+    line = (tmp_path / "p.csv").read_text().splitlines()[2].split(",")
+    assert line[t.columns.index("fg_grey")] == ""
+    back = read_csv(tmp_path / "p.csv")
+    assert np.isnan(back["fg_grey"][1]) and back["bg_grey"][1] == 200.0
+
+
+def test_core_never_imports_a_plugin_module():
+    code = ("import sys, katimage.synth.kat, katimage.overlay, katimage.segment.geometry, "
+            "katimage.segment.measure_kernel; print(sorted(m for m in sys.modules if m.startswith('katimage.plugins')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
