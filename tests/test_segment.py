@@ -35,7 +35,7 @@ def test_default_pipeline_round_trips_toml(tmp_path):
     p.to_toml(tmp_path / "p.toml")
     assert Pipeline.from_toml(tmp_path / "p.toml") == p
     assert Pipeline.loads(p.dumps()) == p
-    assert [s.stage_kind for s in p.stages] == ["filter", "threshold", "split", "label", "measure"]
+    assert [s.stage_kind for s in p.stages] == ["filter", "filter", "threshold", "split", "label", "measure"]
 
 
 def test_all_kinds_registered():

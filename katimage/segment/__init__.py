@@ -2,7 +2,7 @@
 
 >>> from katimage.segment import default_pipeline
 >>> default_pipeline()
-Pipeline(gaussian -> otsu -> watershed -> label -> measure)
+Pipeline(flatfield -> gaussian -> valley -> watershed -> label -> measure)
 """
 
 from katimage.segment.pipeline import Pipeline, SegmentationResult, default_pipeline, measure_micrograph

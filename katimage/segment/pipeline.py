@@ -3,11 +3,14 @@
 A pipeline file::
 
     [[stages]]
+    use = "flatfield"
+
+    [[stages]]
     use = "gaussian"
     sigma_px = 1.0
 
     [[stages]]
-    use = "otsu"
+    use = "valley"
     polarity = "auto"
 
     [[stages]]
@@ -25,14 +28,27 @@ A pipeline file::
 Kind order: ``filter* -> threshold -> split? -> label -> measure``.
 
 The default pipeline (:func:`default_pipeline`) is the one above, chosen for the paper's
-micrographs (bright-field, about 10 px per diameter, sparse to touching spheres):
+micrographs (bright-field, about 10 px per diameter, sparse to touching spheres) and for
+real micrographs drawn by others (dense SEM powder):
 
+- ``flatfield``: detects an uneven background (a robust polynomial through the
+  background pixels; relief above 2 x the pixel noise and 5 % of the contrast) and
+  corrects it; a no-op on a flat background. On the independent truth fields of
+  ``tests/_truth_fields.py`` (10 px/d, gradient 0.3, vignetting 0.25, highlight, halo,
+  texture, PSF 0.1-0.25 d, 35 % touching; seeds 0-3, 768 x 768) it raises the mean
+  recall from 0.87 to 0.91 and the precision from 0.90 to 0.99 with Otsu (0.90 / 0.99
+  with the valley level below);
 - ``gaussian sigma_px = 1``: suppresses pixel noise before the threshold so that a noisy
   background does not create specks or ragged outlines; it does not bias the sizes,
   because the diameters are integrated on the *unfiltered* image;
-- ``otsu`` with automatic polarity: the histogram of a sizing micrograph is bimodal
-  (background and particles); the level only decides which pixels belong to which
-  particle, not its size (the sub-pixel estimate does not depend on it);
+- ``valley`` with automatic polarity: the polarity comes from evidence
+  (:mod:`katimage.segment.polarity`: the flattest pixels are background), not from which
+  class is smaller, which picked the substrate on four of the six AMPIS powder SEM images
+  (particles cover 48-77 % of the frame); the level is the histogram valley between the
+  background peak and Otsu's level, never within 5 background sd of the background (the
+  noise floor). On the AMPIS images Otsu lands at grey 74-100 inside the textured
+  particles (20-31 % of the objects inside another one's hull), the valley at 37-47
+  (2-6 %); on a near-empty field the floor keeps the level out of the noise;
 - ``watershed h_px = 0.4, neck_ratio = 0.9``: touching spheres are cut at the neck of
   the distance transform, basins merged hierarchically from the highest saddle; a neck
   must be 0.4 px deep and narrower than 0.9 x the smaller inscribed radius. At 10 px per
@@ -62,8 +78,9 @@ from katimage.table import Table
 __all__ = ["Pipeline", "SegmentationResult", "default_pipeline", "measure_micrograph"]
 
 _DEFAULT = (
+    {"use": "flatfield"},
     {"use": "gaussian", "sigma_px": 1.0},
-    {"use": "otsu", "polarity": "auto"},
+    {"use": "valley", "polarity": "auto"},
     {"use": "watershed", "h_px": 0.4, "neck_ratio": 0.9},
     {"use": "label", "connectivity": 2, "fill_holes": True, "min_size_px": 5},
     {"use": "measure", "min_px_per_d": 10.0},
@@ -127,6 +144,46 @@ def _with_apply(stage: Any, attr: str) -> bool:
     mro = type(stage).__mro__
     owner = [next(c for c in mro if name in c.__dict__) for name in (attr, "apply")]
     return issubclass(owner[0], owner[1])
+
+
+def _owns(stage: Any, attr: str, *others: str) -> bool:
+    """True when ``stage`` has ``attr`` from a class at least as derived as the owners of ``others``.
+
+    ``segment`` of a threshold stage is used only when no subclass overrode ``level`` or
+    ``mask`` below the class that defines it (then the old two-call path is kept).
+    """
+    mro = type(stage).__mro__
+    owner = next((c for c in mro if attr in c.__dict__), None)
+    if owner is None:
+        return False
+    return all(issubclass(owner, next(c for c in mro if o in c.__dict__)) for o in others if hasattr(stage, o))
+
+
+#: below this polarity confidence the image gets a warning (the cues disagree or are weak)
+POLARITY_WARN = 0.3
+
+
+def _findings(info: Mapping[str, Any]) -> list:
+    """Image verdicts from what the stages measured (threshold and filter stages)."""
+    from katimage.verdict import Finding
+
+    out = []
+    conf = info.get("polarity_confidence")
+    if info.get("polarity_source") == "evidence" and conf is not None and conf < POLARITY_WARN:
+        out.append(Finding(
+            "warning", "polarity_weak",
+            f"particle polarity decided with confidence {conf:.2f} (< {POLARITY_WARN}): the image does not show "
+            "clearly which class is the background",
+            "set polarity = \"bright\" or \"dark\" in the threshold stage",
+        ))
+    if info.get("threshold_in_noise"):
+        out.append(Finding(
+            "warning", "low_contrast",
+            f"the particle level lies within {info.get('threshold_floor_sd', 0):.0f} background sd of the background "
+            "(threshold raised to the noise floor)",
+            "check the image; increase contrast or exposure",
+        ))
+    return out
 
 
 def _kind_of(stage: Any) -> str:
@@ -280,10 +337,19 @@ class Pipeline:
             raise InputError(f"image {name or ''} contains NaN or inf pixels; replace them before sizing")
         px_um = positive("px_um", px_um, fix="give the pixel size [um/px] (--px-um)")
         filtered = image
+        info: dict = {}
         for stage in self.filters:
-            filtered = stage.apply(filtered, px_um)
-        level = self.threshold.level(filtered)
-        mask, polarity = self.threshold.mask(filtered, level)
+            if _owns(stage, "apply_with_info", "apply"):
+                filtered, stage_info = stage.apply_with_info(filtered, px_um)
+                info.update(stage_info)
+            else:
+                filtered = stage.apply(filtered, px_um)
+        if _owns(self.threshold, "segment", "level", "mask", "classify"):
+            level, mask, polarity, th_info = self.threshold.segment(filtered, raw=image)
+            info.update(th_info)
+        else:  # a third-party stage that overrides level/mask only
+            level = self.threshold.level(filtered)
+            mask, polarity = self.threshold.mask(filtered, level)
         if not keep_intermediates:
             filtered = None  # free it before the label image exists
         partition = self.split.apply(mask, self.label.connectivity) if self.split is not None else None
@@ -307,6 +373,8 @@ class Pipeline:
             threshold=level,
             polarity=polarity,
             px_um=px_um,
+            info=info,
+            findings=_findings(info),
         )
 
 

@@ -13,7 +13,8 @@ pixel size of the micrograph.
 kind       method
 =========  ==========================================================================
 filter     ``apply(image, px_um) -> image`` (same shape; integer images stay integer)
-threshold  ``level(image) -> t`` (scalar or per-pixel array), ``mask(image, t)``
+threshold  ``level(image) -> t`` (scalar or per-pixel array), ``mask(image, t)``,
+           ``segment(image, raw=) -> (t, mask, polarity, info)``
 split      ``apply(mask, connectivity) -> labels`` ((M, N) int32 partition) or None
 label      ``apply(mask, partition) -> labels`` ((M, N) int32, 1..n, 0 = background)
 measure    ``apply(image, labels, px_um, image_name) -> Table`` (particle table)
@@ -63,8 +64,10 @@ class ThresholdStage(Stage):
     """Image -> foreground mask, with particle polarity.
 
     The level ``t`` splits grey values into ``{I <= t}`` and ``{I > t}``. Bright particles
-    are ``I > t``; dark particles ``I <= t``; ``auto`` takes the smaller class as the
-    particles (particles cover less than half of a sizing micrograph).
+    are ``I > t``; dark particles ``I <= t``; ``auto`` decides from the evidence of
+    :func:`katimage.segment.polarity.decide_polarity` (which class is flat, which is
+    fragmented into many components; not which class is smaller, which fails on dense
+    fields).
     """
 
     stage_kind = "threshold"
@@ -75,13 +78,50 @@ class ThresholdStage(Stage):
 
     def mask(self, image: np.ndarray, level: float | np.ndarray) -> tuple[np.ndarray, str]:
         """Foreground mask ((M, N) bool) and the polarity used ("bright" or "dark")."""
+        fg, polarity, _ = self.classify(image, level)
+        return fg, polarity
+
+    def classify(self, image: np.ndarray, level: float | np.ndarray, *, raw: np.ndarray | None = None) -> tuple[np.ndarray, str, dict]:
+        """Foreground mask, polarity, and what was measured to decide it.
+
+        Parameters
+        ----------
+        image : (M, N) ndarray
+            The (filtered) image the level applies to.
+        level : float or (M, N) ndarray
+        raw : (M, N) ndarray, optional
+            The unfiltered image, for the flatness cue of
+            :func:`katimage.segment.polarity.decide_polarity` (``image`` if None).
+
+        Returns
+        -------
+        mask : (M, N) bool ndarray
+        polarity : {"bright", "dark"}
+        info : dict
+            ``polarity_confidence`` (1.0 when ``polarity`` was given) and
+            ``polarity_source`` ("evidence" or "given").
+        """
         upper = image > level
         polarity = getattr(self, "polarity", "auto")
         if polarity == "auto":
-            polarity = "bright" if np.count_nonzero(upper) <= upper.size / 2 else "dark"
+            from katimage.segment.polarity import decide_polarity
+
+            polarity, conf, ev = decide_polarity(image if raw is None else raw, level, smooth=image)
+            info = {"polarity_confidence": conf, "polarity_source": "evidence", "polarity_evidence": ev}
+        else:
+            info = {"polarity_confidence": 1.0, "polarity_source": "given"}
         if polarity == "dark":
             np.logical_not(upper, out=upper)
-        return upper, polarity
+        return upper, polarity, info
+
+    def segment(self, image: np.ndarray, *, raw: np.ndarray | None = None) -> tuple[float | np.ndarray, np.ndarray, str, dict]:
+        """:meth:`level` and :meth:`classify` in one call -> ``(level, mask, polarity, info)``.
+
+        Stages whose level depends on the polarity (e.g. ``valley``) override this.
+        """
+        level = self.level(image)
+        fg, polarity, info = self.classify(image, level, raw=raw)
+        return level, fg, polarity, info
 
 
 def polarity_param():
@@ -89,7 +129,7 @@ def polarity_param():
     return param(
         "auto",
         choices=("auto", "bright", "dark"),
-        help="particles brighter or darker than the background; auto = the smaller class",
+        help="particles brighter or darker than the background; auto = decided from the image (flat background, components)",
     )
 
 

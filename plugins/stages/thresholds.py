@@ -21,6 +21,17 @@ implementations differ in which partition they report:
   level is 136: foreground ``>= 136``. On a 256-level image the two rules differ by one
   grey level.
 
+*Valley* (the default pipeline's rule, :class:`Valley`): the level sits in the histogram
+valley between the background peak and the particles, and never within ``floor_sd``
+background sd of the background level (the noise floor). Otsu's level maximises the
+between-class variance, which puts it in the middle of a broad particle distribution: on
+the AMPIS SEM powder images (dark substrate at grey 15 +- 4, particles 40 to 255 with
+texture and shading) Otsu lands at 74 to 100 and cuts the dim sides and the texture of the
+particles into fragments (20 to 31 % of the objects inside another object's hull at a
+level of 75, against 2 to 6 % at 40; the valley lies at 35 to 45). On a near-empty field
+Otsu splits the noise peak in two; the noise floor keeps the level out of the noise, so
+a field without particles gives no particles.
+
 *ImageJ "Default"* is ImageJ's IJ_IsoData: the histogram mode is clipped to 1.5 x the
 second-highest count when it exceeds twice that count, the end bins 0 and 255 are
 ignored, and the level is the first moving index i with ``i + 1 > (mean_below + mean_above)
@@ -38,7 +49,7 @@ from katimage.errors import ConfigError
 from katimage.registry import param, register
 from katimage.segment.stages import ThresholdStage, polarity_param
 
-__all__ = ["Otsu", "Li", "Triangle", "IsoData", "IJDefault", "Manual", "Local", "histogram256"]
+__all__ = ["Otsu", "Li", "Triangle", "IsoData", "IJDefault", "Manual", "Local", "Valley", "histogram256", "valley_level"]
 
 
 def histogram256(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -225,3 +236,130 @@ class Local(ThresholdStage):
         mean = cv2.GaussianBlur(src, (self.block_px, self.block_px), sigma, borderType=cv2.BORDER_REFLECT)
         mean -= np.float32(self.offset_grey)
         return mean
+
+
+def _otsu_level(counts: np.ndarray, values: np.ndarray) -> float:
+    bcv = _between_class_variance(counts)
+    return float(values[np.flatnonzero(bcv >= bcv.max())[0]])
+
+
+def valley_level(image: np.ndarray, polarity: str, *, floor_sd: float = 5.0, split: float | None = None) -> tuple[float, dict]:
+    """The valley level of :class:`Valley` for a known polarity.
+
+    Parameters
+    ----------
+    image : (M, N) ndarray
+        The (filtered) grey image.
+    polarity : {"bright", "dark"}
+    floor_sd : float, optional
+        Noise floor: the level stands at least ``floor_sd`` background sd from the
+        background level.
+    split : float, optional
+        A first split of background and particles (Otsu's level if None).
+
+    Returns
+    -------
+    level : float
+        Bright particles are ``I > level``, dark ones ``I <= level``.
+    info : dict
+        ``background_mean``, ``background_sd`` (robust, from the background peak),
+        ``threshold_floor`` (the noise floor), ``threshold_in_noise`` (True when no valley
+        lies beyond the floor: the particles, if any, are within the noise).
+
+    Notes
+    -----
+    1. The 256-bin histogram is oriented so that particles lie at high bins (reversed for
+       dark particles) and smoothed (Gaussian, 1.5 bins).
+    2. The background peak is the mode on the background side of ``split``; its sd is the
+       robust sd (:func:`katimage.segment.noise.robust_stats`) of the background pixels on
+       the far side of the mode, mirrored about it: the near side holds blurred particle
+       rims and dim particles, the far side only noise and slow shading.
+    3. Floor = mode + ``floor_sd`` x sd. The level is the minimum over [floor, split]
+       of the smoothed count times ``1 + 0.25 u^2`` (``u`` = distance from the middle of
+       the interval in half-widths): a valley below the split (a narrow background peak
+       and broad, textured particles, as on SEM powder) wins; where the count only falls
+       toward the split (blurred sparse fields, where Otsu sits at the edges' mid-level)
+       the level stays at the split. A split inside the noise gives the floor.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    from katimage.segment.noise import robust_stats
+
+    counts, values = histogram256(image)
+    if split is None:
+        split = _otsu_level(counts, values)
+    dark = polarity == "dark"
+    c = counts[::-1] if dark else counts
+    v = values[::-1] if dark else values
+    sign = -1.0 if dark else 1.0
+    hs = gaussian_filter1d(c.astype(np.float64), 1.5, mode="constant")
+    bg_side = np.flatnonzero(sign * v <= sign * split)
+    if bg_side.size == 0:
+        bg_side = np.arange(1)
+    mode_bin = int(bg_side[np.argmax(hs[bg_side])])
+    mode = float(v[mode_bin])
+    img = np.asarray(image)
+    step = max(1, int(np.sqrt(img.size / 1_000_000)))
+    sub = img[::step, ::step].ravel().astype(np.float64)
+    far = sub[sign * sub <= sign * mode]
+    _, sd = robust_stats(np.concatenate([far, 2 * mode - far]))
+    if not np.isfinite(sd) or sd <= 0:
+        sd = float(np.abs(np.diff(values[:2]))[0]) if values.size > 1 else 0.0
+    floor = mode + sign * floor_sd * sd
+    beyond = np.flatnonzero(sign * v > sign * floor)
+    info = {"background_mean": mode, "background_sd": float(sd), "threshold_floor": float(floor),
+            "threshold_floor_sd": float(floor_sd), "threshold_in_noise": False}
+    if beyond.size == 0 or c[beyond].sum() == 0:
+        return float(floor), info  # nothing beyond the noise: no particles
+    lo = int(beyond[0])
+    hi = int(np.flatnonzero(sign * v <= sign * split)[-1]) if np.any(sign * v <= sign * split) else lo
+    if hi <= lo:  # the first split lies inside the noise: the floor decides
+        info["threshold_in_noise"] = bool(sign * split < sign * floor and c[beyond].sum() > 0.01 * c.sum())
+        return float(floor), info
+    b = np.arange(lo, hi + 1)
+    mid, half = 0.5 * (lo + hi), max(0.5 * (hi - lo), 1.0)
+    cost = hs[b] * (1.0 + 0.25 * ((b - mid) / half) ** 2)
+    k = int(b[np.argmin(cost)])
+    level = float(v[k])
+    if dark:  # particles are I <= level: the level is the last grey of the particle class
+        level = float(v[k + 1]) if k + 1 < v.size else level
+    return level, info
+
+
+@register
+@dataclass(frozen=True)
+class Valley(ThresholdStage):
+    """Histogram valley above the noise floor, with polarity from evidence (module notes)."""
+
+    name = "valley"
+    polarity: str = polarity_param()
+    floor_sd: float = param(5.0, min=0.0, max=100.0, help="the level stands at least this many background sd from the background (noise floor)")
+
+    def _polarity(self, image: np.ndarray, raw: np.ndarray | None) -> tuple[str, float, dict]:
+        if self.polarity != "auto":
+            return self.polarity, 1.0, {"polarity_confidence": 1.0, "polarity_source": "given"}
+        from katimage.segment.polarity import decide_polarity
+
+        split = _otsu_level(*histogram256(image))
+        pol, conf, ev = decide_polarity(image if raw is None else raw, split, smooth=image)
+        return pol, conf, {"polarity_confidence": conf, "polarity_source": "evidence", "polarity_evidence": ev}
+
+    def level(self, image: np.ndarray) -> float:
+        return self.segment(image)[0]
+
+    def classify(self, image: np.ndarray, level, *, raw: np.ndarray | None = None) -> tuple[np.ndarray, str, dict]:
+        pol, _, info = self._polarity(image, raw)
+        fg = image > level
+        if pol == "dark":
+            np.logical_not(fg, out=fg)
+        return fg, pol, info
+
+    def segment(self, image: np.ndarray, *, raw: np.ndarray | None = None):
+        """``(level, mask, polarity, info)``: polarity first, then the level for it."""
+        pol, _, info = self._polarity(image, raw)
+        level, linfo = valley_level(image, pol, floor_sd=self.floor_sd)
+        info.update(linfo)
+        fg = image > level
+        if pol == "dark":
+            np.logical_not(fg, out=fg)
+        return level, fg, pol, info
