@@ -200,6 +200,21 @@ def _units(rng, shape, d_median_px, gsd, coverage, n_particles, touching, ratio_
     return units
 
 
+def _units_from(rng, d, touching, overlap):
+    """Units of given diameters: a share ``touching`` of them paired as they come (random order)."""
+    q = touching / (2.0 - touching) if touching > 0 else 0.0
+    d = d[rng.permutation(d.size)]
+    units, i = [], 0
+    while i < d.size:
+        if i + 1 < d.size and rng.random() < q:
+            units.append((float(d[i]), float(d[i + 1]), rng.uniform(*overlap)))
+            i += 2
+        else:
+            units.append((float(d[i]),))
+            i += 1
+    return units
+
+
 def _place(rng, shape, units, gap_px, placement, tries=60):
     """Centres of every particle of the units: list of (y, x, d, partner_offset, overlap_px)."""
     M, N = shape
@@ -423,8 +438,8 @@ def render_field(
     n_particles : int, optional
         Number of particles instead of a coverage.
     diameters_px : (K,) array_like, optional
-        Exact singleton diameters to place (no pairs; ``touching`` ignored). Used for KAT
-        fields whose survivors are a given set.
+        Exact diameters to place instead of drawing them (a share ``touching`` paired as
+        they come, no larger partners added). For KAT fields whose particles are a given set.
     touching : float
         Share of the particles that sit in touching pairs.
     ratio_min : float
@@ -493,7 +508,7 @@ def render_field(
     if pol == "dark":  # a dark particle cannot go below zero light
         look["limb"] = min(look["limb"], 0.9 / c0 - 1.0)
     if diameters_px is not None:
-        units = [(float(d),) for d in np.asarray(diameters_px, float)]
+        units = _units_from(rng, np.asarray(diameters_px, float), touching, overlap)
     else:
         units = _units(rng, (M, N), d_median_px, gsd, coverage, n_particles, touching, ratio_min, overlap, min_d_px)
     placed = _place(rng, (M, N), units, gap_px, placement)
