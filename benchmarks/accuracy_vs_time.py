@@ -9,16 +9,21 @@ Writes ``OUT/accuracy_vs_time.md`` (tables) and ``OUT/pareto.png`` (error vs tim
 
 Sections
 --------
-1. **Particle sizing**: synthetic fields (:mod:`katimage.synth`, exact area-equivalent
-   diameters) at 5-40 px per diameter and at several image qualities (blur, noise,
-   uneven illumination, touching fraction), measured by segmentation pipelines built
-   from registered stages (:class:`katimage.segment.pipeline.Pipeline`): pixel-count,
-   sub-pixel grey-level and contour ECD, with and without watershed splitting and
-   background correction; and by ImageJ 1.x (Otsu, Convert to Mask, [Watershed],
-   Analyze Particles) on the same TIFF files when ``java``, ``xvfb-run`` and
-   ``ij.jar`` are installed. Error: ``d_measured / d_true - 1`` over interior particles
-   matched one to one by centroid; recall = matched / true interior particles. Time:
-   median wall time of ``Pipeline.run`` over repeats, per megapixel (ImageJ: time
+1. **Particle sizing**: fields drawn by ``tests/_truth_fields.py`` (numpy/scipy only,
+   nothing shared with katimage; exact projected diameters): spheres with a specular
+   highlight, a bright or dark halo, surface texture, limb shading, illumination gradient
+   and vignetting, a Gaussian PSF of 0.10-0.25 d applied before the pixel binning, shot +
+   read noise, 12 bits, random placement with 35 % of the particles in touching pairs
+   (size ratio down to 1 : 5) and dust specks ("realistic", at 5-40 px per diameter, four
+   fields: bright and dark particles, bright and dark halos); and, at 10 px/d, one effect
+   at a time on flat discs, and near-empty fields. Measured by segmentation pipelines built
+   from registered stages (:class:`katimage.segment.pipeline.Pipeline`, told the pixel
+   size only) and by ImageJ 1.x (Otsu, Convert to Mask, [Watershed], Analyze Particles)
+   on the same TIFF files when ``java``, ``xvfb-run`` and ``ij.jar`` are installed.
+   Error: ``d_measured / d_true - 1`` over interior particles matched one to one by
+   centroid (``_truth_fields.match_truth``); recall = matched / true interior particles,
+   precision = matched / counted detections (a resolved dust speck is a false particle).
+   Time: median wall time of ``Pipeline.run`` over repeats, per megapixel (ImageJ: time
    inside the macro, JVM start excluded).
 2. **Critical diameter**: table-level KAT truth (:func:`katimage.synth.kat.kat_populations`,
    Eq. 12 fates), measured diameters with a relative error of 0-5 %, every registered
@@ -49,17 +54,30 @@ from pathlib import Path
 
 import numpy as np
 
-RESOLUTIONS = (5, 7, 10, 15, 20, 40)  # px per diameter
+RESOLUTIONS = (5, 7, 10, 15, 20, 40)  # px per median diameter
 MEDIAN_UM = 20.0  # population median diameter [um]; px_um = MEDIAN_UM / ppd
 
-#: image quality -> (effects, placement overrides). "standard" is the resolution sweep's.
+#: (polarity, halo, PSF sd / median d) of the four fields of the "realistic" condition
+LOOKS = (("dark", "bright", 0.10), ("bright", "dark", 0.15), ("dark", "dark", 0.20), ("bright", "bright", 0.25))
+
+#: flat discs: the reference the one-effect conditions add to (render_field keywords)
+FLAT = dict(halo="none", highlight=0.0, texture=0.0, limb=0.0, gradient=0.0, vignetting=0.0, touching=0.0, dust=0.0)
+
+#: condition -> render_field keywords ("realistic": every effect, at every resolution;
+#: the others at 10 px/d, PSF 0.1 d unless said, dark particles)
 QUALITIES = {
-    "standard": dict(blur=1.0, photons=2000.0, read=0.005, gradient=0.1, vignetting=0.0, pairs=0.1),
-    "clean": dict(blur=0.5, photons=None, read=0.002, gradient=0.0, vignetting=0.0, pairs=0.0),
-    "blur 2.5 px": dict(blur=2.5, photons=2000.0, read=0.005, gradient=0.1, vignetting=0.0, pairs=0.1),
-    "noisy": dict(blur=1.0, photons=150.0, read=0.03, gradient=0.1, vignetting=0.0, pairs=0.1),
-    "uneven light": dict(blur=1.0, photons=2000.0, read=0.005, gradient=0.6, vignetting=0.5, pairs=0.1),
-    "touching 50%": dict(blur=1.0, photons=2000.0, read=0.005, gradient=0.1, vignetting=0.0, pairs=0.5),
+    "realistic": {},
+    "flat discs": dict(FLAT),
+    "highlight": dict(FLAT, highlight=0.6),
+    "bright halo": dict(FLAT, halo="bright"),
+    "dark halo": dict(FLAT, halo="dark"),
+    "texture": dict(FLAT, texture=0.12),
+    "limb -0.3 / +0.4": dict(FLAT, limb=(-0.3, 0.4)),
+    "gradient + vignetting": dict(FLAT, gradient=0.3, vignetting=0.25),
+    "PSF 0.25 d": dict(FLAT, psf=0.25),
+    "touching 35 %": dict(FLAT, touching=0.35),
+    "dust": dict(FLAT, dust=0.1),
+    "near-empty 0.5 %": dict(coverage=0.005, touching=0.0, photons=None, read_sd=0.0125, bits=8, dust=0.5),
 }
 
 
@@ -120,35 +138,24 @@ def rel_stats(rel: np.ndarray) -> tuple[float | None, float | None, float | None
     return float(np.median(a)), float(np.percentile(a, 95)), float(np.median(rel))
 
 
-def match_particles(truth_yx: np.ndarray, truth_d: np.ndarray, meas_yx: np.ndarray, tol: float = 0.25):
-    """One-to-one centroid matching: (truth index, measured index) of mutual nearest pairs.
+def _truth_module():
+    """tests/_truth_fields.py: the independent renderer and matcher (not part of the package)."""
+    tests = str(Path(__file__).resolve().parents[1] / "tests")
+    if tests not in sys.path:
+        sys.path.insert(0, tests)
+    import _truth_fields
 
-    A pair counts when the centroids lie within ``tol`` true diameters.
+    return _truth_fields
+
+
+def sizing_errors(truth, d_um, y_um, x_um, edge, px_um, resolved=None):
+    """Relative errors of matched interior particles, recall, precision, matched and counted counts.
+
+    ``y_um``/``x_um`` put a pixel centre at +0.5 px (katimage and ImageJ); the truth's at 0.
     """
-    from scipy.spatial import cKDTree
-
-    if len(truth_yx) == 0 or len(meas_yx) == 0:
-        return np.zeros(0, int), np.zeros(0, int)
-    dist_tm, nearest_m = cKDTree(meas_yx).query(truth_yx)
-    _, nearest_t = cKDTree(truth_yx).query(meas_yx)
-    ti = np.arange(len(truth_yx))
-    ok = (nearest_t[nearest_m] == ti) & (dist_tm <= tol * truth_d)
-    return ti[ok], nearest_m[ok]
-
-
-def sizing_errors(truth, d_um, y_um, x_um, edge):
-    """Relative errors of matched interior particles, recall and precision."""
-    interior = ~np.asarray(truth["edge"], bool)
-    t_yx = np.c_[truth["y_um"], truth["x_um"]][interior]
-    t_d = np.asarray(truth["d_um"])[interior]
-    keep = ~np.asarray(edge, bool)
-    m_yx = np.c_[y_um, x_um][keep]
-    m_d = np.asarray(d_um, dtype=np.float64)[keep]
-    it, im = match_particles(t_yx, t_d, m_yx)
-    rel = m_d[im] / t_d[it] - 1.0
-    recall = len(it) / max(1, len(t_d))
-    precision = len(im) / max(1, len(m_d))
-    return rel, recall, precision
+    m = _truth_module().match_truth(truth, np.asarray(y_um, float) / px_um - 0.5, np.asarray(x_um, float) / px_um - 0.5,
+                                    np.asarray(d_um, float) / px_um, edge=edge, resolved=resolved)
+    return m.rel_err, m.recall, m.precision, (len(m.truth_index), m.n_true, m.n_counted)
 
 
 # ---------------------------------------------------------------------------- scenes
@@ -165,46 +172,44 @@ class Scene:
     path: Path | None = None
 
 
-def field_scene(ppd: float, quality: str, seed: int, side_px: int):
-    from katimage.synth.scene import FieldScene
-
-    q = QUALITIES[quality]
-    effects = [{"use": "appearance", "background": 0.8, "particle": 0.25}]
-    if q["blur"]:
-        effects.append({"use": "blur", "sigma_px": q["blur"]})
-    if q["gradient"]:
-        effects.append({"use": "gradient", "strength": q["gradient"], "angle_deg": 30.0})
-    if q["vignetting"]:
-        effects.append({"use": "vignetting", "strength": q["vignetting"]})
-    if q["photons"]:
-        effects.append({"use": "shot_noise", "photons": q["photons"]})
-    effects += [{"use": "read_noise", "sigma": q["read"]}, {"use": "bit_depth", "bits": 12}]
-    px_um = MEDIAN_UM / ppd
-    return FieldScene.from_dict({
-        "scene": {"shape_px": [side_px, side_px], "px_um": px_um, "seed": seed},
-        "population": {"distribution": "lognormal", "median_um": MEDIAN_UM, "gsd": 1.2, "coverage": 0.15},
-        "placement": {"edge": "allow", "pairs_fraction": q["pairs"], "gap_um": 0.5 * px_um},
-        "effects": effects,
-    }, where=f"benchmark scene {quality} {ppd} px/d")
+def field_scene(ppd: float, quality: str, look: int, seed: int, side_px: int):
+    """One TruthField of ``quality`` at ``ppd`` px per median diameter (look: index in LOOKS)."""
+    kw = dict(QUALITIES[quality])
+    pol, halo, psf = LOOKS[look]
+    psf = kw.pop("psf", psf if quality == "realistic" else 0.10)
+    if quality != "realistic":
+        pol = "dark"
+        kw.setdefault("halo", halo)
+    else:
+        kw["halo"] = halo
+    limb = kw.pop("limb", None)
+    if isinstance(limb, tuple):
+        limb = limb[seed % 2]
+    return _truth_module().render_field((side_px, side_px), d_median_px=ppd, gsd=1.15, polarity=pol, limb=limb,
+                                        psf_sigma_px=psf * ppd, seed=1000 * seed + 37 * look + int(ppd), **kw)
 
 
 def make_scenes(quick: bool, outdir: Path) -> list[Scene]:
     from katimage.imageio import write_tiff
-    from katimage.synth.particles import render_particle_field
 
     seeds = (1,) if quick else (1, 2, 3)
-    grid = [(ppd, "standard") for ppd in RESOLUTIONS] + [(10, q) for q in QUALITIES if q != "standard"]
+    grid = [(ppd, "realistic", look) for ppd in RESOLUTIONS for look in range(len(LOOKS))]
+    grid += [(10, q, 0) for q in QUALITIES if q != "realistic"]
     scenes = []
     for seed in seeds:
-        for ppd, quality in grid:
+        for ppd, quality, look in grid:
             # enough particles for a p95 at every resolution: side grows with ppd
             side = int(max(384 if quick else 768, min(2048, 9 * ppd * (2.2 if quick else 3.2))))
-            sc = field_scene(ppd, quality, seed, side)
-            image, truth = render_particle_field(sc)
-            name = f"q{list(QUALITIES).index(quality)}_p{ppd:02d}_s{seed}.tif"
+            if quality != "realistic":
+                side = 512 if quick else 1024
+            if quality.startswith("near-empty"):
+                side = 1024 if quick else 2048
+            f = field_scene(ppd, quality, look, seed, side)
+            px_um = MEDIAN_UM / ppd
+            name = f"q{list(QUALITIES).index(quality):02d}_p{ppd:02d}_l{look}_s{seed}.tif"
             path = outdir / name
-            write_tiff(path, image, sc.px_um)
-            scenes.append(Scene(name, quality, ppd, sc.px_um, image, truth, path))
+            write_tiff(path, f.image, px_um)
+            scenes.append(Scene(name, quality, ppd, px_um, f.image, f.truth, path))
     return scenes
 
 
@@ -222,20 +227,22 @@ def run_sizing(scenes: list[Scene], repeats: int) -> list[Row]:
                 warnings.simplefilter("ignore", RuntimeWarning)
                 t, res = timed(lambda: pipe.run(sc.image, sc.px_um, keep_intermediates=False), repeats)
             tab = res.table
-            rel, recall, precision = sizing_errors(sc.truth, tab["d_um"], tab["y_um"], tab["x_um"], tab["edge"])
+            rel, _, _, counts = sizing_errors(sc.truth, tab["d_um"], tab["y_um"], tab["x_um"], tab["edge"], sc.px_um,
+                                              tab["resolved"])
             g = groups.setdefault((method, sc.quality, sc.ppd), [[], [], [], []])
             g[0].append(rel)
-            g[1].append(recall)
-            g[2].append(precision)
+            g[1].append(counts)
             g[3].append(t / (sc.image.size / 1e6))
     return [_sizing_row("sizing", m, q, p, g) for (m, q, p), g in groups.items()]
 
 
 def _sizing_row(section, method, quality, ppd, g) -> Row:
+    """Pooled over the fields of a cell: errors, recall = matched / true, precision = matched / counted."""
     med, p95, bias = rel_stats(np.concatenate(g[0]) if g[0] else np.zeros(0))
+    matched, true, counted = (sum(c[i] for c in g[1]) for i in range(3))
     return Row(section, method, quality, ppd, med, p95, bias, float(np.median(g[3])), "s/MP",
-               {"recall": float(np.mean(g[1])), "precision": float(np.mean(g[2])),
-                "n": int(sum(len(r) for r in g[0]))})
+               {"recall": matched / true if true else None, "precision": matched / counted if counted else None,
+                "n": int(true), "false": int(counted - matched)})
 
 
 IMAGEJ_MACRO = r"""
@@ -317,11 +324,10 @@ def run_imagej(scenes: list[Scene], workdir: Path, repeats: int) -> tuple[list[R
             # ImageJ centroids are calibrated, pixel centre at +0.5 px (as katimage)
             y = np.asarray(t["Y"], float) if n else np.zeros(0)
             x = np.asarray(t["X"], float) if n else np.zeros(0)
-            rel, recall, precision = sizing_errors(sc.truth, d, y, x, np.zeros(n, bool))
+            rel, _, _, counts = sizing_errors(sc.truth, d, y, x, np.zeros(n, bool), sc.px_um)
             g = groups.setdefault((sc.quality, sc.ppd), [[], [], [], []])
             g[0].append(rel)
-            g[1].append(recall)
-            g[2].append(precision)
+            g[1].append(counts)
             g[3].append(statistics.median(times.get(name, [math.nan])) / (sc.image.size / 1e6))
         rows += [_sizing_row("sizing", chain, q, p, g) for (q, p), g in groups.items()]
     return rows, ""
@@ -452,17 +458,18 @@ def _t(row: Row) -> str:
 
 
 def headline_table(rows: list[Row]) -> str:
-    """Methods x resolutions (standard quality): median / p95 |error| % and ms/MP."""
-    sz = [r for r in rows if r.section == "sizing" and r.condition == "standard"]
+    """Methods x resolutions (realistic scenes): median / p95 |error| %, recall %, ms/MP."""
+    sz = [r for r in rows if r.section == "sizing" and r.condition == "realistic"]
     methods = list(dict.fromkeys(r.method for r in sz))
     ppds = sorted({r.ppd for r in sz})
-    head = "| method | " + " | ".join(f"{p:g} px/d: med / p95 % · ms/MP" for p in ppds) + " |"
+    head = "| method | " + " | ".join(f"{p:g} px/d: med / p95 % · recall % · ms/MP" for p in ppds) + " |"
     lines = [head, "|---|" + "---|" * len(ppds)]
     for m in methods:
         cells = []
         for p in ppds:
             r = next((r for r in sz if r.method == m and r.ppd == p), None)
-            cells.append("—" if r is None else f"{_pct(r.err_median)} / {_pct(r.err_p95)} · {_t(r)}")
+            cells.append("—" if r is None else
+                         f"{_pct(r.err_median)} / {_pct(r.err_p95)} · {_pct(r.extra['recall'], 0)} · {_t(r)}")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -470,12 +477,12 @@ def headline_table(rows: list[Row]) -> str:
 def detail_table(rows: list[Row], section: str) -> str:
     sel = [r for r in rows if r.section == section]
     if section == "sizing":
-        lines = ["| method | quality | px/d | median abs err % | p95 abs err % | bias % | recall % | precision % | n | ms/MP |",
-                 "|---|---|---|---|---|---|---|---|---|---|"]
+        lines = ["| method | scene | px/d | median abs err % | p95 abs err % | bias % | recall % | precision % | n true | false | ms/MP |",
+                 "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in sorted(sel, key=lambda r: (list(QUALITIES).index(r.condition), r.ppd, r.method)):
             e = r.extra
             lines.append(f"| {r.method} | {r.condition} | {r.ppd:g} | {_pct(r.err_median, 2)} | {_pct(r.err_p95, 2)} | "
-                         f"{_pct(r.bias, 2)} | {_pct(e['recall'])} | {_pct(e['precision'])} | {e['n']} | {_t(r)} |")
+                         f"{_pct(r.bias, 2)} | {_pct(e['recall'])} | {_pct(e['precision'])} | {e['n']} | {e['false']} | {_t(r)} |")
     elif section == "dc":
         lines = ["| estimator | data | d_C median abs err % | d_C p95 abs err % | d_C bias % | Gamma median abs err % | verdicts | ms/estimate |",
                  "|---|---|---|---|---|---|---|---|"]
@@ -508,25 +515,29 @@ Python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} logic
 whole run {wall_s:.0f} s). All numbers are measured in this run against exact synthetic truth; times are
 median wall times over repeats on this machine, so compare rows with each other, not with other machines.
 
-## Particle sizing: error and time per megapixel (standard image quality)
+## Particle sizing: error, recall and time per megapixel (realistic scenes)
 
-Cell: median / 95th percentile of |d_measured / d_true - 1| in %, then ms per megapixel.
-Scenes: lognormal diameters (median {MEDIAN_UM:g} um, GSD 1.2, 15 % coverage, 10 % in touching pairs),
-dark particles on a bright background, Gaussian PSF sigma 1 px, 10 % illumination gradient,
-Poisson noise (2000 photo-electrons at full scale) + read noise, 12-bit. Interior particles only,
-matched one to one by centroid (within 0.25 d).
+Cell: median / 95th percentile of |d_measured / d_true - 1| in %, recall in %, then ms per megapixel.
+Scenes (`tests/_truth_fields.py`, code that shares nothing with katimage): lognormal diameters
+(median {MEDIAN_UM:g} um = the column's px/d, GSD 1.15, 15 % coverage), 35 % of the particles in
+touching pairs (ratio down to 1 : 5), dust specks (5 % of the particles, 1-3 px); spheres with a specular
+highlight, limb shading, surface texture and a halo; illumination gradient (30 %) and vignetting
+(25 %); four fields per cell: dark particles with a bright halo (Gaussian PSF sigma 0.10 d), bright / dark
+halo (0.15 d), dark / dark (0.20 d), bright / bright (0.25 d); PSF and pixel box applied before binning;
+shot noise (2000 e- at the background) + read noise, 12-bit. Pipelines are told the pixel size only.
+Interior particles, matched one to one by centroid (within 0.35 d).
 
 {headline_table(rows)}
 
-Notes: the pixel-count ECD's error is set by the threshold level and the pixel grid and falls
-with resolution; the sub-pixel grey-level ECD integrates the grey values around each particle
-(independent of the threshold); the contour ECD follows the half-intensity iso-line and is biased
-low by PSF blur (about sigma^2 / (2 r) in radius). Without watershed, touching pairs are merged
-and lost (see the recall column below). {notes.get('imagej', '')}
+Notes: the pixel-count ECD's error is set by the threshold level and the pixel grid; the sub-pixel
+grey-level ECD integrates the grey values around each particle, so whatever is not flat disc
+(halo, limb shading, a wide PSF) enters it; the contour ECD follows the half-intensity iso-line.
+Without watershed, touching pairs are merged and lost (recall). The table below separates the
+effects: each added alone to flat discs at 10 px/d. {notes.get('imagej', '')}
 
 ![error vs time](pareto.png)
 
-## Particle sizing: every condition
+## Particle sizing: every scene (one effect at a time on flat discs at 10 px/d)
 
 {detail_table(rows, 'sizing')}
 
@@ -557,7 +568,7 @@ def plot_pareto(rows: list[Row], path: Path) -> None:
 
     from katimage.imageio import atomic_path
 
-    sz = [r for r in rows if r.section == "sizing" and r.condition == "standard" and r.err_p95 is not None]
+    sz = [r for r in rows if r.section == "sizing" and r.condition == "realistic" and r.err_p95 is not None]
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     for ax, ppd_sel, title in ((axes[0], 10, "10 px per diameter"), (axes[1], None, "all resolutions")):
         for m in dict.fromkeys(r.method for r in sz):
