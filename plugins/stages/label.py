@@ -42,19 +42,36 @@ def edge_labels(labels: np.ndarray) -> np.ndarray:
 
 
 def _assign_holes(labels: np.ndarray, holes: np.ndarray) -> None:
-    """Give hole pixels the label of their labelled 4-neighbours, ring by ring (in place)."""
-    ys, xs = np.nonzero(holes)
-    h, w = labels.shape
-    while ys.size:
-        best = np.zeros(ys.size, labels.dtype)
-        for dy, dx in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-            yy, xx = np.clip(ys + dy, 0, h - 1), np.clip(xs + dx, 0, w - 1)
-            best = np.maximum(best, labels[yy, xx])
-        done = best > 0
-        if not done.any():  # pragma: no cover - a hole is always enclosed by labels
-            break
-        labels[ys[done], xs[done]] = best[done]
-        ys, xs = ys[~done], xs[~done]
+    """Fill each hole enclosed by a single region with that region's label (in place).
+
+    A hole (4-connected background not reached from the border) whose 4-neighbours carry
+    one label is a particle's own hole (texture, a highlight, a hollow look). A pocket of
+    substrate enclosed by several particles of a dense cluster borders several regions
+    and stays background (filling it would hand it out to its neighbours as cells).
+    """
+    nh, hl = cv2.connectedComponents(holes.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+    if nh <= 1:
+        return
+    h_ids, l_ids = [], []
+    for a_h, a_l in (
+        (hl[1:, :], labels[:-1, :]), (hl[:-1, :], labels[1:, :]),
+        (hl[:, 1:], labels[:, :-1]), (hl[:, :-1], labels[:, 1:]),
+    ):
+        m = (a_h > 0) & (a_l > 0)
+        h_ids.append(a_h[m])
+        l_ids.append(a_l[m])
+    hh, ll = np.concatenate(h_ids).astype(np.int64), np.concatenate(l_ids).astype(np.int64)
+    if hh.size == 0:
+        return
+    pairs = np.unique(hh * (int(labels.max()) + 1) + ll)
+    ph = pairs // (int(labels.max()) + 1)
+    n_lab = np.bincount(ph, minlength=nh)
+    lut = np.zeros(nh, labels.dtype)
+    single = n_lab == 1
+    lut[ph[single[ph]]] = (pairs % (int(labels.max()) + 1))[single[ph]]
+    fill = lut[hl]
+    sel = fill > 0
+    labels[sel] = fill[sel]
 
 
 @register

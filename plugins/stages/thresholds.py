@@ -45,6 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import cv2
+
 from katimage.errors import ConfigError
 from katimage.registry import param, register
 from katimage.segment.stages import ThresholdStage, polarity_param
@@ -272,8 +274,11 @@ def valley_level(image: np.ndarray, polarity: str, *, floor_sd: float = 5.0, spl
        dark particles) and smoothed (Gaussian, 1.5 bins).
     2. The background peak is the mode on the background side of ``split``; its sd is the
        robust sd (:func:`katimage.segment.noise.robust_stats`) of the background pixels on
-       the far side of the mode, mirrored about it: the near side holds blurred particle
-       rims and dim particles, the far side only noise and slow shading.
+       the far side of the mode, mirrored about it (the near side holds blurred particle
+       rims and dim particles, the far side only noise and slow shading), or the median
+       local sd (7 x 7) of those pixels when smaller: a background with structure of its
+       own (deeper layers of spheres on ``sem_sio2``: spread 8-27 grey, local sd about 1)
+       would otherwise push the floor past the particles.
     3. Floor = mode + ``floor_sd`` x sd. The level is the minimum over [floor, split]
        of the smoothed count times ``1 + 0.25 u^2`` (``u`` = distance from the middle of
        the interval in half-widths): a valley below the split (a narrow background peak
@@ -305,6 +310,16 @@ def valley_level(image: np.ndarray, polarity: str, *, floor_sd: float = 5.0, spl
     _, sd = robust_stats(np.concatenate([far, 2 * mode - far]))
     if not np.isfinite(sd) or sd <= 0:
         sd = float(np.abs(np.diff(values[:2]))[0]) if values.size > 1 else 0.0
+    # the floor is about noise: where the background has structure of its own (deeper
+    # layers of spheres, a rough substrate) its spread is not noise; take the local sd
+    # (7 x 7) of the far-side background pixels when it is smaller
+    from katimage.segment.polarity import local_sd
+
+    crop = img[: min(img.shape[0], 2048), : min(img.shape[1], 2048)]
+    lsd = local_sd(crop)
+    far_px = sign * crop <= sign * mode
+    if np.count_nonzero(far_px) >= 100:
+        sd = min(sd, float(np.median(lsd[far_px])))
     floor = mode + sign * floor_sd * sd
     beyond = np.flatnonzero(sign * v > sign * floor)
     info = {"background_mean": mode, "background_sd": float(sd), "threshold_floor": float(floor),
@@ -324,6 +339,27 @@ def valley_level(image: np.ndarray, polarity: str, *, floor_sd: float = 5.0, spl
     if dark:  # particles are I <= level: the level is the last grey of the particle class
         level = float(v[k + 1]) if k + 1 < v.size else level
     return level, info
+
+
+def _fill_particle_holes(fg: np.ndarray, image: np.ndarray, floor: float, polarity: str) -> None:
+    """Fill the holes of ``fg`` whose pixels lie mostly beyond the noise floor (in place).
+
+    A hole below the level but above the floor is particle material (a dim centre, a
+    texture pit: SEM spheres are bright at the rim and dimmer at the centre); a hole at the
+    background level is substrate, left for the label stage to judge by its neighbours.
+    """
+    from katimage.plugins.stages.label import fill_holes
+
+    holes = fill_holes(fg) & ~fg
+    if not holes.any():
+        return
+    nh, hl = cv2.connectedComponents(holes.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+    beyond = (image > floor) if polarity == "bright" else (image < floor)
+    sel = hl[holes]
+    share = np.bincount(sel, weights=beyond[holes], minlength=nh) / np.maximum(np.bincount(sel, minlength=nh), 1)
+    ok = share >= 0.5
+    ok[0] = False
+    fg |= ok[hl]
 
 
 @register
@@ -362,4 +398,5 @@ class Valley(ThresholdStage):
         fg = image > level
         if pol == "dark":
             np.logical_not(fg, out=fg)
+        _fill_particle_holes(fg, image, linfo["threshold_floor"], pol)
         return level, fg, pol, info
