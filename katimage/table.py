@@ -40,7 +40,7 @@ import numpy as np
 
 from katimage.errors import InputError
 
-__all__ = ["MAY_BE_EMPTY", "Table", "read_csv"]
+__all__ = ["MAY_BE_EMPTY", "Table", "images_sidecar_path", "read_csv"]
 
 #: float columns whose unknown values are NaN (an empty CSV cell); elsewhere NaN is refused
 MAY_BE_EMPTY = frozenset({"bg_grey", "fg_grey"})
@@ -239,3 +239,8 @@ def read_csv(path: str | os.PathLike, *, required: Iterable[str] = ()) -> Table:
             raise InputError(f"{path}: column {name!r} has NaN or inf values")
     return Table(cols)
 
+
+def images_sidecar_path(csv_path: str | os.PathLike) -> Path:
+    """``OUT.images.csv`` beside ``OUT.csv``: the per-image sidecar ``katimage measure`` writes."""
+    p = Path(csv_path)
+    return p.with_name(p.stem + ".images.csv")

@@ -58,3 +58,23 @@ def test_measure_writes_an_images_sidecar_with_empty_images(tmp_path, capsys):
     assert rows["blank.tif"]["status"] == "empty" and rows["blank.tif"]["n_particles"] == 0
     assert rows["full.tif"]["status"] == "ok" and rows["full.tif"]["n_particles"] == len(t) == 9
     assert rows["blank.tif"]["image_h_px"] == img.shape[0] and rows["blank.tif"]["px_um"] == 0.5
+
+
+def test_measure_imports_only_what_it_uses(tmp_path):
+    """`katimage measure` loads no plotting, statistics, batch or d_C module (start-up cost)."""
+    import subprocess
+    import sys
+
+    rng = np.random.default_rng(1)
+    y, x, d, shape = grid_disks(rng, 3, 14.0, 40.0)
+    img, _ = render(y, x, d, shape, rng)
+    path = tmp_path / "f.tif"
+    write_tiff(path, np.clip(img, 0, 255).astype(np.uint8), 0.5)
+    code = (
+        "import sys\nfrom katimage.cli.main import main\n"
+        f"rc = main(['measure', {str(path)!r}, '--csv', {str(tmp_path / 'p.csv')!r}])\n"
+        "bad = ('matplotlib', 'scipy.stats', 'scipy.optimize', 'katimage.batch', 'katimage.dc', 'napari', 'qtpy')\n"
+        "print(rc, sorted(m for m in sys.modules if m.split('.')[0] in bad or m.startswith(bad)))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "0 []"

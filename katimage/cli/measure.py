@@ -41,8 +41,7 @@ def write_images_sidecar(csv_path, rows) -> None:
     """
     import numpy as np
 
-    from katimage.dc.sample import images_sidecar_path
-    from katimage.table import Table
+    from katimage.table import Table, images_sidecar_path
 
     cols = list(zip(*rows))
     Table({"image": np.array(cols[0], dtype=object), "image_h_px": np.array(cols[1], dtype=np.int64),

@@ -16,7 +16,7 @@ import numpy as np
 
 from katimage._validate import positive
 from katimage.errors import InputError
-from katimage.table import Table
+from katimage.table import Table, images_sidecar_path  # noqa: F401 - re-exported (katimage dc reads it)
 
 __all__ = ["Sample", "DcData", "sample_from_table", "area_from_table_mm2", "area_from_images_csv",
            "images_sidecar_path", "match_fields"]
@@ -163,12 +163,6 @@ def area_from_table_mm2(table: Table, where: str = "table") -> float | None:
         seen[img] = a
         area_um2 += a
     return positive(f"{where} image area", area_um2) * 1e-6
-
-
-def images_sidecar_path(csv_path) -> Path:
-    """``OUT.images.csv`` beside ``OUT.csv``: the per-image sidecar ``katimage measure`` writes."""
-    p = Path(csv_path)
-    return p.with_name(p.stem + ".images.csv")
 
 
 def area_from_images_csv(path) -> tuple[float, dict]:

@@ -123,21 +123,32 @@ def _boxes(labels: np.ndarray, slices) -> tuple[np.ndarray, np.ndarray]:
     return ids, box
 
 
-def nearest_owner(lab: np.ndarray) -> np.ndarray:
-    """(h, w) int32: each pixel's own label, or the label of its nearest particle pixel.
+def nearest_owner(lab: np.ndarray, at: np.ndarray | None = None) -> np.ndarray:
+    """Each pixel's own label, or the label of its nearest particle pixel.
 
-    ``cv2.distanceTransformWithLabels`` (L2, 5 x 5 mask, one label per particle pixel),
-    mapped back to the particle labels. All zeros when ``lab`` has no particle.
+    ``cv2.distanceTransformWithLabels`` (L2, 5 x 5 mask, one label per particle pixel,
+    numbered in raster order), mapped back to the particle labels.
+
+    Parameters
+    ----------
+    lab : (h, w) int32 ndarray
+        Labels (0 = background).
+    at : (k,) int ndarray, optional
+        Flat pixel indices to return (all pixels when None).
+
+    Returns
+    -------
+    (h, w) or (k,) int32 ndarray
+        All zeros when ``lab`` has no particle.
     """
-    bg = cv2.compare(lab, 0, cv2.CMP_EQ)
-    if not bg.size or bg.all():
-        return np.zeros(lab.shape, np.int32)
-    bg = cv2.bitwise_and(bg, 1)
+    flat = lab.ravel()
+    fg = np.flatnonzero(flat)
+    if not fg.size:
+        return np.zeros(lab.shape if at is None else at.shape, np.int32)
+    bg = cv2.bitwise_and(cv2.compare(lab, 0, cv2.CMP_EQ), 1)
     _, idx = cv2.distanceTransformWithLabels(bg, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    part = bg == 0
-    lut = np.zeros(int(idx.max()) + 1, np.int32)
-    lut[idx[part]] = lab[part]
-    return lut[idx]
+    lut = np.concatenate([np.zeros(1, np.int32), flat[fg]])  # particle pixel k (raster order) -> label
+    return lut[idx] if at is None else lut[idx.ravel()[at]]
 
 
 def _dilated_owner(lab: np.ndarray, half: int) -> np.ndarray:
@@ -207,14 +218,12 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         cls = cv2.add(cls, cv2.erode(fgm, deep_k)[inner])
         cls = cv2.scaleAdd(cv2.subtract(far, near), 5.0, cls)
         del near, far, fgm
-        if owner_rule == "nearest" or (crowd & hit).any():
-            owner = nearest_owner(lab)[inner]
-        else:
-            owner = _dilated_owner(lab, reach)[inner]
         px = np.flatnonzero(cls)
+        if owner_rule == "nearest" or (crowd & hit).any():
+            j = row[nearest_owner(lab, px + (r0 - a) * W)]
+        else:
+            j = row[_dilated_owner(lab, reach)[inner].ravel()[px]]
         c = cls.ravel()[px].astype(np.int64)
-        j = row[owner.ravel()[px]]
-        del owner
         g = image[r0:r1].ravel()[px]
         key = j * N_CLASSES + c
         out.grey_sum += np.bincount(key, weights=g.astype(np.float64), minlength=n * N_CLASSES).reshape(n, N_CLASSES)
@@ -228,7 +237,10 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         if not u8:
             samples.append((jm, cm, gm))
             continue
-        loc, inv = np.unique(jm, return_inverse=True)
+        loc = np.flatnonzero(np.bincount(jm, minlength=n))  # the owners present in this strip
+        lut = np.zeros(n, np.int64)
+        lut[loc] = np.arange(loc.size)
+        inv = lut[jm]
         hist = np.bincount((inv * 3 + cm) * 256 + gm, minlength=loc.size * 768).reshape(loc.size, 3, 256)
         spans = (np.maximum(ey0[loc], 0) < r0) | (np.minimum(ey1[loc], H) > r1)  # classed pixels beyond this strip
         for i in np.flatnonzero(spans).tolist():  # particles cut by a strip boundary (a few per strip)
