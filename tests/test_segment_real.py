@@ -1,0 +1,93 @@
+"""Default pipeline on real micrographs (no truth) and on near-empty independent fields.
+
+Real images from ``../shared/data`` (skipped with a reason when absent): what can be
+checked without hand-drawn outlines — polarity, fragments (objects inside a larger
+object's convex hull), counts stable under small parameter changes. Near-empty fields are
+drawn by ``tests/_truth_fields.py``, which shares no code with katimage.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from katimage.segment import Pipeline, default_pipeline
+from katimage.segment.qa import fragment_share
+
+from _truth_fields import match_truth, render_field
+
+# beside the checkout (as tests/test_segment.py), or beside a worktree folder of it
+DATA = next((p / "shared" / "data" for p in Path(__file__).resolve().parents[2:4] if (p / "shared" / "data").is_dir()),
+            Path(__file__).resolve().parents[2] / "shared" / "data")
+AMPIS = sorted((DATA / "ampis_powder_sem").glob("*.png"))
+needs_ampis = pytest.mark.skipif(not AMPIS, reason=f"AMPIS powder SEM images not found at {DATA / 'ampis_powder_sem'}")
+needs_sio2 = pytest.mark.skipif(not (DATA / "sem_sio2").is_dir(), reason=f"sem_sio2 images not found at {DATA / 'sem_sio2'}")
+SEM_BAR_ROW = 410  # the SEM data bar of sem_sio2 starts below this row (not specimen)
+
+
+def _default_with(**changes):
+    d = default_pipeline().to_dict()
+    for st in d["stages"]:
+        st.update(changes.get(st["use"], {}))
+    return Pipeline.from_dict(d)
+
+
+@needs_ampis
+@pytest.mark.parametrize("path", AMPIS, ids=lambda p: p.stem[:15])
+def test_ampis_polarity_and_fragments(path):
+    import imageio.v3 as iio
+
+    img = iio.imread(path)
+    r = default_pipeline().run(img, 1.0)
+    assert r.polarity == "bright"  # bright metal spheres on a dark substrate
+    assert r.info["polarity_confidence"] >= 0.5 and r.status == "ok"
+    assert fragment_share(r.labels) < 0.02
+    # the substrate is background: the particles cover far less than the whole frame
+    assert 0.3 < np.mean(r.labels > 0) < 0.9
+    assert len(r.table) >= 100
+
+
+@needs_ampis
+def test_ampis_counts_stable_under_small_parameter_changes():
+    import imageio.v3 as iio
+
+    img = iio.imread(AMPIS[0])
+    base = len(default_pipeline().run(img, 1.0).table)
+    for changes in ({"gaussian": {"sigma_px": 0.8}}, {"gaussian": {"sigma_px": 1.3}},
+                    {"valley": {"floor_sd": 4.0}}, {"valley": {"floor_sd": 6.0}}):
+        n = len(_default_with(**changes).run(img, 1.0).table)
+        assert abs(n - base) <= 0.1 * base, (changes, n, base)
+
+
+@needs_sio2
+def test_sem_sio2_dense_touching_spheres():
+    import tifffile
+
+    for f in sorted((DATA / "sem_sio2").glob("*.TIF"))[:3]:
+        img = tifffile.imread(f)[:SEM_BAR_ROW]
+        r = default_pipeline().run(img, 1.0)
+        assert r.polarity == "bright", f.name
+        assert len(r.table) >= 100, f.name
+        assert fragment_share(r.labels) < 0.02, f.name
+
+
+def test_field_without_particles_gives_no_particles():
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[:512, :512]
+    for img in (1000 + rng.normal(0, 20, (512, 512)),
+                1000 * (1 + 0.2 * xx / 512) + rng.normal(0, 20, (512, 512))):  # with a gradient
+        r = default_pipeline().run(img.astype(np.float32), 1.0)
+        assert len(r.table) == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_near_empty_field_has_under_one_percent_false_particles(seed):
+    f = render_field((1024, 1024), d_median_px=12.0, n_particles=40, seed=seed)  # coverage ~0.5 %
+    assert f.truth["d_px"][~f.truth["is_dust"]].size == 40
+    r = default_pipeline().run(f.image, 1.0)
+    t = r.table
+    m = match_truth(f.truth, t["y_um"] - 0.5, t["x_um"] - 0.5, t["d_um"], edge=t["edge"], resolved=t["resolved"])
+    assert len(m.false_index) < 0.01 * max(m.n_counted, 1) or len(m.false_index) == 0  # issue 13: < 1 %
+    assert len(m.missed_index) <= 0.2 * m.n_true  # misses are touching pairs left unsplit (PSF up to 0.25 d)
