@@ -35,6 +35,7 @@ __all__ = [
     "Micrograph",
     "atomic_path",
     "atomic_write",
+    "iter_micrographs",
     "read_calibration",
     "read_micrographs",
     "write_tiff",
@@ -266,6 +267,66 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> lis
             raise ImageReadError(f"{path}: frame {i} has shape {frame.shape}; expected a 2-D image")
         out.append(Micrograph(frame, px, str(path), i, len(frames), source, list(notes)))
     return out
+
+
+def _page_stack(path: Path):
+    """(TiffFile, pages) when ``path`` is a TIFF of 2-D grey pages of one shape (frames), else None."""
+    import tifffile
+
+    try:
+        tif = tifffile.TiffFile(path)
+    except Exception:  # corrupt files: read_micrographs gives the error
+        return None
+    try:
+        series = tif.series[0]
+        pages = list(series.pages)
+        ok = (len(series.shape) == 3 and series.axes[0] not in "ZS" and series.axes[1:] == "YX"
+              and len(pages) == series.shape[0] and all(p is not None and p.shape == series.shape[1:] for p in pages))
+    except Exception:
+        ok = False
+    if not ok:
+        tif.close()
+        return None
+    return tif, pages
+
+
+def iter_micrographs(path: str | os.PathLike, px_um: float | None = None) -> Iterator[Micrograph]:
+    """The micrographs of :func:`read_micrographs`, one frame at a time.
+
+    A multi-page TIFF stack of 2-D grey pages is decoded page by page, so a 100-frame
+    stack holds one frame in memory and its first frame is ready after one page; any
+    other file is read by :func:`read_micrographs`.
+
+    Raises
+    ------
+    ImageReadError, CalibrationError
+        As :func:`read_micrographs`; a page that cannot be decoded names its frame.
+    """
+    path = Path(path)
+    stack = _page_stack(path) if path.suffix.lower() in (".tif", ".tiff") and path.is_file() else None
+    if stack is None:
+        yield from read_micrographs(path, px_um=px_um)
+        return
+    tif, pages = stack
+    with tif:
+        if px_um is not None:
+            if not (np.isfinite(px_um) and px_um > 0):
+                raise CalibrationError(f"{path}: px_um = {px_um!r} must be a finite number > 0")
+            px, source, notes = float(px_um), "override", []
+        else:
+            px, source, notes = read_calibration(path)
+            if px is None:
+                raise CalibrationError(
+                    f"{path}: no pixel size in the file. Give it with --px-um X (um per pixel) or "
+                    "[calibration] px_um = X in kat.toml, or save the image with ImageJ calibration "
+                    "(Image > Properties)"
+                )
+        for i, page in enumerate(pages):
+            try:
+                frame = page.asarray()
+            except Exception as exc:  # tifffile raises many types on corrupt pages
+                raise ImageReadError(f"{path}: frame {i} is not readable ({type(exc).__name__}: {exc})") from None
+            yield Micrograph(frame, px, str(path), i, len(pages), source, list(notes))
 
 
 def _umask() -> int:

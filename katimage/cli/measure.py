@@ -52,7 +52,7 @@ def write_images_sidecar(csv_path, rows) -> None:
 
 def run(args) -> int:
     from katimage.errors import KatimageError
-    from katimage.imageio import read_micrographs
+    from katimage.imageio import iter_micrographs
     from katimage.psd import psd
     from katimage.segment import Pipeline, default_pipeline, measure_micrograph
     from katimage.table import Table
@@ -61,7 +61,7 @@ def run(args) -> int:
     tables, failed, images = [], [], []
     for path in args.images:
         try:
-            for mg in read_micrographs(path, px_um=args.px_um):
+            for mg in iter_micrographs(path, px_um=args.px_um):
                 for note in mg.warnings:
                     print(f"katimage measure: {mg.name}: {note}", file=sys.stderr)
                 t = measure_micrograph(mg, pipeline)
