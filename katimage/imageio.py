@@ -224,6 +224,22 @@ def _read_pixels(path: Path) -> tuple[list[np.ndarray], list[str]]:
     raise ImageReadError(f"{path}: unsupported file type {suffix!r}; katimage reads {', '.join(IMAGE_SUFFIXES)}")
 
 
+def _calibration(path: Path, px_um: float | None) -> tuple[float, str, list[str]]:
+    """Pixel size [um/px], its source and notes: the override, else the file's (CalibrationError if none)."""
+    if px_um is not None:
+        if not (np.isfinite(px_um) and px_um > 0):
+            raise CalibrationError(f"{path}: px_um = {px_um!r} must be a finite number > 0")
+        return float(px_um), "override", []
+    px, source, notes = read_calibration(path)
+    if px is None:
+        raise CalibrationError(
+            f"{path}: no pixel size in the file. Give it with --px-um X (um per pixel) or "
+            "[calibration] px_um = X in kat.toml, or save the image with ImageJ calibration "
+            "(Image > Properties)"
+        )
+    return px, source, notes
+
+
 def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> list[Micrograph]:
     """Read an image file as calibrated 2-D micrographs (one per frame).
 
@@ -248,19 +264,8 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None) -> lis
     """
     path = Path(path)
     frames, notes = _read_pixels(path)
-    if px_um is not None:
-        if not (np.isfinite(px_um) and px_um > 0):
-            raise CalibrationError(f"{path}: px_um = {px_um!r} must be a finite number > 0")
-        px, source = float(px_um), "override"
-    else:
-        px, source, cal_notes = read_calibration(path)
-        notes += cal_notes
-        if px is None:
-            raise CalibrationError(
-                f"{path}: no pixel size in the file. Give it with --px-um X (um per pixel) or "
-                "[calibration] px_um = X in kat.toml, or save the image with ImageJ calibration "
-                "(Image > Properties)"
-            )
+    px, source, cal_notes = _calibration(path, px_um)
+    notes += cal_notes
     out = []
     for i, frame in enumerate(frames):
         if frame.ndim != 2 or min(frame.shape) < 1:
@@ -309,18 +314,7 @@ def iter_micrographs(path: str | os.PathLike, px_um: float | None = None) -> Ite
         return
     tif, pages = stack
     with tif:
-        if px_um is not None:
-            if not (np.isfinite(px_um) and px_um > 0):
-                raise CalibrationError(f"{path}: px_um = {px_um!r} must be a finite number > 0")
-            px, source, notes = float(px_um), "override", []
-        else:
-            px, source, notes = read_calibration(path)
-            if px is None:
-                raise CalibrationError(
-                    f"{path}: no pixel size in the file. Give it with --px-um X (um per pixel) or "
-                    "[calibration] px_um = X in kat.toml, or save the image with ImageJ calibration "
-                    "(Image > Properties)"
-                )
+        px, source, notes = _calibration(path, px_um)
         for i, page in enumerate(pages):
             try:
                 frame = page.asarray()
