@@ -358,11 +358,12 @@ def render_units(image_shape, centres, look, rng, sigma_px, supersample=None, ac
         pert = pert + halo * (1.0 - union)
         ky = _pixel_kernel(oy0, oy1 - oy0, y0 - 0.5, sy.size, s, sigma_px)
         kx = _pixel_kernel(ox0, ox1 - ox0, x0 - 0.5, sx.size, s, sigma_px)
-        # einsum's own loops, not BLAS: thousands of small GEMMs pay OpenBLAS's thread
-        # start-up on a loaded machine (measured 10x slower than the loops)
         pert = pert.astype(np.float32)
-        out[oy0:oy1, ox0:ox1] += \
-            np.einsum("iv,jv->ij", np.einsum("iu,uv->iv", ky, pert, optimize=False), kx, optimize=False)
+        if pert.size < 40_000:  # einsum's own loops: small GEMMs pay OpenBLAS's thread start-up
+            out[oy0:oy1, ox0:ox1] += \
+                np.einsum("iv,jv->ij", np.einsum("iu,uv->iv", ky, pert, optimize=False), kx, optimize=False)
+        else:
+            out[oy0:oy1, ox0:ox1] += (ky @ pert) @ kx.T
     return out
 
 
