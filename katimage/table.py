@@ -23,9 +23,10 @@ image_h_px         image height [px]
 image_w_px         image width [px]
 =================  =====================================================================
 
-Values that were not measured (``bg_grey``/``fg_grey`` of a particle without an
-annulus or a core: the columns of :data:`MAY_BE_EMPTY`) are NaN in memory and empty
-cells in a CSV file; NaN or inf anywhere else is refused.
+Values that were not measured (the columns of :data:`MAY_BE_EMPTY`: ``bg_grey``/``fg_grey``
+of a particle without an annulus or a core, ``blur_sigma_px`` of an image without a
+particle large enough to show its blur) are NaN in memory and empty cells in a CSV
+file; NaN or inf anywhere else is refused.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from katimage.errors import InputError
 __all__ = ["MAY_BE_EMPTY", "Table", "images_sidecar_path", "read_csv"]
 
 #: float columns whose unknown values are NaN (an empty CSV cell); elsewhere NaN is refused
-MAY_BE_EMPTY = frozenset({"bg_grey", "fg_grey"})
+MAY_BE_EMPTY = frozenset({"bg_grey", "fg_grey", "blur_sigma_px"})
 
 
 class Table:

@@ -129,7 +129,7 @@ def test_measure_stage_isolated_and_crowded_particles_agree():
     lab2[disc(60, 177, 2)] = 3
     img2 = img.copy()
     img2[disc(60, 177, 2)] = 60.0
-    meas = create("stage", {"use": "measure"})
+    meas = create("stage", {"use": "measure", "adapt_to_blur": False})  # same class limits in both images
     t1, t2 = meas.apply(img, lab, 1.0), meas.apply(img2, lab2, 1.0)
     from katimage.segment.geometry import crowded
 
@@ -189,6 +189,12 @@ def test_unknown_levels_are_empty_not_borrowed(tmp_path):
     assert line[t.columns.index("fg_grey")] == ""
     back = read_csv(tmp_path / "p.csv")
     assert np.isnan(back["fg_grey"][1]) and back["bg_grey"][1] == 200.0
+    import json
+
+    from katimage.jsonio import json_safe
+
+    row = json.loads(json.dumps(json_safe(list(t.filter([1]).rows())), allow_nan=False))[0]
+    assert row["fg_grey"] is None and row["bg_grey"] == 200.0
 
 
 def test_core_never_imports_a_plugin_module():
@@ -196,3 +202,23 @@ def test_core_never_imports_a_plugin_module():
             "katimage.segment.measure_kernel; print(sorted(m for m in sys.modules if m.startswith('katimage.plugins')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_blur_estimate_follows_the_psf():
+    """The blur measured on the particles' edges tracks the PSF drawn by the independent renderer."""
+    from _truth_fields import render_field
+
+    from katimage.segment.measure_kernel import blur_sigma_px
+
+    for d_px, psf in ((10.0, 1.0), (20.0, 2.0), (20.0, 4.0)):
+        f = render_field((384, 384), d_median_px=d_px, gsd=1.1, touching=0.0, psf_sigma_px=psf, halo="none",
+                         highlight=0.0, texture=0.0, limb=0.0, seed=3)
+        t = f.truth
+        lab = np.zeros(f.image.shape, np.int32)
+        yy, xx = np.mgrid[: f.image.shape[0], : f.image.shape[1]]
+        for k, i in enumerate(np.flatnonzero(~t["is_dust"]), 1):  # labels a threshold would give (not the truth)
+            lab[(yy - t["y_px"][i]) ** 2 + (xx - t["x_px"][i]) ** 2 < (t["d_px"][i] / 2 + 0.5) ** 2] = k
+        s = particle_sums(f.image, lab, **KW)
+        got = blur_sigma_px(f.image, lab, s.box, s.ids, s.count)
+        total = np.hypot(psf, np.sqrt(1 / 12))  # PSF and pixel box
+        assert abs(got / total - 1) < 0.25, (d_px, psf, got)

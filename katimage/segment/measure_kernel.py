@@ -33,6 +33,7 @@ strip used, nor on the strip boundaries.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -40,7 +41,7 @@ import numpy as np
 from katimage.segment.geometry import crowded, disc
 
 __all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "nearest_owner", "particle_sums", "reach_px",
-           "subpixel_area"]
+           "blur_sigma_px", "subpixel_area"]
 
 N_CLASSES = 6  # 0 (unused) + the five classes of the module notes
 _ROWS_PER_STRIP = 512  # strips bound the temporaries (about 30 bytes per strip pixel)
@@ -68,6 +69,8 @@ class ParticleSums:
         (NaN where the class has no pixel).
     crowded : (n,) bool ndarray
         Another particle within ``reach`` of the bounding box.
+    blur_sigma_px : float
+        The image blur the class limits were set for (NaN: not measured).
     """
 
     ids: np.ndarray
@@ -79,6 +82,7 @@ class ParticleSums:
     n_px: np.ndarray
     median: dict
     crowded: np.ndarray
+    blur_sigma_px: float = float("nan")
 
 
 def reach_px(margin_px: float, bg_width_px: float, core_depth_px: float, ring_px: float) -> int:
@@ -278,14 +282,15 @@ def subpixel_area(s: ParticleSums) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     Returns
     -------
     area_px : (n,) ndarray
-        ``sum_zone (I - bg) / (fg - bg)`` (NaN where ``ok`` is False).
+        ``sum_zone (I - bg) / (fg - bg)`` over classes 1-4 (NaN where ``ok`` is False).
     fg, bg : (n,) ndarray
-        The particle's foreground (core median) and background (annulus median) levels,
-        NaN where it has no core or no annulus (never another particle's level).
+        The particle's foreground level (median of the deep core: depth ``>= core_depth_px
+        + ring_px``, beyond the reach of the blur) and background level (annulus median);
+        NaN where it has no such core or no annulus (never another particle's level).
     ok : (n,) bool ndarray
-        Both levels are the particle's own and differ.
+        Both levels are the particle's own and differ: the model holds.
     """
-    fg, bg = s.median["core"], s.median["annulus"]
+    fg, bg = s.median["deep"], s.median["annulus"]
     zone = s.grey_sum[:, 1:5].sum(1)
     num = s.n_px[:, 1:5].sum(1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -293,3 +298,73 @@ def subpixel_area(s: ParticleSums) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
         ok = np.isfinite(contrast) & (contrast != 0)
         area = np.where(ok, np.clip((zone - num * bg) / np.where(ok, contrast, 1.0), 0.0, None), np.nan)
     return area, fg, bg, ok
+
+
+_BLUR_SAMPLE = 100  # particles whose edges give the image's blur (the median-sized ones)
+
+
+@lru_cache(maxsize=1)
+def _edge_gradient_table() -> tuple[np.ndarray, np.ndarray]:
+    """``log rho`` and ``h(rho)``: the largest radial gradient of a unit-contrast disc of radius
+    ``rho`` blurred by a unit Gaussian (``1/sqrt(2 pi)`` for a straight edge, less when curved)."""
+    from scipy.special import chndtr
+
+    rho = np.geomspace(0.2, 400.0, 160)
+    h = np.empty(rho.size)
+    for i, p in enumerate(rho):
+        u = np.linspace(max(p - 6.0, 0.0), p + 6.0, 600)
+        h[i] = np.max(np.abs(np.gradient(chndtr(p * p, 2, u * u), u)))  # P(r) of the blurred disc (ncx2 cdf)
+    return np.log(rho), h
+
+
+def blur_sigma_px(image: np.ndarray, labels: np.ndarray, box: np.ndarray, ids: np.ndarray,
+                  count: np.ndarray) -> float:
+    """Blur of the image [px]: the sd of the Gaussian that turns the particles' edges into what is seen.
+
+    The largest edge gradient of a disc of radius ``R`` with total blur ``t`` is
+    ``contrast * h(R / t) / t`` (``h``: :func:`_edge_gradient_table`). Seen through two
+    Gaussian derivative filters of scales ``s1 < s2``, the ratio of the two largest
+    gradients along a particle's edge does not depend on its contrast:
+    ``h(R / t1) t2 / (h(R / t2) t1)`` with ``t_i^2 = sigma^2 + s_i^2``. Up to 100 particles
+    of at least 12 pixels (the median-sized ones) each give ``sigma`` (``R`` from the pixel
+    count); the image's blur is their median (NaN without such particles). The scales
+    start at 1 and 2 px and follow the estimate (``s1 = max(1, sigma)``, ``s2 = 2 s1``,
+    twice) so that neither the pixel noise (small scales) nor the insensitivity of two
+    scales much wider than the blur dominates. It includes the pixel box.
+    """
+    ok = np.flatnonzero(count >= 12)
+    if not ok.size:
+        return float("nan")
+    order = ok[np.argsort(count[ok], kind="stable")]
+    mid = order.size // 2
+    big = order[max(mid - _BLUR_SAMPLE // 2, 0): mid + _BLUR_SAMPLE // 2]  # the median-sized ones
+    R = np.sqrt(count[big] / np.pi)
+    lr, h = _edge_gradient_table()
+    hh = lambda rho: np.interp(np.log(np.clip(rho, 0.2, 400.0)), lr, h)  # noqa: E731
+    sig = np.linspace(0.05, 30.0, 600)
+    H, W = labels.shape
+    est = float("nan")
+    for s1 in (1.0, None, None):
+        if s1 is None:
+            s1 = max(1.0, est)
+        scales = (s1, 2.0 * s1)
+        pad = int(np.ceil(3 * scales[1])) + 3
+        g = np.zeros((2, big.size))
+        for k, j in enumerate(big.tolist()):  # a bounded sample of windows (the sums never loop per particle)
+            y0, y1, x0, x1 = box[j].tolist()
+            a, b, c, d = max(y0 - pad, 0), min(y1 + pad, H), max(x0 - pad, 0), min(x1 + pad, W)
+            win = image[a:b, c:d].astype(np.float32)
+            near = cv2.dilate((labels[a:b, c:d] == ids[j]).view(np.uint8), np.ones((5, 5), np.uint8)).view(bool)
+            for i, s in enumerate(scales):
+                sm = cv2.GaussianBlur(win, (0, 0), s)
+                mag = cv2.magnitude(cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=1), cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=1))
+                g[i, k] = 0.5 * float(mag[near].max())
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = g[0] / g[1]
+        t1, t2 = np.sqrt(sig**2 + scales[0] ** 2)[None, :], np.sqrt(sig**2 + scales[1] ** 2)[None, :]
+        model = (hh(R[:, None] / t1) / t1) / (hh(R[:, None] / t2) / t2)  # falls with sigma
+        fin = np.isfinite(ratio)
+        if not fin.any():
+            return float("nan")
+        est = float(np.median(sig[np.argmin(np.abs(model[fin] - ratio[fin, None]), axis=1)]))
+    return est

@@ -5,26 +5,87 @@ Sub-pixel area (partial-area / grey-level integral)
 A blurred, sampled particle of true area A on a background of level ``bg`` with
 foreground level ``fg`` satisfies ``sum_p (I_p - bg) = A (fg - bg)`` over any window
 that contains the whole blur spread, for any symmetric PSF (the PSF integrates to 1)
-and whatever the threshold. Per particle:
+and whatever the threshold. The sums come from one whole-image pass of the core kernel
+(:mod:`katimage.segment.measure_kernel`, classes and owners in its notes). Per particle:
 
-1. *zone*: the particle's pixels plus the background pixels within ``margin_px`` of it
-   that are nearer to it than to any other particle (a distance-based watershed
-   partition of the window by the labels, so a touching neighbour's light is excluded);
-2. *background*: median grey of the annulus ``margin_px < distance <= margin_px +
-   bg_width_px`` that is also farther than ``margin_px`` from every other particle
-   (local, so uneven illumination cancels);
-3. *foreground*: median grey of the core, the particle pixels at least ``core_depth_px``
-   inside its label boundary; particles too small to have a core use the median
-   foreground of the image's other particles (reported in ``fg_local``);
-4. ``area = sum_zone (I - bg) / (fg - bg)``, ``d = 2 sqrt(area / pi)``.
+1. *blur*: the image's blur ``sigma`` is measured on the edges of its largest particles
+   (:func:`~katimage.segment.measure_kernel.blur_sigma_px`); with ``adapt_to_blur`` the
+   margin becomes ``max(margin_px, ceil(3.5 sigma))`` and the depth of a trusted core
+   ``max(core_depth_px, 2.5 sigma)``;
+2. *zone*: the particle's pixels plus the background pixels within the margin that are
+   nearer to it than to any other particle (nearest-label partition, so a touching
+   neighbour's light is excluded);
+3. *background*: median grey of the annulus ``margin < distance <= margin + bg_width_px``
+   of the pixels nearest to it (local, so uneven illumination cancels);
+4. *foreground*: median grey of its own core deeper than the trusted depth;
+5. ``area = sum_zone (I - bg) / (fg - bg)``, ``d = 2 sqrt(area / pi)``.
 
-The pixel-count ECD (``d_count_um``) is reported beside it. ``margin_px`` must cover the
-blur (>= 3 sigma of the PSF, plus the threshold offset of the label boundary).
+Where the model cannot hold -- no core deep enough for the blur (small particles, a wide
+PSF), no annulus, no contrast -- the particle keeps its pixel-count diameter and
+``subpx_ok = False``; its missing level is NaN (``fg_grey``/``bg_grey``, an empty CSV
+cell). No particle borrows another particle's level or the image's. ``fg_local`` says
+that the particle has a core at ``core_depth_px``; ``blur_sigma_px`` is the measured blur.
+
+Which diameter is ``d_um``
+--------------------------
+Measured on independent scenes (``tests/_truth_fields.py``: uint16 camera, shot and read
+noise, lognormal sizes gsd 1.1, 35 % in touching pairs down to 1 : 5, dust, random
+placement; 768^2, two seeds each; the default pipeline's own labels; |error| median /
+p95 in %, recall of the segmentation beside it), one effect at a time (PSF 0.1 d unless
+named):
+
+============  ======  ==============  ==============  ==============
+10 px/d       recall  sub-pixel       contour         pixel count
+============  ======  ==============  ==============  ==============
+flat          0.97    0.55 / 3.9      2.5 / 5.5       2.9 / 6.9
+highlight     0.96    1.1 / 3.8       1.5 / 4.7       5.9 / 13
+halo bright   0.98    3.8 / 6.6       4.9 / 7.4       2.1 / 5.5
+halo dark     0.95    4.3 / 6.5       0.7 / 5.0       7.0 / 14
+texture       0.97    0.59 / 3.7      2.5 / 5.2       3.2 / 7.9
+limb          0.98    2.3 / 5.6       4.9 / 7.8       4.9 / 9.8
+gradient      0.97    0.56 / 3.8      2.5 / 5.4       3.3 / 7.5
+PSF 0.25 d    0.83    5.8 / 16        5.4 / 14        7.9 / 23
+dense (35 %)  0.97    0.65 / 4.4      2.4 / 5.7       5.7 / 11
+all effects   0.89    2.5 / 16        2.1 / 14        8.4 / 19
+============  ======  ==============  ==============  ==============
+
+============  ======  ==============  ==============  ==============
+20 px/d       recall  sub-pixel       contour         pixel count
+============  ======  ==============  ==============  ==============
+flat          1.00    0.49 / 2.2      1.9 / 3.8       5.2 / 8.5
+highlight     0.99    0.92 / 2.7      1.1 / 2.9       4.8 / 8.2
+halo bright   1.00    2.9 / 4.9       4.1 / 5.7       4.2 / 7.7
+halo dark     0.99    3.5 / 4.8       0.7 / 3.0       7.6 / 12
+texture       1.00    0.55 / 2.2      1.9 / 3.6       5.5 / 8.8
+limb          0.99    2.5 / 4.0       4.4 / 6.1       2.3 / 5.0
+gradient      1.00    0.52 / 2.2      1.9 / 3.6       3.8 / 6.8
+PSF 0.25 d    0.83    5.5 / 14        5.1 / 13        7.7 / 20
+dense (35 %)  1.00    0.49 / 2.4      1.7 / 3.7       5.2 / 8.7
+all effects   0.88    1.2 / 11        1.2 / 11        3.9 / 15
+============  ======  ==============  ==============  ==============
+
+So ``d_um`` is the sub-pixel diameter (``diameter = "subpixel"``): it is the best or
+within noise of the best on flat, highlighted, textured, shaded, tilted and dense fields
+at both sizes, where the pixel count carries the threshold's offset (+3 to +8 %) and
+the half-level contour the blur's curvature bias (about ``-sigma^2 / (2 r)``). It does
+*not* hold against a halo (the halo's light is integrated: -3.8 % bright, +4.3 % dark
+at 10 px/d) nor against limb darkening or brightening (-2.3 %), and a PSF of 0.25 d
+leaves no blur-free core at 10-20 px/d (``subpx_ok = False`` for 40-70 % of the
+particles, which keep the pixel count). With ``adapt_to_blur`` (blur-scaled margin and
+core) the 20 px/d errors on flat, highlighted, textured, tilted and dense fields fell
+from 1.1-2.0 % to 0.5-0.9 % (median) against fixed 4 / 3 px; halo-bright and limb fields
+got worse (1.2 -> 2.9 %, 0.9 -> 2.5 %), where the fixed margin's truncation had
+cancelled part of their bias. The figures miss issue 13's targets (0.5 / 2 % at
+10 px/d, 0.3 / 1 % at 20 px/d) on every field with a halo, a limb term or a wide PSF.
+Reproduce: ``python tests/_measure_figures.py [kinds] [px_per_d,...]``.
+
+The pixel-count ECD (``d_count_um``) is reported beside it.
 
 Trust rules: ``px_per_d = d / px``; ``resolved = px_per_d >= min_px_per_d`` (the paper's
 10 px per diameter); edge-touching particles are flagged, get ``ml_weight = 0``; the
-others carry the Miles-Lantuejoul weight ``W H / ((W - Fx)(H - Fy))`` (Fx, Fy the
-bounding-box extents [px]) that makes edge exclusion unbiased [1]_.
+others carry the Miles-Lantuejoul weight ``W H / ((W - Fx - 1)(H - Fy - 1))`` (Fx, Fy the
+bounding-box extents [px]; :func:`katimage.segment.geometry.ml_weights`) that makes edge
+exclusion unbiased [1]_.
 
 Shape (ImageJ conventions, from the outline through pixel corners): Feret max = largest
 caliper of the convex hull of pixel corners, Feret min = its smallest caliper width,
@@ -48,7 +109,7 @@ from scipy import ndimage
 
 from katimage.registry import param, register
 from katimage.segment.geometry import crowded, ml_weights, outlines, shapes
-from katimage.segment.measure_kernel import particle_sums, reach_px, subpixel_area
+from katimage.segment.measure_kernel import blur_sigma_px, particle_sums, reach_px, subpixel_area
 from katimage.segment.stages import MeasureStage
 from katimage.table import Table
 
@@ -93,6 +154,7 @@ class Measure(MeasureStage):
     bg_width_px: float = param(3.0, unit="px", min=1.0, max=100.0, help="width of the local background annulus")
     core_depth_px: float = param(3.0, unit="px", min=1.0, max=100.0, help="depth inside the label of the foreground core")
     diameter: str = param("subpixel", choices=("subpixel", "count"), help="which ECD is d_um")
+    adapt_to_blur: bool = param(True, help="widen the margin to 3.5 and the core depth to 2.5 x the image's measured blur")
     shape: bool = param(True, help="compute Feret, circularity, solidity")
     accepts_slices = True
 
@@ -138,16 +200,26 @@ class Measure(MeasureStage):
         ids = np.array([i + 1 for i, s in enumerate(slices) if s is not None], dtype=np.int64)
         box = np.array([(s[0].start, s[0].stop, s[1].start, s[1].stop) for s in slices if s is not None],
                        dtype=np.int64).reshape(ids.size, 4)
-        kw = dict(margin_px=self.margin_px, bg_width_px=self.bg_width_px, core_depth_px=self.core_depth_px)
+        sigma = float("nan")
+        margin, depth_safe = self.margin_px, self.core_depth_px
+        if self.adapt_to_blur and ids.size:
+            count = np.bincount(labels.ravel(), minlength=int(ids[-1]) + 1)[ids].astype(np.float64)
+            sigma = blur_sigma_px(image, labels, box, ids, count)
+            if np.isfinite(sigma):
+                margin = max(margin, float(np.ceil(3.5 * sigma)))
+                depth_safe = max(depth_safe, 2.5 * sigma)
+        kw = dict(margin_px=margin, bg_width_px=self.bg_width_px, core_depth_px=self.core_depth_px,
+                  ring_px=depth_safe - self.core_depth_px)
         with ThreadPoolExecutor(max_workers=1) as pool:
             shape_job = None
             if self.shape and ids.size:
                 # cv2 releases the GIL: Feret/hull in a worker while the strips run here
-                crowd = crowded(*box.T, reach_px(**kw, ring_px=2.0))
+                crowd = crowded(*box.T, reach_px(**kw))
                 shape_job = pool.submit(lambda: shapes(_all_outlines(labels, ids, box, crowd),
                                                        box[:, 3] - box[:, 2], box[:, 1] - box[:, 0]))
             sums = particle_sums(image, labels, slices=slices, **kw)
             shaped = shape_job.result() if shape_job is not None else None
+        sums.blur_sigma_px = sigma
         return self._table(sums, shaped, px_um, image_name, H, W)
 
     def _table(self, s, shaped, px_um, image_name, H, W) -> Table:
@@ -181,8 +253,9 @@ class Measure(MeasureStage):
             "bbox_h_px": bh,
             "bg_grey": bg,
             "fg_grey": fg,
-            "fg_local": np.isfinite(fg),
+            "fg_local": np.isfinite(s.median["core"]),
             "subpx_ok": ok,
+            "blur_sigma_px": np.full(n, s.blur_sigma_px),
         }
         if self.shape:
             fmax, fmin, hull, perim = shaped if shaped is not None else (np.zeros(n),) * 4
