@@ -29,6 +29,7 @@ the valid ones)::
     images = "after"
     reference = "before"                      # optional: the set this impact is compared to
     [pipeline]                                # optional: file = "pipeline.toml" or inline
+    shared_threshold = true                   # optional: one level learned on the before fields
     [[pipeline.stages]]
     use = "gaussian"
     sigma_px = 1.0
@@ -69,7 +70,7 @@ _TOP_KEYS = ("title", "particle", "substrate", "calibration", "before", "impact"
 _IMPACT_KEYS = ("name", "velocity_m_s", "drop_height_m", "sigma_velocity_m_s", "sigma_drop_height_m", "images", "reference")
 _CAL_KEYS = ("px_um", "files")
 _SET_KEYS = ("images",)
-_PIPE_KEYS = ("file", "stages")
+_PIPE_KEYS = ("file", "stages", "shared_threshold")
 #: [dc] keys of the detector (katimage.dc.detect); other keys are the estimator's parameters
 _DETECT_KEYS = ("match", "match_tol_um", "confidence", "min_above", "alpha", "min_retention")
 _DC_KEYS = ("estimator", "compare", *_DETECT_KEYS)
@@ -141,6 +142,9 @@ class Experiment:
         ``{"estimator": name or None, "params": {...}, "compare": [...], "detect": {...}}``
         (``detect``: keyword arguments of :func:`katimage.dc.detect`).
     ricm : RicmConfig or None
+    shared_threshold : bool
+        ``[pipeline] shared_threshold`` (default true): the threshold level is learned on
+        the before fields and applied to every field (:mod:`katimage.batch.shared`).
     """
 
     folder: Path
@@ -154,6 +158,7 @@ class Experiment:
     pipeline: dict[str, Any] | None
     dc: dict[str, Any]
     ricm: RicmConfig | None
+    shared_threshold: bool = True
 
     @property
     def image_sets(self) -> tuple[ImageSet, ...]:
@@ -204,6 +209,8 @@ class Experiment:
         pipe = pipeline if pipeline is not None else self.pipeline
         if pipe is not None:
             out["pipeline"] = dict(pipe)
+        if not self.shared_threshold:
+            out.setdefault("pipeline", {})["shared_threshold"] = False
         out["dc"] = dict(dc) if dc is not None else _dc_table(self.dc)
         if self.ricm is not None:
             out["ricm"] = {"images": rel(self.ricm.images), **self.ricm.options}
@@ -302,7 +309,9 @@ def _pipeline(table: Any, base: Path, where: str) -> dict[str, Any] | None:
         return None
     from katimage.tomlio import load_toml
 
-    t = _check_keys(table, _PIPE_KEYS, where)
+    t = {k: v for k, v in _check_keys(table, _PIPE_KEYS, where).items() if k != "shared_threshold"}
+    if not t:  # only the switch: the default pipeline
+        return None
     if ("file" in t) == ("stages" in t):
         raise ConfigError(f"{where} needs either file = \"pipeline.toml\" or [[pipeline.stages]] tables, not {'both' if t else 'neither'}")
     if "file" in t:
@@ -440,6 +449,9 @@ def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None 
         impacts.append(Impact(name, v, sv, imgs, ref, h))
 
     pipeline = _pipeline(raw.get("pipeline"), cfg_path.parent, f"{where} [pipeline]")
+    shared = raw.get("pipeline", {}).get("shared_threshold", True) if isinstance(raw.get("pipeline"), dict) else True
+    if not isinstance(shared, bool):
+        raise ConfigError(f"{where} [pipeline] shared_threshold = {shared!r}: expected true or false")
     dc = _dc(raw.get("dc"), f"{where} [dc]")
 
     ricm = None
@@ -453,7 +465,7 @@ def load_experiment(folder: str | os.PathLike, config: str | os.PathLike | None 
     title = raw.get("title", "")
     if not isinstance(title, str):
         raise ConfigError(f"{where} title = {title!r}: expected a string")
-    return Experiment(folder, cfg_path, title, pair, px_um, px_files, before, tuple(impacts), pipeline, dc, ricm)
+    return Experiment(folder, cfg_path, title, pair, px_um, px_files, before, tuple(impacts), pipeline, dc, ricm, shared)
 
 
 def template(folder: str | os.PathLike | None = None) -> str:

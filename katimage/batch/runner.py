@@ -182,6 +182,10 @@ def run_batch(
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError(f"--out {out_dir}: exists and is not a folder")
     pipeline = _resolve_pipeline(exp)
+    if exp.shared_threshold:  # one level for every field, learned on the before fields
+        from katimage.batch.shared import learn_threshold
+
+        pipeline, _ = learn_threshold(pipeline, [(str(p), exp.px_um_for(p)) for p in exp.before.files])
     pipeline_toml = pipeline.dumps()
     estimators = _resolve_estimators(exp)  # validate before measuring anything
     from katimage.batch.contacts import analyse_ricm, ricm_settings

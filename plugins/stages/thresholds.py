@@ -365,11 +365,20 @@ def _fill_particle_holes(fg: np.ndarray, image: np.ndarray, floor: float, polari
 @register
 @dataclass(frozen=True)
 class Valley(ThresholdStage):
-    """Histogram valley above the noise floor, with polarity from evidence (module notes)."""
+    """Histogram valley above the noise floor, with polarity from evidence (module notes).
+
+    ``level_grey`` fixes the level (the batch learns it on the before fields, which hold
+    plenty of particles, and applies it to every field taken with the same optics); the
+    noise floor is still measured and a given level inside it is reported.
+    """
 
     name = "valley"
     polarity: str = polarity_param()
     floor_sd: float = param(5.0, min=0.0, max=100.0, help="the level stands at least this many background sd from the background (noise floor)")
+    level_grey: float = param(
+        None, allow_none=True,
+        help="a level learned on other fields with the same optics (the batch's shared threshold); unset = per image",
+    )
 
     def _polarity(self, image: np.ndarray, raw: np.ndarray | None) -> tuple[str, float, dict]:
         if self.polarity != "auto":
@@ -395,8 +404,16 @@ class Valley(ThresholdStage):
         pol, _, info = self._polarity(image, raw)
         level, linfo = valley_level(image, pol, floor_sd=self.floor_sd)
         info.update(linfo)
+        info["threshold_source"] = "image"
+        if self.level_grey is not None:
+            level = float(self.level_grey)
+            info["threshold_source"] = "given"
+            info["threshold_in_noise"] = bool(np.sign(level - linfo["threshold_floor"]) != (1.0 if pol == "bright" else -1.0))
         fg = image > level
         if pol == "dark":
             np.logical_not(fg, out=fg)
-        _fill_particle_holes(fg, image, linfo["threshold_floor"], pol)
+        if not np.ptp(image) > 0:  # a uniform field holds no particles
+            fg[...] = False
+        else:
+            _fill_particle_holes(fg, image, linfo["threshold_floor"], pol)
         return level, fg, pol, info
