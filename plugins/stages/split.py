@@ -1,11 +1,11 @@
 """Built-in split stages: distance-transform watershed, and none.
 
-The watershed works component by component. One pass over the outer contours of the
-mask gives every connected component's bounding box and pixel area; a component can
-hold touching particles only if it is elongated or fills its box poorly
-(``candidate``: aspect ratio > 1.15 or fill < 0.70; a digital disc has aspect 1 and
-fill pi / 4, two touching disks at any angle have aspect >= 1.24 or fill <= 0.64).
-Only those candidates are cut, each in its own bounding box:
+One pass over the outer contours of the mask gives every connected component's bounding
+box and pixel area; a component can hold touching particles only if it is elongated or
+fills its box poorly (``candidate``: aspect ratio > 1.15 or fill < 0.70; a digital disc
+has aspect 1 and fill pi / 4, two touching disks at any angle have aspect >= 1.24 or
+fill <= 0.64). All candidates are cut together, in one pass over the crop of their
+union (:func:`split_components`; no per-component Python loop):
 
 1. the exact Euclidean distance transform ``D`` of the component;
 2. its regional maxima (plateaus count once) seed a watershed of ``-D``;
@@ -32,7 +32,7 @@ from scipy import ndimage
 from katimage.registry import param, register
 from katimage.segment.stages import SplitStage
 
-__all__ = ["Watershed", "NoSplit", "candidate", "split_component"]
+__all__ = ["Watershed", "NoSplit", "candidate", "split_components"]
 
 
 def candidate(area_px, bbox_w_px, bbox_h_px) -> np.ndarray:
@@ -66,13 +66,13 @@ def _saddles(basins: np.ndarray, dist: np.ndarray, connectivity: int):
     return np.c_[u[sel], v[sel]], s[sel]
 
 
-def split_component(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2) -> tuple[np.ndarray, int]:
-    """Cut one component at its real necks.
+def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2) -> np.ndarray:
+    """Cut every component of ``own`` at its real necks, in one pass over the whole array.
 
     Parameters
     ----------
     own : (h, w) bool ndarray
-        The component, with at least a 1-px background frame.
+        The components to cut (any number), with at least a 1-px background frame.
     h_px : float
         Minimum depth ``p_lo - s`` of a neck [px].
     neck_ratio : float
@@ -82,9 +82,14 @@ def split_component(own: np.ndarray, h_px: float, neck_ratio: float, connectivit
     Returns
     -------
     parts : (h, w) int32 ndarray
-        1..k inside ``own`` (0 outside).
-    k : int
-        Number of parts.
+        1..k inside ``own`` (0 outside); each part lies in one component.
+
+    Notes
+    -----
+    Components are separated by background, so the distance transform, the regional
+    maxima, the marker watershed (restricted to ``own``) and the saddles of the whole
+    array are those of each component on its own: the result is the per-component cut,
+    without a Python loop over components.
     """
     from skimage.morphology import local_maxima
     from skimage.segmentation import watershed
@@ -94,7 +99,7 @@ def split_component(own: np.ndarray, h_px: float, neck_ratio: float, connectivit
     peaks = local_maxima(dist, footprint=footprint, allow_borders=True) & own
     markers, nm = ndimage.label(peaks, structure=footprint)
     if nm < 2:
-        return own.astype(np.int32), 1
+        return own.astype(np.int32)
     basins = watershed(-dist, markers, mask=own, connectivity=connectivity).astype(np.int32)
     height = np.zeros(nm + 1)
     np.maximum.at(height, markers.ravel(), dist.ravel())
@@ -116,9 +121,9 @@ def split_component(own: np.ndarray, h_px: float, neck_ratio: float, connectivit
             continue  # a real neck: keep both
         parent[lo] = hi
     roots = np.array([root(i) for i in range(nm + 1)])
-    uniq, lut = np.unique(roots[1:], return_inverse=True)
+    _, lut = np.unique(roots[1:], return_inverse=True)
     lut = np.r_[0, lut + 1].astype(np.int32)
-    return lut[basins], int(uniq.size)
+    return lut[basins]
 
 
 @register
@@ -161,22 +166,19 @@ class Watershed(SplitStage):
         # contour area is that of the pixel-centre polygon: add the half-pixel rim
         perim = np.array([cv2.arcLength(c, True) for c in outer])
         cand = np.flatnonzero(candidate(area + perim / 2 + 1, rect[:, 2], rect[:, 3]))
-        H, W = labels.shape
-        next_label = n
-        for j in cand:
-            x, y, w, h = rect[j]
-            lab = labels[outer[j][0, 0, 1], outer[j][0, 0, 0]]
-            sl = (slice(max(y - 1, 0), min(y + h + 1, H)), slice(max(x - 1, 0), min(x + w + 1, W)))
-            win = labels[sl]
-            own = np.zeros((h + 2, w + 2), bool)
-            own[1 - (y > 0) : 1 - (y > 0) + win.shape[0], 1 - (x > 0) : 1 - (x > 0) + win.shape[1]] = win == lab
-            parts, k = split_component(own, self.h_px, self.neck_ratio, connectivity)
-            if k < 2:
-                continue
-            parts = parts[1 - (y > 0) : 1 - (y > 0) + win.shape[0], 1 - (x > 0) : 1 - (x > 0) + win.shape[1]]
-            new = parts > 1  # part 1 keeps the component label
-            win[new] = parts[new] - 2 + next_label
-            next_label += k - 1
+        if cand.size == 0:
+            return labels
+        cand_lab = np.zeros(n, bool)
+        cand_lab[[labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in cand]] = True
+        x0, y0 = int(rect[cand, 0].min()), int(rect[cand, 1].min())
+        x1, y1 = int((rect[cand, 0] + rect[cand, 2]).max()), int((rect[cand, 1] + rect[cand, 3]).max())
+        # one pass over the crop of the union of all candidates, with a 1-px background frame
+        own = np.zeros((y1 - y0 + 2, x1 - x0 + 2), bool)
+        win = labels[y0:y1, x0:x1]
+        own[1:-1, 1:-1] = cand_lab[win]
+        parts = split_components(own, self.h_px, self.neck_ratio, connectivity)[1:-1, 1:-1]
+        new = parts > 0
+        win[new] = parts[new] + (n - 1)  # unique ids above the component labels
         return labels
 
 
