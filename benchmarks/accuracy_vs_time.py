@@ -537,7 +537,7 @@ effects: each added alone to flat discs at 10 px/d. {notes.get('imagej', '')}
 
 ![error vs time](pareto.png)
 
-## Particle sizing: every scene (one effect at a time on flat discs at 10 px/d)
+## Particle sizing: every scene (realistic at each resolution, then one effect at a time on flat discs at 10 px/d)
 
 {detail_table(rows, 'sizing')}
 
