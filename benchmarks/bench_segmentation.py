@@ -25,7 +25,7 @@ interleaved run by run so that the load of other users hits all of them:
   watershed, regionprops (``python bench_segmentation.py --skimage-child``).
 
 Reported: median wall time of ``--repeat`` runs (``--quick``: 3 on the acceptance scene,
-1 elsewhere), ratios to katimage, particles per second, accuracy (median |ECD error|,
+1 elsewhere, scikit-image on the acceptance scene only), ratios to katimage, particles per second, accuracy (median |ECD error|,
 recall; matched one to one to the truth), katimage's in-process time per particle
 against particle count, and the peak memory of one image (fresh subprocess, tracemalloc
 and the growth of the resident set ``VmHWM``) relative to the image's bytes.
@@ -321,13 +321,24 @@ def inprocess_time(img, repeats: int) -> float:
 # ----------------------------------------------------------------------------- main
 
 
+def _katimage_version() -> str:
+    import katimage
+
+    try:
+        rev = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        rev = ""
+    return f"{katimage.__version__} {rev}".strip()
+
+
 def _med(xs):
     return statistics.median(xs) if xs else float("nan")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="3 runs on the acceptance scene, 1 elsewhere")
+    ap.add_argument("--quick", action="store_true",
+                    help="3 runs on the acceptance scene, 1 elsewhere (scikit-image on the acceptance scene only)")
     ap.add_argument("--repeat", type=int, default=None, help="runs of each tool per scene (median reported; default 5)")
     ap.add_argument("--size", type=int, default=4096)
     ap.add_argument("--fields", type=int, default=2, help="fields per scene")
@@ -350,7 +361,8 @@ def main(argv=None) -> int:
     full = args.repeat or 5
     env = {k: os.environ.get(k, "unset") for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
     print(f"threads: cv2 {cv2.getNumThreads()}, {env}, cpus {os.cpu_count()}, load {os.getloadavg()[0]:.1f}; "
-          f"repeats {'quick (3 on ' + ACCEPTANCE + ', 1 elsewhere)' if args.quick else full}", flush=True)
+          f"repeats {'quick (3 on ' + ACCEPTANCE + ', 1 elsewhere)' if args.quick else full}, "
+          f"katimage {_katimage_version()}", flush=True)
     with tempfile.TemporaryDirectory(prefix="katimage-bench-seg-") as tmp:
         tmp = Path(tmp)
         # -- A: scenes x tools, whole process
@@ -378,7 +390,7 @@ def main(argv=None) -> int:
                     di = ij[2]
                 else:
                     ij_note = why
-                if not args.no_skimage:
+                if not args.no_skimage and (scene == ACCEPTANCE or not args.quick):
                     t, ds = run_skimage(paths, tmp / f"s_{r}.json")
                     ts.append(t)
             k, i, s = _med(tk), _med(ti), _med(ts)
@@ -408,7 +420,7 @@ def main(argv=None) -> int:
 
             img = tifffile.imread(paths[0])
             _katimage_run(img[:256, :256])
-            t = inprocess_time(img, 3 if args.quick else full)
+            t = inprocess_time(img, 1 if args.quick else full)
             slope = "" if prev is None else f"{1e6 * (t - prev[1]) / (count - prev[0]):.1f}"
             if prev is not None:
                 slopes[n] = (t - prev[1]) / (count - prev[0])
@@ -429,7 +441,7 @@ def main(argv=None) -> int:
             if not ISO_STACK.is_file():
                 print(f"\nISO stack skipped: {ISO_STACK} not found")
             else:
-                reps = 3 if args.quick else full
+                reps = 1 if args.quick else full
                 tk, ti, tim = [], [], []
                 for r in range(reps):
                     t, dk = run_katimage([ISO_STACK], tmp / f"iso_{r}.csv")
