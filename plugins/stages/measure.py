@@ -37,46 +37,50 @@ named):
 ============  ======  ==============  ==============  ==============
 10 px/d       recall  sub-pixel       contour         pixel count
 ============  ======  ==============  ==============  ==============
-flat          0.97    0.55 / 3.9      2.5 / 5.5       2.9 / 6.9
+flat          0.97    0.55 / 3.9      2.5 / 5.5       2.9 / 7.0
 highlight     0.96    1.1 / 3.8       1.5 / 4.7       5.9 / 13
 halo bright   0.98    3.8 / 6.6       4.9 / 7.4       2.1 / 5.5
-halo dark     0.95    4.3 / 6.5       0.7 / 5.0       7.0 / 14
-texture       0.97    0.59 / 3.7      2.5 / 5.2       3.2 / 7.9
-limb          0.98    2.3 / 5.6       4.9 / 7.8       4.9 / 9.8
+halo dark     0.95    4.2 / 6.3       0.7 / 4.9       7.0 / 14
+texture       0.97    0.59 / 3.6      2.5 / 5.2       3.2 / 7.9
+limb          0.98    2.3 / 5.6       4.9 / 7.8       4.9 / 9.9
 gradient      0.97    0.56 / 3.8      2.5 / 5.4       3.3 / 7.5
-PSF 0.25 d    0.83    5.8 / 16        5.4 / 14        7.9 / 23
+PSF 0.25 d    0.83    6.4 / 15        4.5 / 13        7.9 / 23
 dense (35 %)  0.97    0.65 / 4.4      2.4 / 5.7       5.7 / 11
-all effects   0.89    2.5 / 16        2.1 / 14        8.4 / 19
+all effects   0.89    2.5 / 16        2.2 / 16        8.4 / 19
 ============  ======  ==============  ==============  ==============
 
 ============  ======  ==============  ==============  ==============
 20 px/d       recall  sub-pixel       contour         pixel count
 ============  ======  ==============  ==============  ==============
-flat          1.00    0.49 / 2.2      1.9 / 3.8       5.2 / 8.5
-highlight     0.99    0.92 / 2.7      1.1 / 2.9       4.8 / 8.2
+flat          1.00    0.48 / 2.2      1.9 / 3.6       5.2 / 8.6
+highlight     0.99    0.92 / 2.6      1.1 / 2.9       4.8 / 8.1
 halo bright   1.00    2.9 / 4.9       4.1 / 5.7       4.2 / 7.7
-halo dark     0.99    3.5 / 4.8       0.7 / 3.0       7.6 / 12
-texture       1.00    0.55 / 2.2      1.9 / 3.6       5.5 / 8.8
-limb          0.99    2.5 / 4.0       4.4 / 6.1       2.3 / 5.0
-gradient      1.00    0.52 / 2.2      1.9 / 3.6       3.8 / 6.8
-PSF 0.25 d    0.83    5.5 / 14        5.1 / 13        7.7 / 20
-dense (35 %)  1.00    0.49 / 2.4      1.7 / 3.7       5.2 / 8.7
-all effects   0.88    1.2 / 11        1.2 / 11        3.9 / 15
+halo dark     0.99    3.5 / 4.8       0.7 / 2.9       7.7 / 12
+texture       1.00    0.55 / 2.1      1.9 / 3.6       5.5 / 8.8
+limb          0.99    2.5 / 4.2       4.4 / 6.3       2.3 / 5.0
+gradient      1.00    0.53 / 2.3      1.9 / 3.5       3.8 / 6.8
+PSF 0.25 d    0.83    5.7 / 14        5.3 / 13        7.7 / 20
+dense (35 %)  0.99    0.51 / 2.3      1.7 / 3.7       5.1 / 8.8
+all effects   0.88    1.2 / 13        1.3 / 13        3.9 / 15
 ============  ======  ==============  ==============  ==============
 
 So ``d_um`` is the sub-pixel diameter (``diameter = "subpixel"``): it is the best or
 within noise of the best on flat, highlighted, textured, shaded, tilted and dense fields
 at both sizes, where the pixel count carries the threshold's offset (+3 to +8 %) and
 the half-level contour the blur's curvature bias (about ``-sigma^2 / (2 r)``). It does
-*not* hold against a halo (the halo's light is integrated: -3.8 % bright, +4.3 % dark
+*not* hold against a halo (the halo's light is integrated: -3.8 % bright, +4.2 % dark
 at 10 px/d) nor against limb darkening or brightening (-2.3 %), and a PSF of 0.25 d
 leaves no blur-free core at 10-20 px/d (``subpx_ok = False`` for 40-70 % of the
 particles, which keep the pixel count). With ``adapt_to_blur`` (blur-scaled margin and
 core) the 20 px/d errors on flat, highlighted, textured, tilted and dense fields fell
-from 1.1-2.0 % to 0.5-0.9 % (median) against fixed 4 / 3 px; halo-bright and limb fields
-got worse (1.2 -> 2.9 %, 0.9 -> 2.5 %), where the fixed margin's truncation had
-cancelled part of their bias. The figures miss issue 13's targets (0.5 / 2 % at
-10 px/d, 0.3 / 1 % at 20 px/d) on every field with a halo, a limb term or a wide PSF.
+from 1.1-2.0 % to 0.5-0.9 % (median) against fixed 4 / 3 px, and "all effects" from
+1.9 / 14 % to 1.2 / 13 %; halo-bright and limb fields got worse (1.2 -> 2.9 %,
+0.9 -> 2.5 %), where the fixed margin's truncation had cancelled part of their bias.
+The p95 on plain fields (2-4 %) comes mostly from the labels: where a touching pair is
+cut off its contact line, the cut moves area between the partners (with labels drawn at
+the true edge plus 0.5 px, flat fields give 0.47 / 1.5 % at 10 px/d and 0.30 / 0.9 % at
+20 px/d). Issue 13's targets (0.5 / 2 % at 10 px/d, 0.3 / 1 % at 20 px/d) are met by no
+row with the default pipeline's labels.
 Reproduce: ``python tests/_measure_figures.py [kinds] [px_per_d,...]``.
 
 The pixel-count ECD (``d_count_um``) is reported beside it.
@@ -105,7 +109,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from katimage.registry import param, register
 from katimage.segment.geometry import crowded, ml_weights, outlines, shapes
@@ -196,6 +199,8 @@ class Measure(MeasureStage):
         labels = np.ascontiguousarray(labels, dtype=np.int32)
         H, W = labels.shape
         if slices is None:
+            from scipy import ndimage
+
             slices = ndimage.find_objects(labels)
         ids = np.array([i + 1 for i, s in enumerate(slices) if s is not None], dtype=np.int64)
         box = np.array([(s[0].start, s[0].stop, s[1].start, s[1].stop) for s in slices if s is not None],
@@ -307,6 +312,8 @@ class ContourMeasure(Measure):
     def apply(self, image: np.ndarray, labels: np.ndarray, px_um: float, image_name: str = "", *,
               slices: list | None = None) -> Table:
         """The :class:`Measure` table with ``d_um``/``px_per_d``/``resolved`` from the contour ECD."""
+        from scipy import ndimage
+
         if slices is None:
             slices = ndimage.find_objects(labels)
         table = super().apply(image, labels, px_um, image_name, slices=slices)
