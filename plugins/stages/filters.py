@@ -126,7 +126,7 @@ def _poly_terms(y: np.ndarray, x: np.ndarray, order: int) -> np.ndarray:
     return np.stack([y**i * x**j for i in range(order + 1) for j in range(order + 1 - i)], axis=1)
 
 
-def fit_background(image: np.ndarray, background: np.ndarray, order: int = 2, *, max_samples: int = 200_000) -> tuple[np.ndarray, float]:
+def fit_background(image: np.ndarray, background: np.ndarray, order: int = 2, *, max_samples: int = 20_000) -> tuple[np.ndarray, float]:
     """Robust polynomial surface through the background pixels.
 
     Parameters
