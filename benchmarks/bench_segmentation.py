@@ -49,7 +49,10 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-ISO_STACK = HERE.parents[1] / "shared" / "data" / "iso_tr19672" / "A.2" / "StrictMonodisperse_10px.tif"
+#: ``shared/data`` beside the checkout (a worktree may sit one level deeper), as tests/test_segment_real.py finds it
+DATA = next((p / "shared" / "data" for p in HERE.parents[1:3] if (p / "shared" / "data").is_dir()),
+            HERE.parents[1] / "shared" / "data")
+ISO_STACK = DATA / "iso_tr19672" / "A.2" / "StrictMonodisperse_10px.tif"
 SCENES = ("random 0 %", "random 15 %", "random 35 %", "grid (best case)")
 ACCEPTANCE = "random 35 %"
 COUNTS = (100, 1_000, 10_000, 100_000)
