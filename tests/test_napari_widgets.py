@@ -111,8 +111,8 @@ def test_pipeline_saved_by_the_widget_runs_in_the_batch(make_napari_viewer, fiel
     widget = SegmentationWidget(viewer)
     widget.add_stage("median")  # goes among the filters, before the threshold
     names = [s["use"] for s in widget.pipeline_dict()["stages"]]
-    assert names.index("median") < names.index("otsu")
-    row = widget.stages_box[0]
+    assert names.index("median") < names.index("valley")
+    row = widget.stages_box[names.index("gaussian")]
     row.form["sigma_px"].value = 1.5
     pipe_file = tmp_path / "exp" / "pipeline.toml"
     (tmp_path / "exp" / "before").mkdir(parents=True)
@@ -127,7 +127,7 @@ def test_pipeline_saved_by_the_widget_runs_in_the_batch(make_napari_viewer, fiel
     )
     batch_pipe = _resolve_pipeline(load_experiment(tmp_path / "exp"))
     assert batch_pipe == widget.pipeline()
-    assert batch_pipe.stages[0].sigma_px == 1.5
+    assert batch_pipe.stages[names.index("gaussian")].sigma_px == 1.5
     assert Pipeline.from_toml(pipe_file) == widget.pipeline()
 
     # and back: a fresh widget loads the file into its forms
@@ -174,7 +174,7 @@ def test_live_preview_is_debounced(make_napari_viewer, field_tif, qtbot):
     widget._timer.timeout.connect(lambda: calls.append(1))
     widget.live.value = True
     for s in (1.1, 1.2, 1.3):  # three quick edits -> one preview
-        widget.stages_box[0].form["sigma_px"].value = s
+        widget.stages_box[1].form["sigma_px"].value = s  # the default's gaussian (after flatfield)
     qtbot.waitUntil(lambda: bool(calls), timeout=3000)
     qtbot.wait(100)
     assert calls == [1]
