@@ -102,7 +102,7 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
         return own.astype(np.int32)
     basins = watershed(-dist, markers, mask=own, connectivity=connectivity).astype(np.int32)
     height = np.zeros(nm + 1)
-    np.maximum.at(height, markers.ravel(), dist.ravel())
+    np.maximum.at(height, markers[peaks], dist[peaks])  # peak pixels only (markers are the peaks)
     edges, sad = _saddles(basins, dist, connectivity)
     parent = np.arange(nm + 1)
 
