@@ -91,3 +91,19 @@ def test_near_empty_field_has_under_one_percent_false_particles(seed):
     m = match_truth(f.truth, t["y_um"] - 0.5, t["x_um"] - 0.5, t["d_um"], edge=t["edge"], resolved=t["resolved"])
     assert len(m.false_index) < 0.01 * max(m.n_counted, 1) or len(m.false_index) == 0  # issue 13: < 1 %
     assert len(m.missed_index) <= 0.2 * m.n_true  # misses are touching pairs left unsplit (PSF up to 0.25 d)
+
+
+def test_default_pipeline_identical_for_one_and_two_cv2_threads():
+    import cv2
+
+    f = render_field((512, 512), d_median_px=10.0, coverage=0.25, seed=5)
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(1)
+        a = default_pipeline().run(f.image, 1.0)
+        cv2.setNumThreads(2)
+        b = default_pipeline().run(f.image, 1.0)
+    finally:
+        cv2.setNumThreads(before)
+    assert np.array_equal(a.labels, b.labels)
+    assert all(np.array_equal(a.table[k], b.table[k], equal_nan=a.table[k].dtype.kind == "f") for k in a.table.columns)
