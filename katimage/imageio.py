@@ -54,6 +54,7 @@ __all__ = [
     "check_measurable",
     "check_writable",
     "sweep_partial_files",
+    "iter_micrographs",
     "read_calibration",
     "read_magnification_table",
     "read_micrographs",
@@ -680,6 +681,28 @@ def _pil_palette_or_budget(path: Path, blob: bytes, notes: list[str]) -> np.ndar
     return _palette_to_grey(index, pal, notes)
 
 
+def _calibration(path: Path, px_um: float | None, *, magnification_table=None,
+                 data: bytes | None = None) -> tuple[float, str, list[str]]:
+    """Pixel size [um/px], its source and notes: the override, else the file's (CalibrationError if none)."""
+    if px_um is not None:
+        return _checked_px_um(path, px_um, "override"), "override", []
+    px, source, notes = read_calibration(path, magnification_table=magnification_table, data=data)
+    if px is None:
+        raise CalibrationError(
+            f"{path}: no pixel size in the file. Give it with --px-um X (um per pixel) or "
+            "[calibration] px_um = X in kat.toml, or save the image with ImageJ calibration "
+            "(Image > Properties)"
+        )
+    return _checked_px_um(path, px, source), source, notes
+
+
+def _frame(path: Path, i: int, frame: np.ndarray, notes: list[str]) -> np.ndarray:
+    """One decoded frame as a 2-D grey array katimage sizes (bilevel and extreme floats normalised)."""
+    if frame.ndim != 2 or min(frame.shape) < 1:
+        raise ImageReadError(f"{path}: frame {i} has shape {frame.shape}; expected a 2-D image")
+    return _float32_safe(_bilevel_to_grey(frame, notes), notes)
+
+
 def read_micrographs(path: str | os.PathLike, px_um: float | None = None, *, data: bytes | None = None,
                      magnification_table: str | os.PathLike | None = None) -> list[Micrograph]:
     """Read an image file as calibrated 2-D micrographs (one per frame).
@@ -711,23 +734,11 @@ def read_micrographs(path: str | os.PathLike, px_um: float | None = None, *, dat
     """
     path = Path(path)
     frames, notes = _read_pixels(path, data)
-    if px_um is not None:
-        px, source = _checked_px_um(path, px_um, "override"), "override"
-    else:
-        px, source, cal_notes = read_calibration(path, magnification_table=magnification_table, data=data)
-        notes += cal_notes
-        if px is None:
-            raise CalibrationError(
-                f"{path}: no pixel size in the file. Give it with --px-um X (um per pixel) or "
-                "[calibration] px_um = X in kat.toml, or save the image with ImageJ calibration "
-                "(Image > Properties)"
-            )
-        px = _checked_px_um(path, px, source)
+    px, source, cal_notes = _calibration(path, px_um, magnification_table=magnification_table, data=data)
+    notes += cal_notes
     out = []
     for i, frame in enumerate(frames):
-        if frame.ndim != 2 or min(frame.shape) < 1:
-            raise ImageReadError(f"{path}: frame {i} has shape {frame.shape}; expected a 2-D image")
-        frame = _float32_safe(_bilevel_to_grey(frame, notes), notes)
+        frame = _frame(path, i, frame, notes)
         out.append(Micrograph(frame, px, str(path), i, len(frames), source, list(notes)))
     return out
 
@@ -766,6 +777,68 @@ def check_measurable(mg: Micrograph, *, min_side_px: int = 1, what: str = "image
         raise ImageReadError(f"{mg.path}: {mg.name} has {n} NaN or inf pixel(s); replace them (e.g. by the "
                              "background level) before measuring")
     return mg
+
+
+def _page_stack(path: Path):
+    """(TiffFile, pages) when ``path`` is a TIFF of 2-D grey pages of one shape (frames), else None.
+
+    Only plain grey pages qualify (no palette, no samples axis, one series): every other
+    TIFF goes through :func:`read_micrographs`, which converts it.
+    """
+    import tifffile
+
+    try:
+        with _tifffile_log():
+            tif = tifffile.TiffFile(path)
+    except Exception:  # corrupt files: read_micrographs gives the error
+        return None
+    try:
+        series = tif.series[0]
+        pages = list(series.pages)
+        ok = (len(tif.series) == 1 and len(series.shape) == 3 and series.axes[0] not in "ZS"
+              and series.axes[1:] == "YX" and len(pages) == series.shape[0]
+              and all(p is not None and p.shape == series.shape[1:]
+                      and p.photometric != tifffile.PHOTOMETRIC.PALETTE for p in pages))
+    except Exception:
+        ok = False
+    if not ok:
+        tif.close()
+        return None
+    return tif, pages
+
+
+def iter_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
+                     magnification_table: str | os.PathLike | None = None) -> Iterator[Micrograph]:
+    """The micrographs of :func:`read_micrographs`, one frame at a time.
+
+    A multi-page TIFF stack of 2-D grey pages is decoded page by page, so a 100-frame
+    stack holds one frame in memory (the pixel budget applies per frame) and its first
+    frame is ready after one page; any other file is read by :func:`read_micrographs`.
+
+    Raises
+    ------
+    ImageReadError, CalibrationError
+        As :func:`read_micrographs`; a page that cannot be decoded names its frame.
+    """
+    path = Path(path)
+    stack = _page_stack(path) if path.suffix.lower() in (".tif", ".tiff") and path.is_file() else None
+    if stack is None:
+        yield from read_micrographs(path, px_um=px_um, magnification_table=magnification_table)
+        return
+    tif, pages = stack
+    with tif:
+        px, source, notes = _calibration(path, px_um, magnification_table=magnification_table)
+        _check_pixel_budget(path, int(np.prod(pages[0].shape, dtype=np.float64)), pages[0].shape)
+        for i, page in enumerate(pages):
+            try:
+                with _tifffile_log() as log:
+                    frame = page.asarray()
+            except Exception as exc:  # tifffile raises many types on corrupt pages
+                raise ImageReadError(f"{path}: frame {i} is not readable ({type(exc).__name__}: "
+                                     f"{' '.join(str(exc).split())})") from None
+            frame_notes = list(notes) + [f"tifffile: {m}" for m in log]
+            frame = _frame(path, i, frame, frame_notes)
+            yield Micrograph(frame, px, str(path), i, len(pages), source, frame_notes)
 
 
 def _umask() -> int:

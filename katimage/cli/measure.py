@@ -47,8 +47,7 @@ def write_images_sidecar(csv_path, rows) -> None:
     """
     import numpy as np
 
-    from katimage.dc.sample import images_sidecar_path
-    from katimage.table import Table
+    from katimage.table import Table, images_sidecar_path
 
     cols = list(zip(*rows))
     Table({"image": np.array(cols[0], dtype=object), "image_h_px": np.array(cols[1], dtype=np.int64),
@@ -67,7 +66,7 @@ def worst_status_of(statuses) -> str:
 
 def run(args) -> int:
     from katimage.errors import KatimageError
-    from katimage.imageio import check_writable, read_micrographs
+    from katimage.imageio import check_writable, iter_micrographs
     from katimage.psd import psd
     from katimage.segment import Pipeline, default_pipeline
     from katimage.table import Table
@@ -83,7 +82,7 @@ def run(args) -> int:
     tables, failed, images, verdicts = [], [], [], []
     for path in args.images:
         try:
-            for mg in read_micrographs(path, px_um=args.px_um, magnification_table=args.magnification_table):
+            for mg in iter_micrographs(path, px_um=args.px_um, magnification_table=args.magnification_table):
                 for note in mg.warnings:
                     print(one_line(f"katimage measure: {mg.name}: {note}"), file=sys.stderr)
                 res = run_pipeline(pipeline, mg.data, mg.px_um, name=mg.name, roi=roi, keep_intermediates=False)
@@ -113,7 +112,7 @@ def run(args) -> int:
         return 1
     table = Table.concat(tables)
     if len(table):
-        from katimage.batch.overlay import flag_of
+        from katimage.overlay import flag_of
 
         table = table.with_column("flag", flag_of(table["edge"], table["resolved"]).astype(object))
     if args.csv:

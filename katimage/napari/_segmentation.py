@@ -155,14 +155,14 @@ def add_position(kinds: Sequence[str], new_kind: str) -> tuple[int, bool]:
 
 def flags_of(table: Table) -> np.ndarray:
     """Per-particle flag ("accepted", "unresolved" or "edge"), as the batch's QA overlay."""
-    from katimage.batch.overlay import flag_of
+    from katimage.overlay import flag_of
 
     return flag_of(table["edge"], table["resolved"])
 
 
 def flag_counts(table: Table) -> dict[str, int]:
     """``{flag: number of particles}`` for accepted, unresolved and edge."""
-    from katimage.batch.overlay import FLAG_COLOURS
+    from katimage.overlay import FLAG_COLOURS
 
     flags = flags_of(table) if len(table) else np.zeros(0, str)
     return {f: int(np.sum(flags == f)) for f in FLAG_COLOURS}
@@ -170,7 +170,7 @@ def flag_counts(table: Table) -> dict[str, int]:
 
 def legend_html(table: Table) -> str:
     """The flag legend (rich text): a square of each flag colour, its name and its count."""
-    from katimage.batch.overlay import FLAG_COLOURS
+    from katimage.overlay import FLAG_COLOURS
 
     parts = []
     for flag, n in flag_counts(table).items():
@@ -189,7 +189,7 @@ def flag_colour_dict(table: Table, opacity: float = 1.0, index: np.ndarray | Non
     ``index`` is the layer's label value of each table row (default: the ``label``
     column). Background (0) and unknown labels (None key) are transparent.
     """
-    from katimage.batch.overlay import FLAG_COLOURS
+    from katimage.overlay import FLAG_COLOURS
 
     colours: dict[Any, tuple] = {None: TRANSPARENT, 0: TRANSPARENT}
     for lab, flag in zip(_index_of(table, index).tolist(), flags_of(table).tolist()):

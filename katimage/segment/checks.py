@@ -23,9 +23,11 @@ Each check, with its threshold and the reason for it:
     (the noise-only field: 91 % of its objects). The share of the objects under the limit
     itself is stated with every PSD (:attr:`katimage.psd.PSD.limit`), not as a warning.
 ``polarity_weak`` (warning)
-    The threshold stage's ``polarity_confidence`` (``res.info``, in [0, 1]) is below
-    :data:`POLARITY_MIN` = 0.6: the evidence for bright or dark particles is little
-    better than a coin (0.5).
+    The polarity was decided automatically (``res.info["polarity_source"] ==
+    "evidence"``) and its ``polarity_confidence`` (in [0, 1], :mod:`katimage.segment.polarity`:
+    ``min(1, |score| / 0.5)`` of the weighted cue vote) is below :data:`POLARITY_MIN` = 0.3,
+    i.e. a vote score under 0.15: the flat-background cue and the others nearly cancel.
+    The six AMPIS SEM images score 0.72-1.00.
 ``polarity_suspect`` (warning)
     The background (label 0) is not one connected sea: its largest 8-connected piece
     holds less than :data:`BACKGROUND_CONNECTED_MIN` = 50 % of the background pixels,
@@ -33,7 +35,11 @@ Each check, with its threshold and the reason for it:
     connects around them; when the "background" is broken into islands and the
     "particles" fill the space between them, the two classes are swapped (the SEM case
     of issue 14: the background cut into cells). Measured: 0.97-1.0 on the demo and the
-    synthetic scenes.
+    synthetic scenes. Checked only when the polarity was not decided from the image's
+    evidence (given by the user, or by a threshold stage that reports none): the evidence
+    vote (:mod:`katimage.segment.polarity`) already weighs the background's topology, and
+    dense powder fields with the right polarity have their background cut into pockets
+    (the AMPIS SEM images: largest piece 20-49 % at 75-78 % coverage).
 ``fragmented`` (warning)
     More than :data:`FRAGMENT_SHARE` = 2 % of the objects (at least 3) have their centroid
     inside the convex hull of a larger object. Particles are convex; a centroid inside
@@ -94,7 +100,7 @@ __all__ = ["image_figures", "image_findings", "check_segmentation"]
 SPECK_SHARE = 0.3
 SPECK_MIN = 20
 SPECK_FRACTION = 0.5
-POLARITY_MIN = 0.6
+POLARITY_MIN = 0.3
 BACKGROUND_CONNECTED_MIN = 0.5
 FRAGMENT_SHARE = 0.02
 COVERAGE_FULL = 0.8
@@ -111,44 +117,16 @@ def _min_px_per_d(pipeline) -> float | None:
     return float(v) if v is not None else None
 
 
-def _fragments(labels: np.ndarray, table) -> tuple[int, int]:
-    """(objects whose centroid lies inside a larger object's convex hull, objects tested)."""
-    import cv2
-    from scipy import ndimage as ndi
+def _fragments(labels: np.ndarray) -> tuple[int, int]:
+    """(objects whose centroid lies inside a larger object's convex hull, objects tested).
 
-    n = len(table)
-    if n < 2:
-        return 0, n
-    ids = np.asarray(table["label"], dtype=np.int64)
-    px = float(np.asarray(table["px_um"])[0]) if "px_um" in table else 1.0
-    cy = np.asarray(table["y_um"], float) / px - 0.5
-    cx = np.asarray(table["x_um"], float) / px - 0.5
-    area = np.asarray(table["area_um2"], float) / px**2
-    slices = ndi.find_objects(labels)
-    inside = np.zeros(n, dtype=bool)
-    order = np.argsort(cy)
-    cys = cy[order]
-    for i in range(n):
-        lab = int(ids[i])
-        if lab - 1 >= len(slices) or slices[lab - 1] is None or area[i] < 20:
-            continue
-        sl = slices[lab - 1]
-        y0, y1, x0, x1 = sl[0].start, sl[0].stop, sl[1].start, sl[1].stop
-        lo, hi = np.searchsorted(cys, [y0, y1])
-        cand = order[lo:hi]
-        cand = cand[(cx[cand] >= x0) & (cx[cand] < x1) & (area[cand] < area[i]) & (cand != i)]
-        if not len(cand):
-            continue
-        obj = (labels[sl] == lab).astype(np.uint8)
-        contours, _ = cv2.findContours(obj, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        if not contours:
-            continue
-        hull = cv2.convexHull(np.vstack(contours))
-        for j in cand:
-            pt = (float(cx[j] - x0), float(cy[j] - y0))
-            if cv2.pointPolygonTest(hull, pt, True) > 0.5:  # half a pixel inside the hull
-                inside[j] = True
-    return int(inside.sum()), n
+    The one definition of a fragment (:func:`katimage.segment.qa.hull_fragments`): objects of
+    at least 10 px on both sides.
+    """
+    from katimage.segment.qa import hull_fragments
+
+    ids, inside = hull_fragments(labels)
+    return int(inside.sum()), int(ids.size)
 
 
 def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
@@ -258,7 +236,7 @@ def image_figures(res, pipeline=None) -> dict:
     fg = labels > 0
     fig["coverage"] = float(np.count_nonzero(fg)) / fg.size
     fig["background_connected"] = _background_connected(labels)
-    nf, nt = _fragments(labels, t) if n else (0, 0)
+    nf, nt = _fragments(labels) if n else (0, 0)
     fig["n_fragments"], fig["fragment_share"] = nf, (nf / nt if nt else float("nan"))
     noise = pixel_noise_sd(res.image)
     fig["noise_sd"] = noise
@@ -280,7 +258,10 @@ def image_figures(res, pipeline=None) -> dict:
                 fig["threshold_k"] = float(abs(float(level) - c) / noise_f)
             elif level.shape == filt.shape:
                 fig["threshold_k"] = float(np.median(np.abs(level[~fg] - c)) / noise_f)
-    fig["polarity_confidence"] = res.info.get("polarity_confidence") if isinstance(res.info, dict) else None
+    info = res.info if isinstance(res.info, dict) else {}
+    fig["polarity_source"] = info.get("polarity_source")
+    fig["polarity_confidence"] = (info.get("polarity_confidence")
+                                  if info.get("polarity_source", "evidence") == "evidence" else None)
     fig["blur_per_d"] = _edge_blur(res.image, labels, t) if n else float("nan")
     from katimage.segment.roi import find_scale_bars
 
@@ -317,7 +298,8 @@ def image_findings(fig: dict) -> list[Finding]:
             "warning", "polarity_weak",
             f"polarity confidence {pc:.2f} (< {POLARITY_MIN:g}): bright or dark particles is barely decided",
             "set polarity = \"bright\" or \"dark\" in the threshold stage"))
-    if n and fig["coverage"] > 0.3 and fig["background_connected"] < BACKGROUND_CONNECTED_MIN:
+    if (n and fig.get("polarity_source") != "evidence" and fig["coverage"] > 0.3
+            and fig["background_connected"] < BACKGROUND_CONNECTED_MIN):
         out.append(Finding(
             "warning", "polarity_suspect",
             f"the background is broken into islands (largest piece {100 * fig['background_connected']:.0f} % of it) "
