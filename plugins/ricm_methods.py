@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -22,8 +23,9 @@ from scipy import ndimage
 
 from katimage.registry import param, register
 from katimage.ricm.edge import ContactData, EdgeMethod
-from katimage.ricm.fit import ForwardModel, fit_profile
-from katimage.ricm.optics import GAPS, first_ring_radius_um, n_harmonics
+from katimage.ricm.fit import PSF_GRID_UM, ForwardModel, fit_profile
+from katimage.ricm.optics import GAPS, first_ring_radius_um, gap_um, n_harmonics
+from katimage.ricm.profile import refine_centre
 
 __all__ = ["FirstRing", "ThresholdArea", "JkrFit", "profile_levels"]
 
@@ -129,6 +131,40 @@ class ThresholdArea(EdgeMethod):
         return a0, float(err), flags, [], {"circularity": circ, "mid_level": float(mid)}
 
 
+def outer_fringe_evidence(model: ForwardModel, f) -> float:
+    """Delta chi^2 of the fitted fringes beyond the first order, against a smooth profile.
+
+    An RICM contact has concentric fringes of higher order around its first ring; an
+    isolated particle, a blob or texture has none (its radial profile is flat or smooth
+    outside the first edge). On the radial bins where the fitted gap exceeds 0.75 of a
+    fringe period, the bins are fitted by a quadratic in r alone, then with the fitted
+    model's fringe pattern added (one free scale); the drop of chi^2 (in units of the
+    noise of a bin mean) is returned (0 when the fringe scale comes out negative or too few bins).
+    """
+    r_b = model.P_bins @ model.r_um
+    h = gap_um(r_b, f.a0_um, f.R_um, model.gap)
+    out = h > 0.75 * model.optics.wavelength_um / (2 * model.optics.n_medium)
+    if out.sum() < 8:
+        return 0.0
+    A = model.design(f.a0_um, f.R_um, model.op_bins)[0]
+    fringe = A[:, 1:] @ f.coef[1:]
+    y, w = model.y_bins[out], model.counts_bins[out]
+    rr = (r_b[out] - r_b[out].mean()) / max(np.ptp(r_b[out]), 1e-12)
+    X0 = np.column_stack([np.ones(out.sum()), rr, rr * rr])
+    X1 = np.column_stack([X0, fringe[out]])
+    sw = np.sqrt(w)
+    chi = []
+    for X in (X0, X1):
+        c, *_ = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)
+        chi.append((float(((y - X @ c) ** 2 * w).sum()), c))
+    if chi[1][1][-1] <= 0:
+        return 0.0
+    e = model.values - model.y_group[model.group]
+    dof = len(e) - len(model.counts)
+    var = float((e * e).sum() / dof) if dof > 10 else float(np.var(model.values))
+    return (chi[0][0] - chi[1][0]) / max(var, 1e-300)
+
+
 @register
 @dataclass(frozen=True)
 class JkrFit(EdgeMethod):
@@ -141,7 +177,11 @@ class JkrFit(EdgeMethod):
     reflectance: str = param("airy", choices=("airy", "two_beam"),
                              help="fringe series: airy (3 harmonics, dielectric or metal) or two_beam")
     gap: str = param("jkr", choices=GAPS, help="gap model: jkr (zero load, with neck), hertz, rigid")
-    psf_sigma_um: float = param(0.0, unit="um", min=0.0, max=5.0, help="Gaussian PSF sigma of the optics")
+    psf_sigma_um: float | None = param(None, unit="um", min=0.0, max=5.0, allow_none=True,
+                                       help="Gaussian PSF sigma of the optics; unset: estimated from the contact")
+    psf_err_um: float = param(0.0, unit="um", min=0.0, help="standard uncertainty of a given psf_sigma_um (propagated)")
+    psf_max_um: float = param(0.72, unit="um", min=0.05, max=1.0, help="largest PSF sigma searched when estimated")
+    psf_flag_um: float = param(0.55, unit="um", min=0.0, help="flag an estimated PSF sigma above this (defocus)")
     fit_R: bool = param(False, help="fit the sphere radius from the ring spacing as well")
     grid_step_r1: float = param(0.02, min=0.002, max=0.2, help="a0 grid step as a fraction of r1")
     a0_min_r1: float = param(0.3, min=0.05, max=1.0, help="smallest a0 searched, as a fraction of r1")
@@ -149,49 +189,100 @@ class JkrFit(EdgeMethod):
     dr_um: float = param(0.005, unit="um", min=0.0005, max=0.05, help="fine radial grid step of the model")
     sub_um: float = param(0.04, unit="um", min=0.002, help="pixel sub-sample pitch of the model")
     n_sectors: int = param(8, min=1, max=36, help="sectors of the sector bootstrap (1 = off)")
+    refine_centre: bool = param(True, help="refine the centre sub-pixel (most radially symmetric pattern) before the fit")
     chi2_flag: float = param(4.0, min=1.0, help="flag fits with reduced chi^2 above this")
     min_delta_chi2: float = param(25.0, min=0.0, help="verdict when another fringe fits within this chi^2")
+    min_outer_delta_chi2: float = param(9.0, min=0.0, help="flag 'no fringes' below this evidence of the outer fringes")
     min_fringe_snr: float = param(1.0, min=0.0, help="verdict below this fringe amplitude / pixel noise")
     R_min_um: float = param(5.0, unit="um", min=0.1, help="smallest R searched when R is fitted and unknown")
     R_max_um: float = param(100.0, unit="um", min=0.1, help="largest R searched when R is fitted and unknown")
+    R_flag_z: float = param(3.0, min=0.5, help="flag a fitted R this many standard errors from the given R")
 
     def forward_model(self, data: ContactData) -> ForwardModel:
         """The precomputed forward model of a contact window."""
-        return ForwardModel(data, harmonics=n_harmonics(self.reflectance), gap=self.gap,
-                            psf_sigma_um=self.psf_sigma_um, dr_um=self.dr_um, sub_um=self.sub_um,
-                            bin_um=max(self.bin_um, data.px_um / 4), n_sectors=self.n_sectors)
+        psf = 0.0 if self.psf_sigma_um is None else self.psf_sigma_um
+        return ForwardModel(data, harmonics=n_harmonics(self.reflectance), gap=self.gap, psf_sigma_um=psf,
+                            dr_um=self.dr_um, sub_um=self.sub_um, bin_um=max(self.bin_um, data.px_um / 4),
+                            n_sectors=self.n_sectors, psf_max_um=self.psf_max_um if self.psf_sigma_um is None else None)
 
-    def fit(self, data: ContactData, a0_start_um: float | None = None):
-        """The full :class:`katimage.ricm.fit.FitResult` (``a0_start_um`` is never a seed)."""
+    def _fit_once(self, data: ContactData, psf_grid=None, psf_sigma_um=None, psf_err_um=0.0):
         R_ref = data.R_um if data.R_um is not None else math.sqrt(self.R_min_um * self.R_max_um)
         r1 = float(first_ring_radius_um(R_ref, data.optics))
         hi = min(data.a0_max_um, 0.9 * data.r_max_um)
-        return fit_profile(self.forward_model(data), R_um=data.R_um, fit_R=self.fit_R, a0_lo_um=self.a0_min_r1 * r1,
-                           a0_hi_um=hi, step_um=self.grid_step_r1 * r1, R_range_um=(self.R_min_um, self.R_max_um),
-                           a0_start_um=a0_start_um)
+        model = self.forward_model(data)
+        if psf_sigma_um is not None:
+            model.set_psf(psf_sigma_um)
+        return fit_profile(model, R_um=data.R_um, fit_R=self.fit_R, a0_lo_um=self.a0_min_r1 * r1, a0_hi_um=hi,
+                           step_um=self.grid_step_r1 * r1, R_range_um=(self.R_min_um, self.R_max_um),
+                           psf_grid_um=psf_grid, psf_err_um=psf_err_um), model
+
+    def fit(self, data: ContactData):
+        """The full :class:`katimage.ricm.fit.FitResult` (PSF estimated when not given) and its model.
+
+        With ``refine_centre``, the centre is first moved to where the pattern is most
+        radially symmetric (:func:`katimage.ricm.profile.refine_centre`, sub-pixel,
+        model-free); the shift is reported.
+        """
+        shift = (0.0, 0.0)
+        if self.refine_centre:
+            c = refine_centre(data.image, data.centre_px, data.px_um, data.r_max_um, data.mask)
+            shift = (c[0] - data.centre_px[0], c[1] - data.centre_px[1])
+            data = dataclasses.replace(data, centre_px=c)
+        grid = None if self.psf_sigma_um is not None else [g for g in PSF_GRID_UM if g <= self.psf_max_um + 1e-12]
+        f, model = self._fit_once(data, grid, None, self.psf_err_um)
+        return dataclasses.replace(f, centre_shift_px=shift), model
+
+    def a0_slope_in_R(self, model: ForwardModel, f) -> float:
+        """da0/dR of the fit: a0 refitted (same fringe, same PSF, same window) at R + 2 %."""
+        from katimage.ricm.fit import _local_fit
+
+        R2 = 1.02 * f.R_um
+        model._R_fixed = R2
+        r1 = float(first_ring_radius_um(R2, model.optics))
+        g = _local_fit(model, f.a0_um, R2, False, self.grid_step_r1 * r1, 0.1 * r1, (1e-3, 1e9))
+        model._R_fixed = f.R_um
+        return float((g.x[0] - f.a0_um) / (R2 - f.R_um))
 
     def estimate(self, data):
         if data.R_um is None and not self.fit_R:
             return 0.0, 0.0, [], ["no sphere radius: give R (or the focus image) or set fit_R = true"], {}
-        f = self.fit(data)
+        f, model = self.fit(data)
         err_cov = float(math.sqrt(max(f.cov[0, 0], 0.0)))
         ns = len(f.a0_sectors_um)
         err_sec = float(np.std(f.a0_sectors_um, ddof=1) / math.sqrt(ns)) if ns >= 3 else 0.0
-        err = max(err_cov, err_sec)
+        err_psf = f.a0_err_psf_um
+        err = math.hypot(max(err_cov, err_sec), err_psf)
         extras = {"chi2_red": f.chi2_red, "a0_err_cov_um": err_cov, "a0_err_sector_um": err_sec,
-                  "delta_chi2_other_fringe": min(f.delta_chi2_other_fringe, 1e9), "fringe_snr": f.fringe_snr,
+                  "a0_err_psf_um": err_psf, "psf_sigma_um": f.psf_sigma_um, "psf_err_um": f.psf_err_um,
+                  "psf_estimated": f.psf_estimated, "delta_chi2_other_fringe": min(f.delta_chi2_other_fringe, 1e9),
+                  "fringe_snr": f.fringe_snr, "centre_shift_px": float(np.hypot(*f.centre_shift_px)),
                   "R_um": f.R_um}
+        flags, verdicts = [], []
         if self.fit_R:
             extras["R_err_um"] = float(math.sqrt(max(f.cov[1, 1], 0.0)))
-        flags, verdicts = [], []
+            extras["a0_R_cov_um2"] = float(f.cov[0, 1])
+            if data.R_um is not None and data.R_err_um > 0:
+                z = abs(f.R_um - data.R_um) / math.hypot(extras["R_err_um"], data.R_err_um)
+                extras["R_z"] = float(z)
+                if z > self.R_flag_z:
+                    flags.append(f"fitted R = {f.R_um:.3g} um disagrees with the given {data.R_um:.3g} +/- "
+                                 f"{data.R_err_um:.2g} um ({z:.1f} sd)")
+        elif f.a0_um > 0 and not (f.fringe_snr < self.min_fringe_snr):
+            extras["da0_dR"] = self.a0_slope_in_R(model, f)
+        outer = outer_fringe_evidence(model, f)
+        extras["outer_fringe_delta_chi2"] = float(min(outer, 1e9))
         if f.fringe_snr < self.min_fringe_snr:
             verdicts.append(f"fringe contrast too low (amplitude/noise = {f.fringe_snr:.2f})")
+        if outer < self.min_outer_delta_chi2 and not verdicts:
+            flags.append(f"no fringes beyond the first ring (delta chi2 = {outer:.1f}): cannot be told from a particle")
         elif f.delta_chi2_other_fringe < self.min_delta_chi2:
             verdicts.append(f"ambiguous fringe order (another fringe within delta chi2 = {f.delta_chi2_other_fringe:.1f})")
         elif f.a0_um <= f.grid_a0_um[0] + 1e-9 or f.a0_um >= f.grid_a0_um[-1] - 1e-9:
             verdicts.append(f"a0 at the end of the searched range [{f.grid_a0_um[0]:.3g}, {f.grid_a0_um[-1]:.3g}] um")
         if f.chi2_red > self.chi2_flag:
             flags.append(f"poor fit (reduced chi2 = {f.chi2_red:.1f}: defocus, wrong optics or irregular contact)")
+        if f.psf_estimated and f.psf_sigma_um > self.psf_flag_um:
+            flags.append(f"wide PSF (sigma {f.psf_sigma_um:.2f} um > {self.psf_flag_um:g} um): defocus?")
         if ns >= 3 and np.std(f.a0_sectors_um) > 0.05 * f.a0_um:
             flags.append(f"anisotropic contact (sector sd {np.std(f.a0_sectors_um) / f.a0_um:.0%} of a0)")
         if err > 0.05 * f.a0_um:

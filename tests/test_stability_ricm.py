@@ -36,21 +36,31 @@ def _contact(**kw):
     return image, (float(truth["y_px"][0]), float(truth["x_px"][0]))
 
 
-def _check(res):
+def _check(res, a0_true=None, tol=0.05):
+    """Finite; a reason with every verdict; an ``ok`` result is right (or there was nothing to find).
+
+    ``a0_true`` None: there is no contact, so the result must not be ``ok``. Otherwise an
+    ``ok`` a0 must be within ``tol`` of the truth: a wrong number needs a flag or a verdict.
+    """
     assert math.isfinite(res.a0_um) and math.isfinite(res.a0_err_um)
     assert res.status == "ok" or res.status.startswith(("flagged: ", "not resolvable: ")), res.status
     if res.status.startswith("not resolvable"):
         assert len(res.status) > len("not resolvable: ")
     else:
         assert 0 < res.a0_um < 50
+    if res.status == "ok":
+        assert a0_true is not None, f"ok a0 = {res.a0_um:.3g} um where there is no contact"
+        assert abs(res.a0_um / a0_true - 1) < tol, f"ok but a0 = {res.a0_um:.4g} um, truth {a0_true} um"
 
 
-def _measure(image, centre, method, **kw):
+def _measure(image, centre, method, a0_true=None, **kw):
+    if method == "jkr_fit" and kw.pop("psf_given", True):
+        method = {"use": "jkr_fit", "psf_sigma_um": 0.3}  # the scenes' blur (0.6 px); estimation: test_ricm_truth
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res, _, _ = measure_contact(image, centre, PX_UM, R_um=kw.pop("R_um", R_UM), method=method, **kw)
     assert len(caught) <= MAX_WARNINGS, [str(w.message) for w in caught]
-    _check(res)
+    _check(res, a0_true)
     return res
 
 
@@ -72,21 +82,21 @@ def test_saturated_contact(method):
     image, centre = _contact()
     sat = np.minimum(image, np.percentile(image, 20))  # clip everything above the darkest fifth
     mask = sat < sat.max()
-    _measure(sat, centre, method)
-    res = _measure(sat, centre, method, mask=mask)
+    _measure(sat, centre, method, a0_true=3.0)
+    res = _measure(sat, centre, method, a0_true=3.0, mask=mask)
     assert res.status != "ok"
 
 
 @pytest.mark.parametrize("method", METHODS)
 def test_contrast_below_noise(method):
     image, centre = _contact(effects=[{"use": "read_noise", "sigma": 3.0}])
-    _measure(image, centre, method)
+    _measure(image, centre, method, a0_true=3.0)
 
 
 @pytest.mark.parametrize("method", METHODS)
 def test_contact_at_the_image_edge(method):
     image, centre = _contact(y_um=0.3, x_um=25.0)
-    res = _measure(image, centre, method)
+    res = _measure(image, centre, method, a0_true=3.0)
     assert res.status != "ok"
 
 
@@ -94,14 +104,16 @@ def test_contact_at_the_image_edge(method):
 def test_fit_started_far_from_the_truth(method):
     """Centre 1.5 um off, R 40 % off and a wide a0 search range: finite, flagged or verdict."""
     image, (cy, cx) = _contact(a0_um=2.5)
-    _measure(image, (cy + 3.0, cx - 1.0), method, R_um=1.4 * R_UM, a0_max_um=20.0)
+    # R 40 % off gives a wrong a0 (the rings are placed by R): never silently "ok"; the
+    # centre, 3 px off, is refined by jkr_fit
+    _measure(image, (cy + 3.0, cx - 1.0), method, a0_true=2.5, R_um=1.4 * R_UM, a0_max_um=20.0)
 
 
 def test_jkr_fit_recovers_a0_with_a_wide_search_range():
     if "jkr_fit" not in METHODS:
         pytest.skip("jkr_fit not registered")
     image, centre = _contact(a0_um=2.5)
-    res = _measure(image, centre, "jkr_fit", a0_max_um=20.0)
+    res = _measure(image, centre, "jkr_fit", a0_true=2.5, a0_max_um=20.0, psf_given=False)
     assert res.a0_um == pytest.approx(2.5, rel=0.05)
 
 

@@ -10,7 +10,8 @@
     sigma_diameter_um = 1.0
     method = "jkr_fit"          # or {use = "jkr_fit", psf_sigma_um = 0.2}, "first_ring", ...
     fit_R = false
-    psf_sigma_um = 0.0          # PSF of the optics (jkr_fit)
+    psf_sigma_um = 0.2          # PSF sigma of the optics (jkr_fit); leave out: estimated per contact
+    psf_err_um = 0.0            # its standard uncertainty (propagated to a0)
     a0_max_um = 8.0
     wavelength_um = 0.546       # optics: katimage.ricm.optics.Optics
     n_substrate = 1.52
@@ -35,7 +36,7 @@ from katimage.errors import ConfigError
 
 __all__ = ["ricm_settings", "analyse_ricm"]
 
-_OWN_KEYS = ("px_um", "diameter_um", "sigma_diameter_um", "method", "fit_R", "psf_sigma_um", "a0_max_um")
+_OWN_KEYS = ("px_um", "diameter_um", "sigma_diameter_um", "method", "fit_R", "psf_sigma_um", "psf_err_um", "a0_max_um")
 
 
 def _optics_keys() -> tuple[str, ...]:
@@ -86,6 +87,8 @@ def ricm_settings(exp) -> dict[str, Any] | None:
         method.setdefault("fit_R", fit_R)
         if "psf_sigma_um" in opts:
             method.setdefault("psf_sigma_um", _number(opts["psf_sigma_um"], f"{where} psf_sigma_um", allow_zero=True))
+        if "psf_err_um" in opts:
+            method.setdefault("psf_err_um", _number(opts["psf_err_um"], f"{where} psf_err_um", allow_zero=True))
     elif fit_R:
         raise ConfigError(f"{where}: fit_R = true needs method = \"jkr_fit\"")
     from katimage.registry import create
@@ -165,18 +168,19 @@ def analyse_ricm(exp, settings: dict, out_dir: Path, *, force: bool = False):
                        gamma_mean_J_m2=None, gamma_sd_J_m2=None, gamma_median_J_m2=None, gamma_interval_J_m2=None)
         return summary, images, warnings
     table.to_csv(out_dir / "contacts.csv")
-    status = np.asarray(table["status"]).astype(str)
-    summary["n_flagged"] = int(np.char.startswith(status, "flagged").sum())
-    summary["n_not_resolvable"] = int(np.char.startswith(status, "not resolvable").sum())
     s = summarize(table)
     a0 = summarize(table, column="a0_um")
+    # counts per status and per reason, the findings (katimage.verdict) and the verdict line
+    summary.update({k: s[k] for k in ("n_ok", "n_flagged", "n_not_resolvable", "flag_reasons",
+                                      "not_resolvable_reasons", "findings", "verdict")})
     summary.update(n=s["n"], level=s["level"], a0_mean_um=a0["mean"] if a0["n"] else None,
-                   a0_sd_um=a0["sd"] if a0["n"] else None)
+                   a0_sd_um=a0["sd"] if a0["n"] else None, verdict_status=s["status"])
     if s["n"] == 0:
-        summary.update(status="no_ok_contacts", reason="no contact passed the checks (see contacts.csv status)",
+        summary.update(status="no_ok_contacts", reason=s["verdict"] or "no contact passed the checks",
                        gamma_mean_J_m2=None, gamma_sd_J_m2=None, gamma_median_J_m2=None, gamma_interval_J_m2=None)
     else:
-        summary.update(status="ok", reason=f"{s['n']} ok contact(s)", gamma_mean_J_m2=s["mean"],
+        summary.update(status="ok", reason=f"{s['n']} ok contact(s) of {s['n_total']}"
+                       + (f"; {s['verdict']}" if s["verdict"] else ""), gamma_mean_J_m2=s["mean"],
                        gamma_sd_J_m2=s["sd"] if s["n"] > 1 else None, gamma_median_J_m2=s["median"],
                        gamma_interval_J_m2=[s["ci_low"], s["ci_high"]] if s["n"] > 1 else None)
     return summary, images, warnings

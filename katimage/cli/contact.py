@@ -30,7 +30,9 @@ def add_parser(sub) -> None:
     r = p.add_mutually_exclusive_group()
     r.add_argument("--diameter-um", type=positive_float, metavar="UM", help="particle diameter [um] (R = d/2)")
     r.add_argument("--focus-image", metavar="F", help="focused image of the same field: R of each contact from the sizing chain")
-    r.add_argument("--fit-R", action="store_true", help="fit R from the ring spacing")
+    p.add_argument("--fit-R", action="store_true",
+                   help="fit R from the ring spacing (with --diameter-um: around it, and a contact whose fitted R "
+                        "disagrees with it beyond --sigma-diameter-um is flagged)")
     p.add_argument("--sigma-diameter-um", type=float, default=0.0, metavar="UM", help="uncertainty of the diameter [um]")
     p.add_argument("--wavelength-nm", type=positive_float, default=546.0, help="wavelength [nm] (default 546)")
     p.add_argument("--ina", type=float, default=0.5, help="illumination numerical aperture (default 0.5)")
@@ -38,7 +40,13 @@ def add_parser(sub) -> None:
     p.add_argument("--n-medium", default="1.0", help="gap medium index (default 1.0, air)")
     p.add_argument("--n-sphere", default="1.51", help="sphere index or name (default 1.51; 316L = 2.7+3.7j)")
     p.add_argument("--method", default="jkr_fit", help="edge method: jkr_fit (default), first_ring, threshold_area")
-    p.add_argument("--psf-sigma-um", type=float, default=0.0, help="PSF sigma of the optics for jkr_fit [um]")
+    psf = p.add_mutually_exclusive_group()
+    psf.add_argument("--psf-sigma-um", type=float, default=None, metavar="UM",
+                     help="PSF sigma of the optics for jkr_fit [um] (default: estimated from each contact)")
+    psf.add_argument("--psf-from", metavar="IMAGE",
+                     help="calibrate the PSF once from the contacts of this reference RICM image, then use it for all")
+    p.add_argument("--psf-err-um", type=float, default=0.0, metavar="UM",
+                   help="standard uncertainty of --psf-sigma-um, propagated to a0 [um]")
     p.add_argument("--a0-max-um", type=positive_float, default=8.0, help="largest a0 searched [um] (default 8)")
     add_material_args(p, required=False)
     p.add_argument("--csv", required=True, metavar="OUT", help="contact table to write")
@@ -49,7 +57,7 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from katimage.errors import ConfigError
     from katimage.imageio import atomic_path, read_micrographs
-    from katimage.ricm.measure import measure_contacts, summarize
+    from katimage.ricm.measure import calibrate_psf, measure_contacts, summarize
     from katimage.ricm.optics import Optics
     from katimage.table import Table
 
@@ -57,12 +65,27 @@ def run(args: argparse.Namespace) -> int:
                     n_sphere=args.n_sphere, ina=args.ina)
     pair = materials_from_args(args) if (args.particle or args.particle_rho or args.substrate) else None
     method: dict = {"use": args.method}
-    if args.method == "jkr_fit":
-        method.update(psf_sigma_um=args.psf_sigma_um, fit_R=bool(args.fit_R))
-    elif args.fit_R:
-        raise ConfigError(f"--fit-R needs --method jkr_fit (got {args.method})")
+    if args.method != "jkr_fit" and (args.fit_R or args.psf_sigma_um is not None or args.psf_from):
+        raise ConfigError(f"--fit-R, --psf-sigma-um and --psf-from need --method jkr_fit (got {args.method})")
+    if args.psf_sigma_um is not None and args.psf_sigma_um < 0:
+        raise ConfigError(f"--psf-sigma-um {args.psf_sigma_um}: must be >= 0 (or leave it out to estimate the PSF)")
     if args.diameter_um is None and args.focus_image is None and not args.fit_R:
         raise ConfigError("no particle radius: give --diameter-um D, --focus-image F or --fit-R")
+    R_um = None if args.diameter_um is None else args.diameter_um / 2
+    R_err_um = args.sigma_diameter_um / 2
+    if args.method == "jkr_fit":
+        method.update(fit_R=bool(args.fit_R), psf_err_um=args.psf_err_um)
+        if args.psf_sigma_um is not None:
+            method["psf_sigma_um"] = args.psf_sigma_um
+    if args.psf_from:
+        if R_um is None:
+            raise ConfigError("--psf-from needs --diameter-um (the reference contacts' sphere radius)")
+        ref = Table.concat([measure_contacts(m.data, m.px_um, R_um=R_um, R_err_um=R_err_um, optics=optics,
+                                             method={**method}, image_name=m.name, a0_max_um=args.a0_max_um)
+                            for m in read_micrographs(args.psf_from, args.px_um)])
+        sigma, err, n = calibrate_psf(ref, where=f"--psf-from {args.psf_from}")
+        method.update(psf_sigma_um=sigma, psf_err_um=err)
+        print(f"PSF from {args.psf_from}: sigma = {sigma:.3f} +/- {err:.3f} um ({n} ok contacts)")
     focus = None
     if args.focus_image:
         from katimage.segment.pipeline import measure_micrograph
@@ -72,9 +95,8 @@ def run(args: argparse.Namespace) -> int:
     for path in args.images:
         for mg in read_micrographs(path, args.px_um):
             tables.append(measure_contacts(
-                mg.data, mg.px_um, R_um=None if args.diameter_um is None else args.diameter_um / 2,
-                R_err_um=args.sigma_diameter_um / 2, focus=focus, pair=pair, optics=optics, method=method,
-                image_name=mg.name, a0_max_um=args.a0_max_um))
+                mg.data, mg.px_um, R_um=R_um, R_err_um=R_err_um, focus=focus, pair=pair, optics=optics,
+                method=method, image_name=mg.name, a0_max_um=args.a0_max_um))
     table = Table.concat(tables)
     with atomic_path(args.csv) as tmp:
         table.to_csv(tmp)
@@ -82,9 +104,15 @@ def run(args: argparse.Namespace) -> int:
     summary["a0_um"] = summarize(table, column="a0_um")
     if args.json:
         print_json(summary)
-    else:
-        print(f"{len(table)} contacts, {summary['n']} ok -> {args.csv}")
-        if summary["n"] and pair is not None:
-            print(f"Gamma (Eq. 14) = {summary['mean']:.4g} +/- {summary['sd']:.3g} J/m2 (sd), median {summary['median']:.4g}, "
-                  f"{summary['level']:.0%} interval of the mean [{summary['ci_low']:.4g}, {summary['ci_high']:.4g}]")
+        return 0
+    print(f"{len(table)} contacts: {summary['n_ok']} ok, {summary['n_flagged']} flagged, "
+          f"{summary['n_not_resolvable']} not resolvable -> {args.csv}")
+    for f in summary["findings"]:
+        print(f"  {f['severity']} [{f['code']}]: {f['message']}" + (f"; fix: {f['fix']}" if f["fix"] else ""))
+    if summary["n"] and pair is not None:
+        print(f"Gamma (Eq. 14, {summary['n']} ok contacts) = {summary['mean']:.4g} +/- {summary['sd']:.3g} J/m2 (sd), "
+              f"median {summary['median']:.4g}, {summary['level']:.0%} interval of the mean "
+              f"[{summary['ci_low']:.4g}, {summary['ci_high']:.4g}]")
+    elif summary["status"] == "refused":
+        print("Gamma: refused (no accepted contact)")
     return 0

@@ -53,6 +53,8 @@ class ContactData:
         Sphere radius [um] (None: unknown; only a method that fits R can work).
     a0_max_um : float
         Largest contact radius searched [um].
+    R_err_um : float
+        Standard uncertainty of the given R [um] (0: unknown).
     """
 
     image: np.ndarray
@@ -63,6 +65,7 @@ class ContactData:
     optics: Optics
     R_um: float | None = None
     a0_max_um: float = 8.0
+    R_err_um: float = 0.0
 
     @cached_property
     def profile(self) -> RadialProfile:

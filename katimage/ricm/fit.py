@@ -19,7 +19,8 @@ first, then bounded least squares inside the best grid cell.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Sequence
 
 import numpy as np
 from scipy import sparse
@@ -30,7 +31,14 @@ from katimage.ricm.optics import first_ring_radius_um, fringe_basis, gap_um
 from katimage.ricm.profile import radial_bins, sector_index
 from katimage.ricm.radial import binned_pixel_operator, gaussian_blur_operator, n_sub_for, pixel_average
 
-__all__ = ["ForwardModel", "FitResult", "fit_profile"]
+__all__ = ["ForwardModel", "FitResult", "fit_profile", "PSF_GRID_UM"]
+
+#: Coarse radial grid of the global a0 search: every COARSE-th node of the fine grid.
+COARSE = 4
+
+#: PSF sigmas [um] of the profile likelihood when the PSF is estimated (fixed nodes: the
+#: blur kernels are cached and shared by every contact of a session).
+PSF_GRID_UM = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.36, 0.43, 0.5, 0.6, 0.72, 0.86, 1.0)
 
 
 @dataclass(frozen=True)
@@ -48,6 +56,18 @@ class FitResult:
     delta_chi2_other_fringe: float
     a0_sectors_um: np.ndarray
     fringe_snr: float
+    psf_sigma_um: float = 0.0
+    psf_err_um: float = 0.0  # standard error of the PSF sigma (estimated, or as given)
+    psf_estimated: bool = False
+    da0_dpsf: float = 0.0  # slope of a0 in the PSF sigma (profile likelihood)
+    psf_profile: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (psf, chi2/noise) nodes
+    psf_at_bound: bool = False
+    centre_shift_px: tuple = (0.0, 0.0)  # (row, col) shift applied by the centre refinement
+
+    @property
+    def a0_err_psf_um(self) -> float:
+        """Part of the a0 uncertainty due to the PSF's: |da0/dpsf| sigma_psf."""
+        return abs(self.da0_dpsf) * self.psf_err_um
 
 
 class ForwardModel:
@@ -69,7 +89,7 @@ class ForwardModel:
     """
 
     def __init__(self, data: ContactData, *, harmonics: int, gap: str, psf_sigma_um: float,
-                 dr_um: float, sub_um: float, bin_um: float, n_sectors: int):
+                 dr_um: float, sub_um: float, bin_um: float, n_sectors: int, psf_max_um: float | None = None):
         self.data, self.harmonics, self.gap = data, harmonics, gap
         self.optics = data.optics
         img = np.asarray(data.image, dtype=np.float64)
@@ -93,23 +113,54 @@ class ForwardModel:
         self.y_group = np.bincount(self.group, self.values, minlength=len(keep)) / self.counts
         self.dr_um = dr_um
         self.n_sub = n_sub_for(data.px_um, sub_um)
-        reach = data.r_max_um + 0.75 * data.px_um + 6 * psf_sigma_um + 4 * dr_um
+        psf_reach = max(psf_sigma_um, psf_max_um or 0.0)
+        reach = data.r_max_um + 0.75 * data.px_um + 6 * psf_reach + 4 * dr_um
         self.n_r = int(math.ceil(reach / dr_um)) + 2
         self.r_um = np.arange(self.n_r) * dr_um
-        op = binned_pixel_operator(self.dy, self.dx, self.group, len(keep), data.px_um, dr_um, self.n_r, self.n_sub,
-                                   sparse_out=True)
-        self.blur = gaussian_blur_operator(self.n_r, dr_um, psf_sigma_um)
-        # groups -> blurred fine grid, sparse (each group reaches a band of the grid): one
-        # sparse product instead of a dense (n_groups x n_r) x (n_r x n_r) one
-        self.op_groups = (op @ self.blur).tocsr()
+        self.op_pix = binned_pixel_operator(self.dy, self.dx, self.group, len(keep), data.px_um, dr_um, self.n_r,
+                                            self.n_sub, sparse_out=True)
         # whole-window bins: count-weighted means of the sector groups
         ub, inv = np.unique(self.group_bin, return_inverse=True)
         self.n_bins_used = len(ub)
-        S = sparse.csr_matrix((self.counts, (inv, np.arange(len(keep)))), shape=(len(ub), len(keep)))
+        self.S = sparse.csr_matrix((self.counts, (inv, np.arange(len(keep)))), shape=(len(ub), len(keep)))
         self.counts_bins = np.bincount(inv, self.counts, minlength=len(ub))
-        self.op_bins = np.ascontiguousarray((S @ self.op_groups).toarray() / self.counts_bins[:, None])
         self.y_bins = np.bincount(inv, self.counts * self.y_group, minlength=len(ub)) / self.counts_bins
+        # bins <- fine grid (no PSF), sparse: the PSF is applied on its right
+        self.P_bins = (sparse.diags(1.0 / self.counts_bins) @ self.S @ self.op_pix).tocsr()
+        # coarse radial grid (every COARSE-th node, linear interpolation) for the global a0 search
+        nc = (self.n_r - 1) // COARSE + 2
+        j = np.arange(self.n_r)
+        jc, t = j // COARSE, (j % COARSE) / COARSE
+        self.H_coarse = sparse.csr_matrix((np.concatenate([1 - t, t]), (np.concatenate([j, j]),
+                                           np.concatenate([jc, jc + 1]))), shape=(self.n_r, nc))
+        self.r_coarse_um = np.arange(nc) * COARSE * dr_um
+        self._ops: dict[float, tuple] = {}
+        self.set_psf(psf_sigma_um)
         self.prior = self.coef_prior()
+
+    def operators(self, psf_sigma_um: float):
+        """(blur, op_bins) of one PSF sigma (cached on the model)."""
+        key = round(float(psf_sigma_um), 9)
+        if key not in self._ops:
+            blur = gaussian_blur_operator(self.n_r, self.dr_um, key)
+            op_bins = np.ascontiguousarray((self.P_bins @ blur).toarray())
+            op_bins_coarse = np.ascontiguousarray((self.H_coarse.T @ op_bins.T).T)
+            self._ops[key] = (blur, op_bins, op_bins_coarse)
+        return self._ops[key]
+
+    def set_psf(self, psf_sigma_um: float) -> None:
+        """Use the PSF sigma ``psf_sigma_um`` [um] in :attr:`blur`, :attr:`op_bins` and :attr:`op_groups`."""
+        self.psf_sigma_um = float(psf_sigma_um)
+        self.blur, self.op_bins, self.op_bins_coarse = self.operators(psf_sigma_um)
+        self._op_groups = None
+
+    @property
+    def op_groups(self):
+        """Sparse (n_groups, n_r): fine grid -> blurred -> pixel-averaged sector-bin means."""
+        if self._op_groups is None:
+            # groups -> blurred fine grid, sparse (each group reaches a band of the grid)
+            self._op_groups = (self.op_pix @ self.blur).tocsr()
+        return self._op_groups
 
     def coef_prior(self) -> np.ndarray:
         """(p,) ridge weights (prior precision in chi^2 units) of the linear coefficients.
@@ -160,7 +211,12 @@ class ForwardModel:
         if prior is not None:
             ridge = ridge + np.diag(prior)
         c = np.linalg.solve(G + ridge, b[..., None])[..., 0]
-        chi2 = (w * yc * yc).sum() - np.einsum("ap,ap->a", b, c)
+        # explicit residual (the shortcut sum(w yc^2) - b.c cancels badly when G is ill-conditioned)
+        r = yc[None, :] - np.einsum("anp,ap->an", A, c)
+        chi2 = np.einsum("an,n,an->a", r, w, r)
+        if prior is not None:
+            pr = np.where(np.isfinite(prior), prior, 0.0)
+            chi2 = chi2 + np.einsum("ap,p,ap->a", c, pr, c)
         c[:, 0] += ym  # the first column is the constant
         return chi2, c
 
@@ -195,40 +251,248 @@ def _local_minima(chi2: np.ndarray) -> np.ndarray:
     return np.flatnonzero((c[1:-1] <= c[:-2]) & (c[1:-1] < c[2:]))
 
 
+def _grid_chi2(model: ForwardModel, grid: np.ndarray, R_grid: np.ndarray, coarse: bool = False) -> np.ndarray:
+    """Profiled chi^2 (n_R, n_a) on the a0 x R grid at the model's current PSF.
+
+    ``coarse``: the basis on the coarse radial grid (global search; the refinement that
+    follows is on the fine grid). Over several R only the first harmonic is used: with free
+    coefficients, harmonic m at radius m R draws the same far rings as the fundamental at R
+    (the phase is m r^2 / (2 m R)), so a grid over R with all harmonics can pick 2 R.
+    """
+    n_cols = 3 if len(R_grid) > 1 else None
+    chi2 = np.empty((len(R_grid), len(grid)))
+    for k, R in enumerate(R_grid):
+        if coarse:
+            a0 = np.asarray(grid, float)
+            h = gap_um(model.r_coarse_um[None, :], a0[:, None], R, model.gap)
+            F = fringe_basis(h, model.optics, model.harmonics)
+            n_a, n_r, p = F.shape
+            A = (model.op_bins_coarse @ F.transpose(1, 0, 2).reshape(n_r, n_a * p)).reshape(-1, n_a, p)
+            A = A.transpose(1, 0, 2)
+        else:
+            A = model.design(grid, R, model.op_bins)
+        chi2[k], _ = model.profiled_chi2(A[..., :n_cols], model.y_bins, model.counts_bins, model.prior[:n_cols])
+    return chi2
+
+
+@dataclass
+class _Cell:
+    """A refined minimum: parameters ``x`` (a0[, R]), ``chi2`` (profiled, intensity units) and
+    ``hess`` (d2 chi2 / dx2, same units), from which the covariance follows."""
+
+    x: np.ndarray
+    chi2: float
+    hess: np.ndarray
+
+
+def _refine(model: ForwardModel, x0, lo, hi, x_scale):
+    """Minimum of the profiled chi^2 inside the box ``[lo, hi]``.
+
+    Fixed R: one batched evaluation on 9 points across the cell and a parabola through the
+    best three (vertex and curvature). Fitted R: bounded least squares in (a0, R)
+    (Gauss-Newton Hessian).
+    """
+    yb, wb, pr = model.y_bins, model.counts_bins, model.prior
+    if len(x0) == 1:
+        R = model._R_fixed
+        a = np.linspace(lo[0], hi[0], 9)
+        chi2, _ = model.profiled_chi2(model.design(a, R, model.op_bins), yb, wb, pr)
+        k = int(np.clip(np.argmin(chi2), 1, len(a) - 2))
+        c2, c1 = _parabola(a[k - 1 : k + 2], chi2[k - 1 : k + 2])
+        if c2 > 0:
+            v = float(np.clip(-c1 / (2 * c2), a[k - 1], a[k + 1]))
+            val = _lagrange(a[k - 1 : k + 2], chi2[k - 1 : k + 2], v)[0]
+        else:
+            v, val = float(a[int(np.argmin(chi2))]), float(chi2.min())
+        return _Cell(np.array([v]), float(min(val, chi2.min())), np.array([[2 * max(c2, 1e-300)]]))
+    fun = lambda t: model.residual(t[0], t[1], model.op_bins, yb, wb, pr)[0]  # noqa: E731
+    x0 = np.clip(np.asarray(x0, float), lo, hi)
+    lsq = least_squares(fun, x0, bounds=(lo, hi), x_scale=x_scale, diff_step=1e-5)
+    return _Cell(lsq.x, 2 * float(lsq.cost), 2 * lsq.jac.T @ lsq.jac)
+
+
+def _global_fit(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float):
+    """Grid search over a0 (x R) at the current PSF, then least squares in the best cell."""
+    chi2 = _grid_chi2(model, grid, R_grid, coarse=True)
+    kR, ka = np.unravel_index(np.argmin(chi2), chi2.shape)
+    a_lo, a_hi = grid[max(ka - 1, 0)], grid[min(ka + 1, len(grid) - 1)]
+    if fit_R:
+        R_lo, R_hi = R_grid[max(kR - 1, 0)], R_grid[min(kR + 1, len(R_grid) - 1)]
+        lsq = _refine(model, [grid[ka], R_grid[kR]], [a_lo, R_lo], [a_hi, R_hi], [step_um, R_grid[kR] * 0.05])
+    else:
+        lsq = _refine(model, [grid[ka]], [a_lo], [a_hi], [step_um])
+    return lsq, chi2
+
+
+def _local_fit(model: ForwardModel, a0_um: float, R_um: float, fit_R: bool, step_um: float, half_um: float,
+               a_range: tuple[float, float]):
+    """Continuation in the PSF: the chi^2 minimum in a0 nearest to ``a0_um`` (same fringe), refined."""
+    loc = np.arange(max(a0_um - half_um, a_range[0]), min(a0_um + half_um, a_range[1]) + 0.5 * step_um, step_um)
+    chi2 = _grid_chi2(model, loc, np.array([R_um]))[0]
+    mins = _local_minima(chi2)
+    ka = int(mins[np.argmin(np.abs(loc[mins] - a0_um))]) if len(mins) else int(np.argmin(chi2))
+    a_lo, a_hi = loc[max(ka - 1, 0)], loc[min(ka + 1, len(loc) - 1)]
+    if fit_R:
+        return _refine(model, [loc[ka], R_um], [a_lo, 0.85 * R_um], [a_hi, 1.15 * R_um], [step_um, 0.05 * R_um])
+    return _refine(model, [loc[ka]], [a_lo], [a_hi], [step_um])
+
+
+def _parabola(x3, y3):
+    """Vertex, curvature (y = c2 (x - v)^2 + ...) and the Lagrange weights' derivative of 3 points."""
+    x0, x1, x2 = x3
+    y0, y1, y2 = y3
+    d0, d1, d2 = (x0 - x1) * (x0 - x2), (x1 - x0) * (x1 - x2), (x2 - x0) * (x2 - x1)
+    c2 = y0 / d0 + y1 / d1 + y2 / d2
+    c1 = -(y0 * (x1 + x2) / d0 + y1 * (x0 + x2) / d1 + y2 * (x0 + x1) / d2)
+    return c2, c1
+
+
+def _lagrange(x3, y3, x):
+    """Value and derivative at ``x`` of the parabola through 3 points."""
+    c2, c1 = _parabola(x3, y3)
+    x0, x1, x2 = x3
+    y0, y1, y2 = y3
+    d0, d1, d2 = (x0 - x1) * (x0 - x2), (x1 - x0) * (x1 - x2), (x2 - x0) * (x2 - x1)
+    val = y0 * (x - x1) * (x - x2) / d0 + y1 * (x - x0) * (x - x2) / d1 + y2 * (x - x0) * (x - x1) / d2
+    return float(val), float(2 * c2 * x + c1)
+
+
+def _noise_var(model: ForwardModel) -> float:
+    """Model-free pixel noise variance: scatter of the pixels about the mean of their radial group."""
+    e = model.values - model.y_group[model.group]
+    dof = len(e) - len(model.counts)
+    return max(float((e * e).sum() / dof) if dof > 10 else float(np.var(model.values)), 1e-300)
+
+
+def _estimate_psf(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float, r1_um: float,
+                  psf_grid_um: Sequence[float]):
+    """Profile likelihood over the PSF sigma: (psf, psf_err, a0(psf) slope, R slope, profile, at_bound, lsq seed).
+
+    The profiled chi^2(psf) = min over a0 (and R) is evaluated on fixed nodes (their blur
+    kernels are cached for the session), walking downhill from the best of three global
+    grid searches; a parabola through the best node and its neighbours gives the estimate,
+    and its curvature the standard error (delta chi^2 = 1, scaled by the reduced chi^2).
+    """
+    nodes = np.asarray(psf_grid_um, float)
+    coarse = sorted({int(np.argmin(np.abs(nodes - c))) for c in (0.15, 0.4)})
+    best = None
+    for k in coarse:
+        model.set_psf(nodes[k])
+        lsq, chi2 = _global_fit(model, grid, R_grid, fit_R, step_um)
+        if best is None or lsq.chi2 < best[1]:
+            best = (k, lsq.chi2, lsq, chi2)
+    k0, _, lsq0, chi2_0 = best
+    R_fixed = None if fit_R else float(R_grid[0])
+    res = {k0: lsq0}
+
+    def at(k, seed):
+        if k not in res:
+            model.set_psf(nodes[k])
+            R = float(seed.x[1]) if fit_R else R_fixed
+            res[k] = _local_fit(model, float(seed.x[0]), R, fit_R, step_um, 0.15 * r1_um, (grid[0], grid[-1]))
+        return res[k].chi2
+
+    k = k0
+    while True:  # walk downhill along the nodes
+        cands = [j for j in (k - 1, k + 1) if 0 <= j < len(nodes)]
+        vals = {j: at(j, res[k]) for j in cands}
+        j = min(vals, key=vals.get)
+        if vals[j] >= res[k].chi2:
+            break
+        k = j
+    kb = min(max(k, 1), len(nodes) - 2)
+    for j in (kb - 1, kb, kb + 1):
+        at(j, res[min(res, key=lambda i: abs(i - j))])
+    idx = (kb - 1, kb, kb + 1)
+    x3 = nodes[list(idx)]
+    scale = _noise_var(model)
+    y3 = np.array([res[j].chi2 for j in idx]) / scale
+    c2, c1 = _parabola(x3, y3)
+    at_bound = False
+    if c2 > 0:
+        psf = float(-c1 / (2 * c2))
+        psf_err = float(1 / math.sqrt(c2))
+        if psf < x3[0] or psf > x3[2]:
+            at_bound = True
+            psf = float(np.clip(psf, x3[0], x3[2]))
+    else:
+        psf, psf_err, at_bound = float(nodes[k]), float(nodes[-1]), True
+    psf = max(psf, 0.0)
+    a3 = [float(res[j].x[0]) for j in idx]
+    _, da0 = _lagrange(x3, a3, psf)
+    y_min = _lagrange(x3, y3, psf)[0]
+    dR = 0.0
+    if fit_R:
+        _, dR = _lagrange(x3, [float(res[j].x[1]) for j in idx], psf)
+    prof = np.array([(nodes[j], res[j].chi2 / scale) for j in sorted(res)])
+    seed = res[kb]
+    return psf, psf_err, da0, dR, prof, at_bound, seed, y_min, chi2_0, k0
+
+
 def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_um: float, a0_hi_um: float,
                 step_um: float, R_range_um: tuple[float, float] = (5.0, 100.0), n_R: int = 9,
-                a0_start_um: float | None = None) -> FitResult:
-    """Global grid search over a0 (and R), then bounded least squares.
+                psf_grid_um: Sequence[float] | None = None, psf_err_um: float = 0.0) -> FitResult:
+    """Global grid search over a0 (and R), then bounded least squares; optionally the PSF too.
 
-    ``a0_start_um`` is accepted only to show it does not matter: the grid search is
-    global and the start never seeds the local optimiser.
+    Parameters
+    ----------
+    model : ForwardModel
+        At the given PSF (``psf_grid_um`` None) or any PSF (estimated on ``psf_grid_um``).
+    R_um : float or None
+    fit_R : bool
+    a0_lo_um, a0_hi_um, step_um : float
+        Global a0 grid.
+    R_range_um, n_R
+        R grid when R is fitted and unknown.
+    psf_grid_um : sequence of float, optional
+        Estimate the PSF sigma by profile likelihood on these nodes [um].
+    psf_err_um : float
+        Standard uncertainty of a given PSF sigma [um], propagated to a0.
     """
-    del a0_start_um  # never used as a seed (see the module notes)
     grid = np.arange(a0_lo_um, a0_hi_um + 0.5 * step_um, step_um)
     if fit_R:
         lo, hi = (R_um * 0.6, R_um * 1.6) if R_um else R_range_um
         R_grid = np.geomspace(lo, hi, n_R)
     else:
         R_grid = np.array([R_um], float)
+    model._R_fixed = None if fit_R else float(R_grid[0])
     yb, wb, pr = model.y_bins, model.counts_bins, model.prior
-    chi2 = np.empty((len(R_grid), len(grid)))
-    for k, R in enumerate(R_grid):
-        chi2[k], _ = model.profiled_chi2(model.design(grid, R, model.op_bins), yb, wb, pr)
-    kR, ka = np.unravel_index(np.argmin(chi2), chi2.shape)
-    a_lo, a_hi = grid[max(ka - 1, 0)], grid[min(ka + 1, len(grid) - 1)]
-    if fit_R:
-        R_lo, R_hi = R_grid[max(kR - 1, 0)], R_grid[min(kR + 1, len(R_grid) - 1)]
-        x0 = np.array([grid[ka], R_grid[kR]])
-        lsq = least_squares(lambda t: model.residual(t[0], t[1], model.op_bins, yb, wb, pr)[0], x0,
-                            bounds=([a_lo, R_lo], [a_hi, R_hi]), x_scale=[step_um, R_grid[kR] * 0.05],
-                            diff_step=1e-5)
-        a0, R = float(lsq.x[0]), float(lsq.x[1])
+    R_ref = float(R_um) if R_um else float(np.sqrt(R_range_um[0] * R_range_um[1]))
+    r1_ref = float(first_ring_radius_um(R_ref, model.optics))
+    psf_est = psf_grid_um is not None
+    da0_dpsf = 0.0
+    psf_prof = np.zeros((0, 2))
+    psf_bound = False
+    if psf_est:
+        psf, psf_err, da0_dpsf, dR_dpsf, psf_prof, psf_bound, seed, psf_chi2_min, chi2, _ = _estimate_psf(
+            model, grid, R_grid, fit_R, step_um, r1_ref, psf_grid_um)
+        # the model stays at the node nearest to the estimate; a0 (and R) are interpolated
+        # along the profile to the estimate (nodes 0.05 um apart: chi^2 is smooth between)
+        nodes = np.asarray(psf_grid_um, float)
+        kn = int(np.argmin(np.abs(nodes - psf)))
+        model.set_psf(nodes[kn])
+        cell = _local_fit(model, float(seed.x[0]), float(seed.x[1]) if fit_R else model._R_fixed, fit_R, step_um,
+                          0.15 * r1_ref, (grid[0], grid[-1]))
+        # the other fringes are searched at this PSF (at a wrong PSF they fit nearly as well)
+        chi2 = _grid_chi2(model, grid, R_grid, coarse=True)
     else:
-        R = float(R_grid[0])
-        x0 = np.array([grid[ka]])
-        lsq = least_squares(lambda t: model.residual(t[0], R, model.op_bins, yb, wb, pr)[0], x0,
-                            bounds=([a_lo], [a_hi]), x_scale=[step_um], diff_step=1e-5)
-        a0 = float(lsq.x[0])
+        psf, psf_err = model.psf_sigma_um, float(psf_err_um)
+        cell, chi2 = _global_fit(model, grid, R_grid, fit_R, step_um)
+    a0 = float(cell.x[0])
+    R = float(cell.x[1]) if fit_R else float(R_grid[0])
+    a0_out, R_out = a0, R  # reported: interpolated to the estimated PSF (goodness of fit: at the node)
+    if psf_est:
+        a0_out = a0 + da0_dpsf * (psf - model.psf_sigma_um)
+        if fit_R:
+            R_out = R + dR_dpsf * (psf - model.psf_sigma_um)
+    if not psf_est and psf_err > 0:  # slope of a0 in the PSF by two local fits
+        pts = []
+        for sgn in (-1, 1):
+            model.set_psf(max(psf + sgn * psf_err, 0.0))
+            f = _local_fit(model, a0, R, fit_R, step_um, 0.1 * r1_ref, (grid[0], grid[-1]))
+            pts.append((float(f.x[0]), model.psf_sigma_um))
+        model.set_psf(psf)
+        da0_dpsf = (pts[1][0] - pts[0][0]) / max(pts[1][1] - pts[0][1], 1e-12)
     res, coef = model.residual(a0, R, model.op_bins, yb, wb, pr)
     # noise from the pixel scatter about the model within each group (radial misfit cancels)
     e = model.values - model.pixel_model(a0, R, coef)
@@ -236,13 +500,15 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     dof_in = len(e) - len(model.counts)
     sigma2 = float(((e - eg[model.group]) ** 2).sum() / max(dof_in, 1)) if dof_in > 10 else float((e * e).mean())
     sigma2 = max(sigma2, 1e-300)
-    p = coef.size + lsq.x.size
+    p = coef.size + cell.x.size + int(psf_est)
     chi2_red = float((res * res).sum() / sigma2 / max(model.n_bins_used - p, 1))
-    J = lsq.jac
+    if psf_est and len(psf_prof):  # goodness of fit at the estimated PSF, from the profile's parabola
+        y_node = float(psf_prof[np.argmin(np.abs(psf_prof[:, 0] - model.psf_sigma_um)), 1])
+        chi2_red *= float(np.clip(psf_chi2_min / max(y_node, 1e-300), 0.0, 1.0))
     try:
-        cov = np.linalg.inv(J.T @ J) * sigma2 * max(1.0, chi2_red)
+        cov = np.linalg.inv(0.5 * cell.hess) * sigma2 * max(1.0, chi2_red)
     except np.linalg.LinAlgError:
-        cov = np.full((lsq.x.size, lsq.x.size), np.inf)
+        cov = np.full((cell.x.size, cell.x.size), np.inf)
     # the best other fringe: lowest local minimum of the a0 profile away from the optimum
     prof = chi2.min(axis=0)
     mins = _local_minima(prof)
@@ -250,18 +516,22 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     far = mins[np.abs(grid[mins] - a0) > 0.15 * r1]
     scale = sigma2 * max(1.0, chi2_red)
     d_other = float((prof[far].min() - prof.min()) / scale) if len(far) else float("inf")
-    # sector bootstrap: a0 of each sector (R fixed), refined near the optimum
+    # sector bootstrap: a0 of each sector (R fixed) on one local grid shared by the sectors
     sectors = []
     if model.n_sectors > 1:
+        loc = np.linspace(max(a0 - 0.1 * r1, 1e-3), a0 + 0.1 * r1, 13)
+        F = model.fine_basis(loc, R)
+        n_a, n_r, n_p = F.shape
+        G = (model.op_groups @ F.transpose(1, 0, 2).reshape(n_r, n_a * n_p)).reshape(-1, n_a, n_p).transpose(1, 0, 2)
         for s in range(model.n_sectors):
             rows = np.flatnonzero(model.group_sector == s)
             if len(rows) < 3 * p:
                 continue
-            op, y, w = model.op_groups[rows], model.y_group[rows], model.counts[rows]
-            r = minimize_scalar(lambda a: float((model.residual(a, R, op, y, w, pr)[0] ** 2).sum()),
-                                bounds=(max(a0 - 0.15 * r1, 1e-3), a0 + 0.15 * r1), method="bounded",
-                                options={"xatol": 1e-4 * a0})
-            sectors.append(float(r.x))
+            c2s, _ = model.profiled_chi2(G[:, rows], model.y_group[rows], model.counts[rows], pr)
+            k = int(np.clip(np.argmin(c2s), 1, n_a - 2))
+            c2, c1 = _parabola(loc[k - 1 : k + 2], c2s[k - 1 : k + 2])
+            sectors.append(float(np.clip(-c1 / (2 * c2), loc[k - 1], loc[k + 1])) if c2 > 0 else float(loc[k]))
     amp = float(np.hypot(coef[1], coef[2]))
-    return FitResult(a0, R, cov, coef, chi2_red, math.sqrt(sigma2), grid, prof, d_other, np.array(sectors),
-                     amp / math.sqrt(sigma2))
+    return FitResult(a0_out, R_out, cov, coef, chi2_red, math.sqrt(sigma2), grid, prof, d_other, np.array(sectors),
+                     amp / math.sqrt(sigma2), psf, psf_err, psf_est, da0_dpsf, psf_prof, psf_bound)
+

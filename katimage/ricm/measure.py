@@ -12,6 +12,10 @@ gamma_J_m2           Eq. 14, Gamma = a0^3 K / (6 pi R^2)
 gamma_err_J_m2       sqrt((3 sa0/a0)^2 + (2 sR/R)^2) Gamma
 a0_over_r1           a0 / sqrt(R lambda / (2 n1)) (the decision rule)
 chi2_red             reduced chi^2 of the model fit (0 for other methods)
+psf_sigma_um         PSF sigma of the model fit (estimated from the contact, or as given) [um]
+psf_err_um           its standard uncertainty [um] (0 when given without one)
+a0_err_psf_um        part of a0_err_um due to the PSF's uncertainty [um]
+da0_dR               sensitivity of the fitted a0 to the sphere radius (propagated into gamma_err)
 method               edge method
 status               ``ok``, ``flagged: <why>`` or ``not resolvable: <why>``
 wavelength_um, ina, n_substrate, n_medium, n_sphere   the optics used
@@ -38,7 +42,8 @@ from katimage.ricm.edge import ContactData, EdgeMethod, EdgeResult, combine_stat
 from katimage.ricm.optics import Optics, first_ring_radius_um
 from katimage.table import Table
 
-__all__ = ["ContactResult", "window_radius_um", "measure_contact", "measure_contacts", "summarize", "results_table"]
+__all__ = ["ContactResult", "window_radius_um", "measure_contact", "measure_contacts", "summarize", "results_table",
+           "status_reasons", "REASON_CODES", "calibrate_psf", "gamma_rel_uncertainty"]
 
 #: Gap at the edge of the analysed window [um]: about 3.5 fringe orders in air.
 H_WINDOW_UM = 1.0
@@ -80,7 +85,7 @@ def _method(method) -> EdgeMethod:
 
 def measure_contact(image, centre_px, px_um: float, *, R_um: float | None, optics: Optics = Optics(),
                     method="jkr_fit", mask=None, neighbours_px: Sequence = (), a0_max_um: float = 8.0,
-                    R_window_um: float = 50.0) -> tuple[EdgeResult, list[str], list[str]]:
+                    R_window_um: float = 50.0, R_err_um: float = 0.0) -> tuple[EdgeResult, list[str], list[str]]:
     """a0 of one contact at a known centre.
 
     Parameters
@@ -101,6 +106,8 @@ def measure_contact(image, centre_px, px_um: float, *, R_um: float | None, optic
         Largest a0 searched [um].
     R_window_um : float
         R used to size the window when R is unknown.
+    R_err_um : float
+        Standard uncertainty of the given R [um] (a fitted R is checked against it).
 
     Returns
     -------
@@ -147,7 +154,8 @@ def measure_contact(image, centre_px, px_um: float, *, R_um: float | None, optic
             flags.append(f"saturated pixels masked ({sat_all:.0%})")
     if verdicts:
         return EdgeResult(0.0, 0.0, combine_status([], verdicts), meth.name, R_um), flags, verdicts
-    data = ContactData(win, valid, (cy - y0, cx - x0), px_um, r_um, optics, R_um=R_um, a0_max_um=a0_max_um)
+    data = ContactData(win, valid, (cy - y0, cx - x0), px_um, r_um, optics, R_um=R_um, a0_max_um=a0_max_um,
+                       R_err_um=float(R_err_um) if R_um is not None else 0.0)
     res = meth.measure(data)
     if res.status.startswith("not resolvable"):
         return res, flags, verdicts
@@ -243,23 +251,45 @@ def measure_contacts(image, px_um: float, *, R_um=None, R_err_um: float = 0.0, f
             res = EdgeResult(0.0, 0.0, "not resolvable: no sphere radius for this contact (no particle in the focus image)", meth.name)
         else:
             res, _, _ = measure_contact(img, (c.y_px, c.x_px), px_um, R_um=R, optics=optics, method=meth, mask=mask,
-                                        neighbours_px=others, a0_max_um=a0_max_um)
+                                        neighbours_px=others, a0_max_um=a0_max_um, R_err_um=R_err_um)
         results.append(_result(image_name, i, c, px_um, res, R_err_um, pair))
     return results_table(results, optics, px_um)
 
 
-def _result(image_name, i, c, px_um, res: EdgeResult, R_err_um, pair) -> ContactResult:
+def gamma_rel_uncertainty(res: EdgeResult, R_um: float, R_err_um: float) -> float:
+    """Relative uncertainty of Eq. 14 for one contact, with the dependence of a0 on R.
+
+    Gamma ~ a0^3 / R^2. A fitted a0 depends on the R it was fitted with (``da0_dR`` in the
+    extras): then d ln Gamma / d ln R = 3 (R / a0) da0/dR - 2, not -2. With R fitted too,
+    the covariance of (a0, R) (``a0_R_cov_um2``) is used. Otherwise a0 and R are taken as
+    independent: sqrt((3 sa0/a0)^2 + (2 sR/R)^2).
+    """
     from katimage.physics import gamma_a0_rel_uncertainty
 
+    a0, sa, ex = res.a0_um, res.a0_err_um, res.extras
+    if "a0_R_cov_um2" in ex:
+        var = 9 * (sa / a0) ** 2 + 4 * (R_err_um / R_um) ** 2 - 12 * ex["a0_R_cov_um2"] / (a0 * R_um)
+        return float(math.sqrt(max(var, 0.0)))
+    if "da0_dR" in ex and R_err_um > 0:
+        slope = 3 * (R_um / a0) * float(ex["da0_dR"]) - 2
+        return float(math.hypot(3 * sa / a0, slope * R_err_um / R_um))
+    return float(gamma_a0_rel_uncertainty(a0, sa, R_um, R_err_um))
+
+
+def _result(image_name, i, c, px_um, res: EdgeResult, R_err_um, pair) -> ContactResult:
     R = res.R_um or 0.0
     R_err = max(res.R_err_um, R_err_um if R else 0.0)
     gamma = gerr = 0.0
     if res.resolved and pair is not None and R > 0 and res.a0_um > 0:
         gamma = float(pair.gamma_from_a0(res.a0_um * 1e-6, R * 1e-6))
-        gerr = gamma * float(gamma_a0_rel_uncertainty(res.a0_um, res.a0_err_um, R, R_err))
+        gerr = gamma * gamma_rel_uncertainty(res, R, R_err)
     return ContactResult(image_name, i, (c.y_px + 0.5) * px_um, (c.x_px + 0.5) * px_um, res.a0_um, res.a0_err_um, R,
                          R_err, gamma, gerr, res.method, res.status, float(res.extras.get("a0_over_r1", 0.0)),
                          float(res.extras.get("chi2_red", 0.0)), res.extras)
+
+
+#: Diagnostic columns of the contact table taken from the edge method's extras.
+EXTRA_COLUMNS = ("psf_sigma_um", "psf_err_um", "a0_err_psf_um", "da0_dR")
 
 
 def results_table(results: Sequence[ContactResult], optics: Optics, px_um: float) -> Table:
@@ -271,6 +301,8 @@ def results_table(results: Sequence[ContactResult], optics: Optics, px_um: float
                             for k in names}
     if n == 0:
         cols = {k: np.array([], dtype=object if k in ("image", "method", "status") else float) for k in names}
+    for k in EXTRA_COLUMNS:  # diagnostics of the model fit (0 for the other methods)
+        cols[k] = np.array([float(r.extras.get(k, 0.0)) for r in results], dtype=float)
     for k, v in optics.to_dict().items():
         cols[k] = np.array([str(v) if k == "n_sphere" else v] * n, dtype=object if k == "n_sphere" else float)
     cols["px_um"] = np.full(n, float(px_um))
@@ -279,26 +311,156 @@ def results_table(results: Sequence[ContactResult], optics: Optics, px_um: float
     return Table(cols)
 
 
+#: Reason codes of contact statuses (katimage.verdict vocabulary): (code, text seen in the status).
+REASON_CODES = (
+    ("no_fringes", "no fringes beyond the first ring"),
+    ("low_contrast", "fringe contrast too low"),
+    ("no_first_ring", "no first ring found"),
+    ("ambiguous_fringe", "ambiguous fringe order"),
+    ("a0_at_range_end", "end of the searched range"),
+    ("smaller_than_ring", "smaller than the first Newton ring"),
+    ("no_edge", "no contact edge found"),
+    ("no_radius", "no sphere radius"),
+    ("cut_by_border", "contact cut by the image border"),
+    ("window_cut", "window cut by the image border"),
+    ("saturated", "saturat"),
+    ("neighbour", "overlapping neighbour"),
+    ("poor_fit", "poor fit"),
+    ("uncertain_a0", "uncertain a0"),
+    ("anisotropic", "anisotropic contact"),
+    ("irregular", "irregular contact"),
+    ("model_only", "only the model fit is reliable"),
+    ("r_mismatch", "disagrees with the given"),
+    ("wide_psf", "wide PSF"),
+    ("patch_not_found", "contact patch"),
+)
+
+
+def status_reasons(status: str) -> list[str]:
+    """Reason codes (:data:`REASON_CODES`) of one contact status; ``[]`` for ``"ok"``."""
+    status = str(status)
+    if status == "ok":
+        return []
+    body = status.split(": ", 1)[1] if ": " in status else status
+    codes = []
+    for part in body.split("; "):
+        code = next((c for c, text in REASON_CODES if text in part), "other")
+        if code not in codes:
+            codes.append(code)
+    return codes
+
+
 def summarize(table: Table, *, column: str = "gamma_J_m2", include_flagged: bool = False, level: float = 0.95) -> dict:
-    """Mean, sd, median, n and the Student-t interval of the mean over the ``ok`` contacts.
+    """Mean, sd, median, n and the Student-t interval of the mean over the accepted contacts, with the verdicts.
+
+    Accepted contacts are the ``ok`` ones (and the flagged ones with ``include_flagged``,
+    e.g. after a user accepted them one by one). The summary always says how many
+    contacts were flagged or not resolvable, and why.
 
     Returns
     -------
     dict
-        ``n, mean, sd, median, sem, ci_low, ci_high, level`` (zeros when n = 0; sd, sem
-        and the interval are 0 for n = 1).
+        ``n, mean, sd, median, sem, ci_low, ci_high, level`` over the accepted contacts
+        (zeros when n = 0 -- then ``status`` is ``"refused"``: a verdict, not a number; sd,
+        sem and the interval are 0 for n = 1), and
+
+        - ``n_total, n_ok, n_flagged, n_not_resolvable``;
+        - ``flag_reasons``, ``not_resolvable_reasons``: ``{reason code: count}``
+          (:data:`REASON_CODES`);
+        - ``status`` (``ok | warning | refused``, :func:`katimage.verdict.worst_status`),
+          ``findings`` (list of :func:`katimage.verdict.as_dict`) and ``verdict`` (their
+          one-line renderings joined, ``""`` when ok).
     """
+    from collections import Counter
+
     from scipy import stats
 
-    status = np.asarray(table["status"]).astype(str)
-    use = (status == "ok") | (include_flagged & np.char.startswith(status, "flagged"))
-    v = np.asarray(table[column], dtype=np.float64)[use]
+    from katimage.verdict import Finding, as_dict, worst_status
+
+    status = np.asarray(table["status"]).astype(str) if len(table) else np.array([], dtype=str)
+    flagged = np.char.startswith(status, "flagged") if len(status) else np.zeros(0, bool)
+    unres = np.char.startswith(status, "not resolvable") if len(status) else np.zeros(0, bool)
+    ok = status == "ok"
+    use = ok | (include_flagged & flagged)
+    v = np.asarray(table[column], dtype=np.float64)[use] if len(table) else np.zeros(0)
     n = int(len(v))
+    n_total = int(len(status))
+    flag_reasons = Counter(c for s in status[flagged] for c in status_reasons(s))
+    unres_reasons = Counter(c for s in status[unres] for c in status_reasons(s))
+    findings = []
+
+    def counts(c: Counter) -> str:
+        return ", ".join(f"{k} {m}" for k, m in c.most_common())
+
+    no_fringe_codes = {"no_fringes", "low_contrast", "no_first_ring"}
+    n_no_fringes = sum(1 for st in status if no_fringe_codes & set(status_reasons(st)))
+    if n_total == 0:
+        findings.append(Finding("refused", "no_contacts", "no contact was detected: no Gamma",
+                                "check that the images are RICM contact images and the pixel size"))
+    elif not include_flagged and n_no_fringes >= 0.5 * n_total:
+        # measured: candidates on particle micrographs (blobs, metal powder SEM) lack the
+        # outer fringes in 7-9 of 10 cases; real contacts have them (tests/test_ricm_truth.py)
+        findings.append(Finding("refused", "not_ricm",
+                                f"{n_no_fringes} of {n_total} candidates show no RICM fringes (no fringes beyond the "
+                                "first ring, or too little contrast): this does not look like an RICM contact image; "
+                                "no Gamma", "check the image (RICM, in focus on the contacts) and the optics "
+                                "(--n-sphere, --wavelength-nm, --px-um)"))
+        n, v = 0, v[:0]
+    elif n == 0:
+        findings.append(Finding("refused", "no_accepted_contacts",
+                                f"none of the {n_total} contacts is accepted: no Gamma",
+                                "look at the status column of the contact table"))
+    if flagged.any():
+        findings.append(Finding("warning", "flagged_contacts",
+                                f"{int(flagged.sum())} of {n_total} contacts flagged ({counts(flag_reasons)}); "
+                                + (f"{n} accepted contacts (flagged included) are summarised" if include_flagged
+                                   else f"the summary uses the {int(ok.sum())} ok contacts only"),
+                                "look at the flagged contacts (status column) and accept them one by one if right"))
+    if unres.any():
+        findings.append(Finding("warning", "not_resolvable_contacts",
+                                f"{int(unres.sum())} of {n_total} contacts not resolvable ({counts(unres_reasons)})",
+                                "see the status column; small contacts need finer pixels or a larger a0"))
+    extra = {"n_total": n_total, "n_ok": int(ok.sum()), "n_flagged": int(flagged.sum()),
+             "n_not_resolvable": int(unres.sum()), "flag_reasons": dict(flag_reasons),
+             "not_resolvable_reasons": dict(unres_reasons), "status": worst_status(findings),
+             "findings": [as_dict(f) for f in findings], "verdict": "; ".join(f.line() for f in findings)}
     if n == 0:
-        return {"n": 0, "mean": 0.0, "sd": 0.0, "median": 0.0, "sem": 0.0, "ci_low": 0.0, "ci_high": 0.0, "level": level}
+        return {"n": 0, "mean": 0.0, "sd": 0.0, "median": 0.0, "sem": 0.0, "ci_low": 0.0, "ci_high": 0.0,
+                "level": level, **extra}
     mean, med = float(v.mean()), float(np.median(v))
     sd = float(v.std(ddof=1)) if n > 1 else 0.0
     sem = sd / math.sqrt(n)
     t = float(stats.t.ppf(0.5 + level / 2, n - 1)) if n > 1 else 0.0
     return {"n": n, "mean": mean, "sd": sd, "median": med, "sem": sem, "ci_low": mean - t * sem,
-            "ci_high": mean + t * sem, "level": level}
+            "ci_high": mean + t * sem, "level": level, **extra}
+
+
+def calibrate_psf(table: Table, *, where: str = "reference image") -> tuple[float, float, int]:
+    """PSF sigma of a session from the ``ok`` contacts of a reference image (``--psf-from``).
+
+    Inverse-variance weighted mean of the per-contact estimates; its uncertainty is the
+    larger of the weighted standard error and the scatter between contacts / sqrt(n).
+
+    Returns
+    -------
+    sigma_um, err_um : float
+    n : int
+        Contacts used.
+    """
+    if not len(table) or "psf_sigma_um" not in table.columns:
+        raise InputError(f"{where}: no contact measured; cannot calibrate the PSF (give --psf-sigma-um instead)")
+    status = np.asarray(table["status"]).astype(str)
+    use = status == "ok"
+    s = np.asarray(table["psf_sigma_um"], float)[use]
+    e = np.asarray(table["psf_err_um"], float)[use]
+    keep = e > 0
+    s, e = s[keep], e[keep]
+    if len(s) == 0:
+        raise InputError(f"{where}: no ok contact with an estimated PSF ({len(table)} contacts, statuses: "
+                         f"{', '.join(sorted(set(status)))[:200]}); give --psf-sigma-um instead")
+    w = 1 / np.maximum(e, 1e-6) ** 2
+    mean = float((w * s).sum() / w.sum())
+    err = float(1 / math.sqrt(w.sum()))
+    if len(s) > 1:
+        err = max(err, float(np.std(s, ddof=1) / math.sqrt(len(s))))
+    return mean, err, int(len(s))

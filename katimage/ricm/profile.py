@@ -14,7 +14,7 @@ import numpy as np
 from katimage._validate import positive
 from katimage.errors import InputError
 
-__all__ = ["RadialProfile", "radial_symmetry_centre", "radial_bins", "sector_index", "radial_profile"]
+__all__ = ["RadialProfile", "radial_symmetry_centre", "refine_centre", "radial_bins", "sector_index", "radial_profile"]
 
 
 def radial_symmetry_centre(image, mask=None, centre0=None, n_iter: int = 3, r_max_px: float | None = None):
@@ -78,6 +78,76 @@ def radial_symmetry_centre(image, mask=None, centre0=None, n_iter: int = 3, r_ma
         if not det > 1e-12 * (a11 + a22) ** 2:
             return float(c[0]), float(c[1])
         c = np.array([(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det])
+    return float(c[0]), float(c[1])
+
+
+def _profile_misfit(img_v, yy, xx, centre, px_um, bin_um, n_bins):
+    """Residual sum of squares of the pixels about their best piecewise-linear radial profile."""
+    r = np.hypot(yy - centre[0], xx - centre[1]) * px_um / bin_um
+    j = np.minimum(r.astype(np.int64), n_bins - 1)
+    t = np.clip(r - j, 0.0, 1.0)
+    w0, w1 = 1.0 - t, t
+    n = n_bins + 1
+    d = np.bincount(j, w0 * w0, n) + np.bincount(j + 1, w1 * w1, n) + 1e-9
+    off = np.bincount(j, w0 * w1, n)[:-1]
+    b = np.bincount(j, w0 * img_v, n) + np.bincount(j + 1, w1 * img_v, n)
+    from scipy.linalg import solveh_banded
+
+    ab = np.zeros((2, n))
+    ab[0, 1:] = off
+    ab[1] = d
+    S = solveh_banded(ab, b)
+    return float((img_v * img_v).sum() - b @ S)
+
+
+def refine_centre(image, centre_px, px_um: float, r_max_um: float, mask=None, bin_um: float | None = None,
+                  max_shift_px: float = 3.0):
+    """Sub-pixel centre that makes the pattern most radially symmetric.
+
+    Minimises, over the centre, the residual sum of squares of the pixels about their own
+    best piecewise-linear radial profile (knots every ``bin_um``): at the true centre the
+    pixels at one radius agree; off it the rings smear. Model-free (no optics, no a0), and
+    smooth in the centre (linear interpolation between the knots).
+
+    Parameters
+    ----------
+    image : (M, N) ndarray
+    centre_px : (float, float)
+        Start (row, col) [px].
+    px_um, r_max_um : float
+        Pixel size and radius of the disc used [um].
+    mask : (M, N) bool ndarray, optional
+    bin_um : float, optional
+        Knot spacing; default half a pixel, at least 0.05 um.
+    max_shift_px : float
+        Largest move accepted; beyond it the start is returned.
+
+    Returns
+    -------
+    (float, float)
+    """
+    from scipy.optimize import minimize
+
+    img = np.asarray(image, dtype=np.float64)
+    bin_um = max(px_um / 2, 0.05) if bin_um is None else bin_um
+    yy, xx = np.mgrid[0 : img.shape[0], 0 : img.shape[1]].astype(np.float64)
+    c0 = np.asarray(centre_px, float)
+    r_lim = (r_max_um / px_um - max_shift_px)
+    sel = np.hypot(yy - c0[0], xx - c0[1]) <= max(min(r_lim, 0.6 * r_max_um / px_um), 2.0)
+    if mask is not None:
+        sel &= np.asarray(mask, bool)
+    if sel.sum() < 20:
+        return float(c0[0]), float(c0[1])
+    v, py, px = img[sel], yy[sel], xx[sel]
+    v = v - v.mean()
+    n_bins = int(np.ceil((r_max_um + max_shift_px * px_um) / bin_um)) + 2
+    step = 0.3
+    res = minimize(lambda c: _profile_misfit(v, py, px, c, px_um, bin_um, n_bins), c0, method="Nelder-Mead",
+                   options={"initial_simplex": [c0, c0 + [step, 0], c0 + [0, step]], "xatol": 0.02, "fatol": 1e-12,
+                            "maxiter": 60})
+    c = res.x
+    if not np.all(np.isfinite(c)) or np.hypot(*(c - c0)) > max_shift_px:
+        return float(c0[0]), float(c0[1])
     return float(c[0]), float(c[1])
 
 

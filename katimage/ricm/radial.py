@@ -125,13 +125,19 @@ def gaussian_blur_operator(n_r: int, dr_um: float, sigma_um: float):
     """
     if sigma_um <= 0:
         return sparse.identity(n_r, format="csr")
+    return _blur_operator(int(n_r), float(dr_um), float(sigma_um))
+
+
+@functools.lru_cache(maxsize=16)
+def _blur_operator(n_r: int, dr_um: float, sigma_um: float):
+    """Row-normalised cut of the cached kernel (cached too: contacts of one image share n_r)."""
     n_big = 1 << max(int(n_r) - 1, 1).bit_length()
     K = _blur_kernel(n_big, float(dr_um), float(sigma_um))[:n_r, :n_r]
     s = np.asarray(K.sum(axis=1)).ravel()
     return (sparse.diags(1.0 / s) @ K).tocsr()
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=16)
 def _blur_kernel(n_r: int, dr_um: float, sigma_um: float):
     """Unnormalised blur kernel of :func:`gaussian_blur_operator` (CSR, read-only use)."""
     band = int(math.ceil(6 * sigma_um / dr_um))
