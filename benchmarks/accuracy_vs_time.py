@@ -24,9 +24,9 @@ Sections
    Eq. 12 fates), measured diameters with a relative error of 0-5 %, every registered
    d_C estimator through :func:`katimage.dc.detect`. Error of d_C and of Gamma (Eq. 12)
    against the scene's, time per estimate.
-3. **RICM contact radius**: every registered RICM edge method on synthetic contacts at
-   0.1-1 um/px (when those modules are installed), a0 error, Gamma error (Eq. 14), time
-   per contact.
+3. **RICM contact radius**: ``first_ring``, ``threshold_area`` and ``jkr_fit`` with the PSF
+   known and estimated, on contacts of the independent renderer ``tests/_ricm_truth.py``
+   at 0.1-1 um/px: a0 error, Gamma error (Eq. 14), time per contact.
 
 All timings come from one run on one machine (thread settings printed in the report).
 """
@@ -384,10 +384,11 @@ def run_dc(quick: bool, repeats: int) -> tuple[list[Row], str]:
 
 
 def run_ricm(quick: bool, repeats: int) -> tuple[list[Row], str]:
-    from katimage import registry
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from _ricm_truth import render_contact  # the independent renderer (shares nothing with katimage.ricm)
+
     from katimage.physics import ContactPair, material
-    from katimage.ricm.measure import measure_contact
-    from katimage.synth.ricm import load, render
+    from katimage.ricm.measure import measure_contacts
 
     R_um = 23.0
     pixel_sizes = (0.1, 0.3, 1.0) if quick else (0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
@@ -396,43 +397,40 @@ def run_ricm(quick: bool, repeats: int) -> tuple[list[Row], str]:
     pair = ContactPair(material("borosilicate"), material("borosilicate"))
     rows = []
     for px in pixel_sizes:
-        psf_sigma_um = max(0.5, 0.2 / px) * px  # the scene's blur below, given to the model fit
         cases = []
         for a0 in radii:
             for seed in seeds:
-                side = int(round(50.0 / px))
-                sc = load({
-                    "scene": {"shape_px": [side, side], "px_um": px, "seed": seed},
-                    "contacts": [{"y_um": 25.0 + 0.37 * seed, "x_um": 25.0 - 0.21 * seed, "R_um": R_um, "a0_um": a0}],
-                    "render": {"psf_sigma_um": psf_sigma_um},  # optical PSF, before the pixels
-                    "effects": [{"use": "shot_noise", "photons": 3000.0},
-                                {"use": "bit_depth", "bits": 12, "full_scale": 2.0}],
-                }, where="benchmark RICM scene")
-                image, truth = render(sc)
-                cases.append((image, (float(truth["y_px"][0]), float(truth["x_px"][0])), a0))
-        for name, cls in registry.available("edge_method").items():
-            # the forward-model fit is told the PSF (as a user who measured it would); the
-            # edge rules have no PSF parameter
-            has_psf = any(sp.name == "psf_sigma_um" for sp in cls.param_specs())
-            method = cls(psf_sigma_um=psf_sigma_um) if has_psf else cls()
+                rng = np.random.default_rng(1000 * seed + int(10 * a0) + int(100 * px))
+                psf = float(rng.uniform(0.15, 0.5))
+                image, truth = render_contact(px, a0, R_um, psf, centre_frac=tuple(rng.uniform(-0.5, 0.5, 2)),
+                                              seed=int(rng.integers(2**31)))
+                cases.append((image, truth))
+        # what a user knows: pixel size, optics, materials, R; the centre comes from the
+        # detector, the PSF is told only to "jkr_fit (PSF known)"
+        variants = {"first_ring": lambda t: "first_ring", "threshold_area": lambda t: "threshold_area",
+                    "jkr_fit (PSF known)": lambda t: {"use": "jkr_fit", "psf_sigma_um": t["psf_sigma_um"]},
+                    "jkr_fit (PSF estimated)": lambda t: {"use": "jkr_fit"}}
+        for name, spec in variants.items():
             errs, gerrs, times, unresolved = [], [], [], 0
-            for image, centre, a0 in cases:
-                t, (res, _, _) = timed(lambda: measure_contact(image, centre, px, R_um=R_um, method=method), repeats)
+            for image, truth in cases:
+                t, tab = timed(lambda: measure_contacts(image, px, R_um=R_um, method=spec(truth), max_contacts=1),
+                               repeats)
                 times.append(t)
-                if not res.resolved or not res.a0_um > 0:
+                if not len(tab) or str(tab["status"][0]).startswith("not resolvable") or not tab["a0_um"][0] > 0:
                     unresolved += 1
                     continue
-                errs.append(res.a0_um / a0 - 1)
-                gerrs.append(pair.gamma_from_a0(res.a0_um * 1e-6, R_um * 1e-6) / pair.gamma_from_a0(a0 * 1e-6, R_um * 1e-6) - 1)
+                a0m, a0 = float(tab["a0_um"][0]), truth["a0_um"]
+                errs.append(a0m / a0 - 1)
+                gerrs.append(pair.gamma_from_a0(a0m * 1e-6, R_um * 1e-6) / pair.gamma_from_a0(a0 * 1e-6, R_um * 1e-6) - 1)
             med, p95, bias = rel_stats(np.array(errs))
-            g = np.array(gerrs)
-            gmed, _, _ = rel_stats(g)
+            gmed, _, _ = rel_stats(np.array(gerrs))
             rows.append(Row("ricm", name, f"{px:g} um/px", None, med, p95, bias, float(np.median(times)), "s/contact",
                             {"gamma_err_median": gmed, "unresolved": unresolved, "n": len(cases)}))
-    note = (f"Glass sphere (R = {R_um:g} um) on glass in air, 546 nm, INA 0.5 (defaults of katimage.synth.ricm), "
-            f"a0 = {', '.join(f'{a:g}' for a in radii)} um, centre known, R known; optical PSF (sigma max(0.5 px, 0.2 um), "
-            "given to jkr_fit as psf_sigma_um: the fit does not estimate the PSF), shot noise, 12-bit. "
-            "Gamma by Eq. 14 (error about 3x that of a0).")
+    note = (f"Independent renderer tests/_ricm_truth.py (2-D supersampled field, s/p Fresnel over the INA 0.5 cone, "
+            f"2-D PSF convolution before the pixels, Poisson + read noise, 12 bit): glass sphere (R = {R_um:g} um) on "
+            f"glass in air, 546 nm, a0 = {', '.join(f'{a:g}' for a in radii)} um, PSF sigma drawn in 0.15-0.5 um, "
+            "random sub-pixel centre. The methods are told R and the optics; the centre is detected; only "
+            "'jkr_fit (PSF known)' is told the PSF. Gamma by Eq. 14 (error about 3x that of a0).")
     return rows, note
 
 

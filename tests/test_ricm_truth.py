@@ -162,3 +162,32 @@ def test_not_an_ricm_image_gives_no_gamma():
     s = summarize(t)
     assert s["n"] == 0 and s["status"] == "refused", list(t["status"])
     assert s["findings"][0]["code"] in ("not_ricm", "no_contacts")
+
+
+def test_cli_psf_from_reference_image_and_honest_summary(tmp_path, capsys):
+    from katimage.cli.main import main
+    from katimage.imageio import write_tiff
+    from katimage.table import read_csv
+
+    ref, _ = render_contact(0.2, 3.5, 23.0, 0.3, centre_frac=(0.2, -0.1), seed=21)
+    img, truth = render_contact(0.2, 2.8, 23.0, 0.3, centre_frac=(-0.3, 0.2), seed=22)
+    write_tiff(tmp_path / "ref.tif", ref, 0.2)
+    write_tiff(tmp_path / "c.tif", img, 0.2)
+    out = tmp_path / "c.csv"
+    args = ["contact", str(tmp_path / "c.tif"), "--diameter-um", "46", "--particle", "borosilicate",
+            "--substrate", "borosilicate", "--csv", str(out), "--a0-max-um", "5"]
+    assert main(args + ["--psf-from", str(tmp_path / "ref.tif")]) == 0
+    text = capsys.readouterr().out
+    sigma = float(text.split("sigma = ")[1].split()[0])
+    assert abs(sigma / 0.3 - 1) < 0.2, text
+    t = read_csv(out)
+    assert t["status"][0] == "ok" and abs(t["a0_um"][0] / 2.8 - 1) < 0.02
+    assert t["psf_sigma_um"][0] == pytest.approx(sigma, abs=5e-4) and t["psf_err_um"][0] > 0
+    assert "1 contacts: 1 ok, 0 flagged, 0 not resolvable" in text and "Gamma (Eq. 14, 1 ok contacts)" in text
+    # an image without fringes: a verdict, never a Gamma
+    flat = np.random.default_rng(0).poisson(2000, (150, 150)).astype(np.uint16)
+    write_tiff(tmp_path / "flat.tif", flat, 0.2)
+    assert main(["contact", str(tmp_path / "flat.tif"), "--diameter-um", "46", "--particle", "borosilicate",
+                 "--substrate", "borosilicate", "--csv", str(tmp_path / "f.csv"), "--psf-sigma-um", "0.3"]) == 0
+    text = capsys.readouterr().out
+    assert "Gamma (Eq. 14" not in text and "refused" in text
