@@ -426,7 +426,7 @@ def _estimate_psf(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float
         _, dR = _lagrange(x3, [float(res[j].x[1]) for j in idx], psf)
     prof = np.array([(nodes[j], res[j].chi2 / scale) for j in sorted(res)])
     seed = res[kb]
-    return psf, psf_err, da0, dR, prof, at_bound, seed, y_min, chi2_0, k0
+    return psf, psf_err, da0, dR, prof, at_bound, seed, y_min, chi2_0, kb
 
 
 def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_um: float, a0_hi_um: float,
@@ -464,15 +464,13 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     psf_prof = np.zeros((0, 2))
     psf_bound = False
     if psf_est:
-        psf, psf_err, da0_dpsf, dR_dpsf, psf_prof, psf_bound, seed, psf_chi2_min, chi2, _ = _estimate_psf(
+        psf, psf_err, da0_dpsf, dR_dpsf, psf_prof, psf_bound, seed, psf_chi2_min, chi2, seed_k = _estimate_psf(
             model, grid, R_grid, fit_R, step_um, r1_ref, psf_grid_um)
-        # the model stays at the node nearest to the estimate; a0 (and R) are interpolated
-        # along the profile to the estimate (nodes 0.05 um apart: chi^2 is smooth between)
-        nodes = np.asarray(psf_grid_um, float)
-        kn = int(np.argmin(np.abs(nodes - psf)))
-        model.set_psf(nodes[kn])
-        cell = _local_fit(model, float(seed.x[0]), float(seed.x[1]) if fit_R else model._R_fixed, fit_R, step_um,
-                          0.15 * r1_ref, (grid[0], grid[-1]))
+        # final fit at the estimated PSF itself, on the fringe followed along the nodes
+        model.set_psf(psf)
+        a_start = float(seed.x[0]) + da0_dpsf * (psf - float(psf_grid_um[seed_k]))
+        cell = _local_fit(model, a_start, float(seed.x[1]) if fit_R else model._R_fixed, fit_R, step_um,
+                          0.1 * r1_ref, (grid[0], grid[-1]))
         # the other fringes are searched at this PSF (at a wrong PSF they fit nearly as well)
         chi2 = _grid_chi2(model, grid, R_grid, coarse=True)
     else:
@@ -480,11 +478,6 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
         cell, chi2 = _global_fit(model, grid, R_grid, fit_R, step_um)
     a0 = float(cell.x[0])
     R = float(cell.x[1]) if fit_R else float(R_grid[0])
-    a0_out, R_out = a0, R  # reported: interpolated to the estimated PSF (goodness of fit: at the node)
-    if psf_est:
-        a0_out = a0 + da0_dpsf * (psf - model.psf_sigma_um)
-        if fit_R:
-            R_out = R + dR_dpsf * (psf - model.psf_sigma_um)
     if not psf_est and psf_err > 0:  # slope of a0 in the PSF by two local fits
         pts = []
         for sgn in (-1, 1):
@@ -502,9 +495,6 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     sigma2 = max(sigma2, 1e-300)
     p = coef.size + cell.x.size + int(psf_est)
     chi2_red = float((res * res).sum() / sigma2 / max(model.n_bins_used - p, 1))
-    if psf_est and len(psf_prof):  # goodness of fit at the estimated PSF, from the profile's parabola
-        y_node = float(psf_prof[np.argmin(np.abs(psf_prof[:, 0] - model.psf_sigma_um)), 1])
-        chi2_red *= float(np.clip(psf_chi2_min / max(y_node, 1e-300), 0.0, 1.0))
     try:
         cov = np.linalg.inv(0.5 * cell.hess) * sigma2 * max(1.0, chi2_red)
     except np.linalg.LinAlgError:
@@ -532,6 +522,6 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
             c2, c1 = _parabola(loc[k - 1 : k + 2], c2s[k - 1 : k + 2])
             sectors.append(float(np.clip(-c1 / (2 * c2), loc[k - 1], loc[k + 1])) if c2 > 0 else float(loc[k]))
     amp = float(np.hypot(coef[1], coef[2]))
-    return FitResult(a0_out, R_out, cov, coef, chi2_red, math.sqrt(sigma2), grid, prof, d_other, np.array(sectors),
+    return FitResult(a0, R, cov, coef, chi2_red, math.sqrt(sigma2), grid, prof, d_other, np.array(sectors),
                      amp / math.sqrt(sigma2), psf, psf_err, psf_est, da0_dpsf, psf_prof, psf_bound)
 
