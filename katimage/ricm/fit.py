@@ -13,7 +13,14 @@ coefficients are solved for every trial (variable projection).
 
 chi^2 in a0 has a local minimum at every fringe, so the fit never starts a local
 optimiser from a guess: a global grid search over a0 (and R) on the profiled chi^2 comes
-first, then bounded least squares inside the best grid cell.
+first, then a refinement inside the best grid cell.
+
+The PSF is estimated from the contact when it is not given (the fringes' contrast falls
+with their order and the first fringes' shape sets the width): profile likelihood over
+the PSF sigma on fixed nodes (:data:`PSF_GRID_UM`, blur kernels cached per session), the
+fringe order followed from node to node, a parabola through the best three nodes for the
+estimate and its standard error, then the final fit at the estimate. The a0 uncertainty
+adds |da0/dpsf| sigma_psf in quadrature.
 """
 
 from __future__ import annotations
@@ -135,6 +142,7 @@ class ForwardModel:
                                            np.concatenate([jc, jc + 1]))), shape=(self.n_r, nc))
         self.r_coarse_um = np.arange(nc) * COARSE * dr_um
         self._ops: dict[float, tuple] = {}
+        self._R_fixed: float | None = None  # R of a fit with R fixed (set by fit_profile)
         self.set_psf(psf_sigma_um)
         self.prior = self.coef_prior()
 
@@ -366,11 +374,15 @@ def _noise_var(model: ForwardModel) -> float:
 
 def _estimate_psf(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float, r1_um: float,
                   psf_grid_um: Sequence[float]):
-    """Profile likelihood over the PSF sigma: (psf, psf_err, a0(psf) slope, R slope, profile, at_bound, lsq seed).
+    """Profile likelihood over the PSF sigma.
+
+    Returns ``(psf, psf_err, da0/dpsf, dR/dpsf, profile (node, chi2/noise) rows, at_bound,
+    the refined minimum at the best node, the profile's minimum, the coarse a0 x R chi^2
+    grid, the best node's index)``.
 
     The profiled chi^2(psf) = min over a0 (and R) is evaluated on fixed nodes (their blur
-    kernels are cached for the session), walking downhill from the best of three global
-    grid searches; a parabola through the best node and its neighbours gives the estimate,
+    kernels are cached for the session), walking downhill from the best of two global
+    grid searches (PSF 0.15 and 0.4 um); a parabola through the best node and its neighbours gives the estimate,
     and its curvature the standard error (delta chi^2 = 1, scaled by the reduced chi^2).
     """
     nodes = np.asarray(psf_grid_um, float)
@@ -464,7 +476,7 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     psf_prof = np.zeros((0, 2))
     psf_bound = False
     if psf_est:
-        psf, psf_err, da0_dpsf, dR_dpsf, psf_prof, psf_bound, seed, psf_chi2_min, chi2, seed_k = _estimate_psf(
+        psf, psf_err, da0_dpsf, _, psf_prof, psf_bound, seed, _, chi2, seed_k = _estimate_psf(
             model, grid, R_grid, fit_R, step_um, r1_ref, psf_grid_um)
         # final fit at the estimated PSF itself, on the fringe followed along the nodes
         model.set_psf(psf)
@@ -495,6 +507,8 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     sigma2 = max(sigma2, 1e-300)
     p = coef.size + cell.x.size + int(psf_est)
     chi2_red = float((res * res).sum() / sigma2 / max(model.n_bins_used - p, 1))
+    if psf_est:  # like the a0 covariance, the PSF's error is inflated by a poor fit
+        psf_err *= math.sqrt(max(1.0, chi2_red))
     try:
         cov = np.linalg.inv(0.5 * cell.hess) * sigma2 * max(1.0, chi2_red)
     except np.linalg.LinAlgError:
