@@ -125,8 +125,12 @@ def analyse_ricm(exp, settings: dict, out_dir: Path, *, force: bool = False):
     """Measure the RICM images; write contacts.csv; return (summary, image rows, warnings).
 
     The summary has ``n`` (ok contacts), ``gamma_mean_J_m2``, ``gamma_sd_J_m2``,
-    ``gamma_median_J_m2``, ``gamma_interval_J_m2`` (Student-t interval of the mean),
-    the a0 summary, counts per status and ``status``/``reason``.
+    ``gamma_median_J_m2``, ``gamma_interval_J_m2`` (Student-t interval of the mean, over
+    the ok contacts only), the a0 summary, counts per status (``n_ok``, ``n_flagged``,
+    ``n_not_resolvable``) and per reason (``flag_reasons``, ``not_resolvable_reasons``),
+    the verdicts of :func:`katimage.ricm.measure.summarize` (``findings``, ``verdict``,
+    ``verdict_status``) and ``status``/``reason``: with no accepted contact (or an image
+    set that does not look like RICM) the Gamma fields are None and ``reason`` is the verdict.
     """
     from katimage import __version__
     from katimage.batch.cache import CACHE_DIR, cache_key, file_sha256, load_entry, store_meta
