@@ -72,15 +72,15 @@ def spec(method: str, truth: dict):
     return {"use": method}
 
 
-def run_case(case: dict, n: int, seed: int) -> dict:
+def run_case(case: dict, n: int, seed: int, methods=METHODS) -> dict:
     from katimage.ricm.measure import measure_contacts
     from katimage.ricm.optics import first_ring_radius_um
 
     optics = optics_for(case["sphere"])
-    rows = {m: [] for m in METHODS}
+    rows = {m: [] for m in methods}
     for img, truth in contacts(case, n, seed):
         r1 = float(first_ring_radius_um(truth["R_um"], optics))
-        for m in METHODS:
+        for m in methods:
             t0 = time.perf_counter()
             t = measure_contacts(img, truth["px_um"], R_um=truth["R_um"], optics=optics, method=spec(m, truth),
                                  max_contacts=1)
@@ -166,15 +166,17 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--baseline", metavar="GITREF", help="time today's jkr_fit (PSF given) at this git ref too")
     ap.add_argument("--json", type=Path, help="write the figures as JSON")
+    ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS), metavar="M",
+                    help="methods to run (default all; quote names with spaces)")
     args = ap.parse_args(argv)
     n = 4 if args.quick else args.n
     report, all_est = {}, []
     for k, (name, case) in enumerate(CASES.items()):
-        rows = run_case(case, n, args.seed + 1000 * k)
-        report[name] = {m: stats(rows[m]) for m in METHODS}
-        all_est += rows["jkr_fit, PSF estimated"]
+        rows = run_case(case, n, args.seed + 1000 * k, args.methods)
+        report[name] = {m: stats(rows[m]) for m in args.methods}
+        all_est += rows.get("jkr_fit, PSF estimated", [])
         print(f"{name}  ({n} contacts, PSF sigma {PSF_UM[0]}-{PSF_UM[1]} um, centre detected)", flush=True)
-        for m in METHODS:
+        for m in args.methods:
             s = report[name][m]
             u, nr = s["unresolved_of_resolvable"]
             extra = ""
@@ -185,7 +187,7 @@ def main(argv=None) -> int:
             print(f"  {m:24s} given {s['given']:3d}/{s['n']} (ok {s['ok']:3d})  median|err| {100 * s['median_abs']:6.2f} %  "
                   f"p95 {100 * s['p95_abs']:6.2f} %  bias {100 * s['bias']:+6.2f} %  not resolvable {u}/{nr}  "
                   f"{s['t_median_s']:.2f} s/contact{extra}", flush=True)
-    tot = stats(all_est)
+    tot = stats(all_est) if all_est else {"given": 0, "n": 0}
     report["all, PSF estimated"] = tot
     print(f"all cases, jkr_fit PSF estimated: {tot['given']}/{tot['n']} given; a0 interval coverage "
           + ", ".join(f"+-{k} sd {100 * v:.0f} %" for k, v in tot.get("coverage", {}).items()))

@@ -251,9 +251,9 @@ class JkrFit(EdgeMethod):
         ns = len(f.a0_sectors_um)
         err_sec = float(np.std(f.a0_sectors_um, ddof=1) / math.sqrt(ns)) if ns >= 3 else 0.0
         err_psf = f.a0_err_psf_um
-        err = math.hypot(max(err_cov, err_sec), err_psf)
+        err = math.sqrt(max(err_cov, err_sec) ** 2 + err_psf**2 + f.a0_zone_err_um**2)
         extras = {"chi2_red": f.chi2_red, "a0_err_cov_um": err_cov, "a0_err_sector_um": err_sec,
-                  "a0_err_psf_um": err_psf, "psf_sigma_um": f.psf_sigma_um, "psf_err_um": f.psf_err_um,
+                  "a0_err_psf_um": err_psf, "a0_err_model_um": f.a0_zone_err_um, "psf_sigma_um": f.psf_sigma_um, "psf_err_um": f.psf_err_um,
                   "psf_estimated": f.psf_estimated, "delta_chi2_other_fringe": min(f.delta_chi2_other_fringe, 1e9),
                   "fringe_snr": f.fringe_snr, "centre_shift_px": float(np.hypot(*f.centre_shift_px)),
                   "R_um": f.R_um}

@@ -70,6 +70,7 @@ class FitResult:
     psf_profile: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (psf, chi2/noise) nodes
     psf_at_bound: bool = False
     centre_shift_px: tuple = (0.0, 0.0)  # (row, col) shift applied by the centre refinement
+    a0_zone_err_um: float = 0.0  # model consistency: half the a0 difference of the inner and outer zones
 
     @property
     def a0_err_psf_um(self) -> float:
@@ -535,7 +536,34 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
             k = int(np.clip(np.argmin(c2s), 1, n_a - 2))
             c2, c1 = _parabola(loc[k - 1 : k + 2], c2s[k - 1 : k + 2])
             sectors.append(float(np.clip(-c1 / (2 * c2), loc[k - 1], loc[k + 1])) if c2 > 0 else float(loc[k]))
+    a0_zone = _zone_discrepancy(model, a0, R, r1, pr)
     amp = float(np.hypot(coef[1], coef[2]))
     return FitResult(a0, R, cov, coef, chi2_red, math.sqrt(sigma2), grid, prof, d_other, np.array(sectors),
-                     amp / math.sqrt(sigma2), psf, psf_err, psf_est, da0_dpsf, psf_prof, psf_bound)
+                     amp / math.sqrt(sigma2), psf, psf_err, psf_est, da0_dpsf, psf_prof, psf_bound,
+                     a0_zone_err_um=a0_zone)
 
+
+
+def _zone_discrepancy(model: ForwardModel, a0_um: float, R_um: float, r1_um: float, prior) -> float:
+    """Half the difference of a0 fitted to the inner and to the outer radial zone [um].
+
+    Inner zone: the contact and its first fringe (gap below one fringe period); outer zone:
+    the higher orders. A right model gives the same a0 from both (within noise); an
+    approximate one (optics, aperture, gap) does not: this is the model part of the a0
+    uncertainty, measured on the contact itself. 0 when a zone has too few bins.
+    """
+    r_b = model.P_bins @ model.r_um
+    h = gap_um(r_b, a0_um, R_um, model.gap)
+    inner = h < model.optics.wavelength_um / (2 * model.optics.n_medium)
+    p = 1 + 2 * model.harmonics
+    loc = np.linspace(max(a0_um - 0.1 * r1_um, 1e-3), a0_um + 0.1 * r1_um, 17)
+    A = model.design(loc, R_um, model.op_bins)
+    out = []
+    for rows in (np.flatnonzero(inner), np.flatnonzero(~inner)):
+        if len(rows) < 3 * p:
+            return 0.0
+        c2s, _ = model.profiled_chi2(A[:, rows], model.y_bins[rows], model.counts_bins[rows], prior)
+        k = int(np.clip(np.argmin(c2s), 1, len(loc) - 2))
+        c2, c1 = _parabola(loc[k - 1 : k + 2], c2s[k - 1 : k + 2])
+        out.append(float(np.clip(-c1 / (2 * c2), loc[k - 1], loc[k + 1])) if c2 > 0 else float(loc[k]))
+    return abs(out[0] - out[1]) / 2
