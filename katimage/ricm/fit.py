@@ -536,7 +536,7 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
             k = int(np.clip(np.argmin(c2s), 1, n_a - 2))
             c2, c1 = _parabola(loc[k - 1 : k + 2], c2s[k - 1 : k + 2])
             sectors.append(float(np.clip(-c1 / (2 * c2), loc[k - 1], loc[k + 1])) if c2 > 0 else float(loc[k]))
-    a0_zone = _zone_discrepancy(model, a0, R, r1, pr)
+    a0_zone = _zone_discrepancy(model, a0, R, r1, coef)
     amp = float(np.hypot(coef[1], coef[2]))
     return FitResult(a0, R, cov, coef, chi2_red, math.sqrt(sigma2), grid, prof, d_other, np.array(sectors),
                      amp / math.sqrt(sigma2), psf, psf_err, psf_est, da0_dpsf, psf_prof, psf_bound,
@@ -544,8 +544,8 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
 
 
 
-def _zone_discrepancy(model: ForwardModel, a0_um: float, R_um: float, r1_um: float, prior) -> float:
-    """Half the difference of a0 fitted to the inner and to the outer radial zone [um].
+def _zone_discrepancy(model: ForwardModel, a0_um: float, R_um: float, r1_um: float, coef) -> float:
+    """Half the difference of a0 fitted to the inner and to the outer radial zone [um], beyond noise.
 
     Inner zone: the contact and its first fringe (gap below one fringe period); outer zone:
     the higher orders. A right model gives the same a0 from both (within noise); an
@@ -558,12 +558,20 @@ def _zone_discrepancy(model: ForwardModel, a0_um: float, R_um: float, r1_um: flo
     p = 1 + 2 * model.harmonics
     loc = np.linspace(max(a0_um - 0.1 * r1_um, 1e-3), a0_um + 0.1 * r1_um, 17)
     A = model.design(loc, R_um, model.op_bins)
-    out = []
+    noise = _noise_var(model)
+    out, var = [], []
     for rows in (np.flatnonzero(inner), np.flatnonzero(~inner)):
         if len(rows) < 3 * p:
             return 0.0
-        c2s, _ = model.profiled_chi2(A[:, rows], model.y_bins[rows], model.counts_bins[rows], prior)
+        # the fringe amplitudes and phase of the full fit, only a0 free: a zone alone cannot
+        # tell a0 from the fringe phase
+        r = model.y_bins[rows][None, :] - A[:, rows] @ coef
+        c2s = (r * r * model.counts_bins[rows][None, :]).sum(axis=1)
         k = int(np.clip(np.argmin(c2s), 1, len(loc) - 2))
         c2, c1 = _parabola(loc[k - 1 : k + 2], c2s[k - 1 : k + 2])
-        out.append(float(np.clip(-c1 / (2 * c2), loc[k - 1], loc[k + 1])) if c2 > 0 else float(loc[k]))
-    return abs(out[0] - out[1]) / 2
+        if not c2 > 0:
+            return 0.0
+        out.append(float(np.clip(-c1 / (2 * c2), loc[k - 1], loc[k + 1])))
+        var.append(noise / c2)  # chi2 = c2 (a - a*)^2 + ...: var(a*) = noise / c2
+    # the noise of the two zone fits explains part of their difference; the rest is the model's
+    return 0.5 * math.sqrt(max((out[0] - out[1]) ** 2 - var[0] - var[1], 0.0))
