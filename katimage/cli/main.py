@@ -37,6 +37,7 @@ SUBCOMMANDS = {
     "simulate": "katimage.cli.simulate",
     "plugins": "katimage.cli.plugins",
     "bench": "katimage.cli.bench",
+    "mosaic": "katimage.cli.mosaic",
 }
 
 
