@@ -53,6 +53,14 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- sources
+def _zarr():
+    try:
+        import zarr
+    except ImportError:
+        raise ImageReadError("reading OME-Zarr or big TIFFs by tile needs zarr: pip install 'katimage[dask]'") from None
+    return zarr
+
+
 class ArraySource:
     """A mosaic held by an array-like (numpy, zarr, dask) that supports 2-D slicing."""
 
@@ -92,8 +100,7 @@ class ZarrSource(ArraySource):
         super().__init__(arr, px_um, Path(self.path).name)
 
     def _open(self):
-        import zarr
-
+        zarr = _zarr()
         try:
             node = zarr.open(self.path, mode="r")
         except Exception as exc:  # zarr raises several types
@@ -145,7 +152,8 @@ class TiffSource(ArraySource):
 
     def _open(self):
         import tifffile
-        import zarr
+
+        zarr = _zarr()
 
         try:
             store = tifffile.imread(self.path, aszarr=True)
@@ -236,10 +244,13 @@ def create_ome_zarr(path: str | os.PathLike, shape: tuple[int, int], dtype: Any,
 
     Only level 0 is written (no pyramid): enough for measurement; a viewer may want levels.
     """
-    import zarr
-
-    root = zarr.open_group(str(path), mode="w", zarr_format=2)
-    arr = root.create_array("0", shape=tuple(shape), dtype=dtype, chunks=(chunk_px, chunk_px), fill_value=0)
+    zarr = _zarr()
+    try:  # zarr 3
+        root = zarr.open_group(str(path), mode="w", zarr_format=2)
+        arr = root.create_array("0", shape=tuple(shape), dtype=dtype, chunks=(chunk_px, chunk_px), fill_value=0)
+    except TypeError:  # zarr 2
+        root = zarr.open_group(str(path), mode="w")
+        arr = root.create_dataset("0", shape=tuple(shape), dtype=dtype, chunks=(chunk_px, chunk_px), fill_value=0)
     root.attrs["multiscales"] = [{
         "version": "0.4", "name": Path(path).name,
         "axes": [{"name": "y", "type": "space", "unit": "micrometer"}, {"name": "x", "type": "space", "unit": "micrometer"}],

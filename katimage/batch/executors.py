@@ -99,6 +99,8 @@ class ProcessExecutor(Executor):
 def dask_client(spec: str, n_workers: int = 2):
     """A ``dask.distributed.Client``: ``"local-dask"`` starts a LocalCluster of ``n_workers``
     single-threaded worker processes; ``"tcp://HOST:PORT"`` connects to a running scheduler."""
+    if spec != "local-dask" and "://" not in spec:
+        raise ConfigError(f"--scheduler {spec!r}: expected local, serial, local-dask or tcp://HOST:8786")
     try:
         from distributed import Client, LocalCluster
     except ImportError:
@@ -109,13 +111,11 @@ def dask_client(spec: str, n_workers: int = 2):
         client = Client(cluster)
         client._katimage_cluster = cluster
         return client
-    if "://" in spec:
-        try:
-            return Client(spec, timeout=20)
-        except OSError as exc:
-            raise ConfigError(f"--scheduler {spec}: cannot reach the dask scheduler ({exc}); start it with "
-                              "'dask scheduler' and workers with 'dask worker HOST:8786'") from None
-    raise ConfigError(f"--scheduler {spec!r}: expected local, serial, local-dask or tcp://HOST:8786")
+    try:
+        return Client(spec, timeout=20)
+    except OSError as exc:
+        raise ConfigError(f"--scheduler {spec}: cannot reach the dask scheduler ({exc}); start it with "
+                          "'dask scheduler' and workers with 'dask worker HOST:8786'") from None
 
 
 class DaskExecutor(Executor):
@@ -137,7 +137,10 @@ class DaskExecutor(Executor):
             while pending:
                 if poll:
                     poll()
-                res = dwait(list(pending), timeout=0.5, return_when="FIRST_COMPLETED") if pending else None
+                try:
+                    res = dwait(list(pending), timeout=0.5, return_when="FIRST_COMPLETED")
+                except TimeoutError:  # nothing finished within 0.5 s: poll again
+                    continue
                 for f in res.done:
                     i = index[f.key]
                     out[i] = f.result()

@@ -205,7 +205,17 @@ def run_tasks(
     old = ({sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
            if _main_thread() else {})
     try:
-        if workers <= 1 or len(todo) <= 1:
+        from katimage.batch.executors import current
+
+        if current() is not None and todo:  # --scheduler: an executor set by executors.use()
+            def done(k, meta):
+                metas[todo[k]] = meta
+                if progress:
+                    progress(1)
+
+            current().map(measure_file, [(tasks[i], pipeline_toml, str(cache_dir), overlay_max_px) for i in todo],
+                          on_done=done, poll=_check_interrupt)
+        elif workers <= 1 or len(todo) <= 1:
             for i in todo:
                 _check_interrupt()
                 metas[i] = measure_file(tasks[i], pipeline_toml, str(cache_dir), overlay_max_px)

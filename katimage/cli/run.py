@@ -32,6 +32,8 @@ def add_parser(sub) -> None:
     p.add_argument("folder", nargs="?", metavar="FOLDER", help="experiment folder holding kat.toml")
     p.add_argument("--out", metavar="DIR", help="results folder (default FOLDER/katimage-results)")
     p.add_argument("--workers", type=_workers, metavar="N", help="processes measuring images (default: number of cores; 1: serial)")
+    p.add_argument("--scheduler", metavar="S",
+                   help="where images are measured: local (process pool, default), serial, local-dask (LocalCluster) or tcp://HOST:8786")
     p.add_argument("--config", metavar="FILE", help="a kat.toml elsewhere (image folders stay relative to FOLDER)")
     p.add_argument("--force", action="store_true", help="re-measure every image, ignoring the cache")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (they are off anyway when stderr is not a terminal)")
@@ -58,8 +60,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("give the experiment FOLDER (it holds kat.toml); 'katimage run --template' prints one")
     from katimage.batch.runner import run_batch
 
-    res = run_batch(args.folder, out=args.out, config=args.config, workers=args.workers, force=args.force,
-                    progress=False if args.no_progress else None)
+    import contextlib
+
+    from katimage.batch.executors import make_executor, use
+
+    with (use(make_executor(args.scheduler, args.workers)) if args.scheduler else contextlib.nullcontext()):
+        res = run_batch(args.folder, out=args.out, config=args.config, workers=args.workers, force=args.force,
+                        progress=False if args.no_progress else None)
     rep = res.report
     mats = rep["materials"]
     print(f"{rep['title'] or rep['folder']}: {mats['particle']['name']} on {mats['substrate']['name']}")
