@@ -51,20 +51,71 @@ def write_scene(path: Path, side_px: int, n: int, chunk_px: int = 2048, seed: in
 
 
 def _child(path: str, tile_px: int, halo_px: int) -> None:
-    """Run in a subprocess: measure, print JSON with the peak RSS."""
+    """Run in a subprocess: measure, write the table beside the mosaic, print JSON with the peak RSS."""
     from katimage.mosaic import measure_mosaic
 
     t0 = time.perf_counter()
     res = measure_mosaic(path, tile_px=tile_px, halo_px=halo_px)
     dt = time.perf_counter() - t0
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
-    print(json.dumps({"n": len(res.table), "tiles": res.n_tiles, "s": dt, "peak_rss_mb": rss_mb, "cut": res.n_cut}))
+    res.table.to_csv(Path(path).with_suffix(".csv"), float_format="{:.17g}")
+    print(json.dumps({"n": len(res.table), "tiles": res.n_tiles, "s": dt, "peak_rss_mb": rss_mb, "cut": res.n_cut,
+                      "level": res.level, "polarity": res.polarity}))
 
 
 def memory(path: Path, tile_px: int, halo_px: int) -> dict:
     out = subprocess.run([sys.executable, __file__, "--child", str(path), "--tile-px", str(tile_px), "--halo-px", str(halo_px)],
                          check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
+
+
+def crop_check(path: Path, m: dict, tile_px: int, halo_px: int) -> dict:
+    """Whole-image runs of a 2 x 2 set of tile-sized crops vs the tiled table.
+
+    The crops (``tile_px`` a side) are offset by half a tile from the tile grid, so a
+    horizontal and a vertical tile seam cross the middle of each. Each crop is measured
+    whole at the mosaic's threshold level; its particles clear of the crop's border by
+    half their extent plus the stage reach must appear once in the tiled table (centroid
+    match within 0.5 px) with the same d.
+    """
+    from scipy.spatial import cKDTree
+
+    from katimage.mosaic import open_mosaic, stage_reach_px
+    from katimage.registry import create
+    from katimage.segment import Pipeline, default_pipeline
+    from katimage.table import read_csv
+
+    tiled = read_csv(path.with_suffix(".csv"))
+    tree = cKDTree(np.c_[tiled["y_um"], tiled["x_um"]] / PX_UM)
+    src = open_mosaic(path)
+    p = default_pipeline()
+    th = create("stage", {"use": "manual", "level_grey": m["level"], "polarity": m["polarity"]})
+    pipe = Pipeline([th if s is p.threshold else s for s in p.stages])
+    reach = stage_reach_px(p)
+    H, W = src.shape
+    cy, cx = max(H // tile_px // 2, 1) * tile_px, max(W // tile_px // 2, 1) * tile_px  # a tile corner near the centre
+    n_cmp, n_once, worst = 0, 0, 0.0
+    for y0c in (cy - tile_px // 2, cy + tile_px // 2):
+        for x0c in (cx - tile_px // 2, cx + tile_px // 2):
+            crop = src.read(y0c, min(y0c + tile_px, H), x0c, min(x0c + tile_px, W))
+            res = pipe.run(crop, PX_UM, keep_intermediates=False)
+            t = res.table
+            yy, xx = t["y_um"] / PX_UM + y0c, t["x_um"] / PX_UM + x0c
+            half = np.maximum(t["bbox_w_px"], t["bbox_h_px"]) / 2 + reach
+            ok = ((yy - y0c > half) & (y0c + crop.shape[0] - yy > half) & (xx - x0c > half) & (x0c + crop.shape[1] - xx > half))
+            near = tree.query_ball_point(np.c_[yy[ok], xx[ok]], r=0.5)
+            n_cmp += int(ok.sum())
+            for k, hits in zip(np.flatnonzero(ok), near):
+                if len(hits) == 1:
+                    n_once += 1
+                    worst = max(worst, abs(tiled["d_um"][hits[0]] / t["d_um"][k] - 1.0))
+    return {"compared": n_cmp, "found_once": n_once, "max_rel_d": worst}
+
+
+def _warm() -> None:
+    from katimage.segment import default_pipeline
+
+    default_pipeline()
 
 
 def throughput(path: Path, tile_px: int, halo_px: int) -> list[dict]:
@@ -74,6 +125,8 @@ def throughput(path: Path, tile_px: int, halo_px: int) -> list[dict]:
     rows, ref = [], None
     for workers in (0, 1, 2):
         client = dask_client("local-dask", n_workers=workers) if workers else None
+        if client is not None:
+            client.run(_warm)  # imports in every worker before the clock starts
         t0 = time.perf_counter()
         res = measure_mosaic(path, tile_px=tile_px, halo_px=halo_px, scheduler=client)
         dt = time.perf_counter() - t0
@@ -111,6 +164,9 @@ def main() -> None:
         print(f"tiled ({m['tiles']} tiles of {a.tile_px} px, halo {a.halo_px} px): {m['n']} particles "
               f"(recall vs drawn {m['n'] / n:.3f}), {m['s']:.1f} s, peak RSS {m['peak_rss_mb']:.0f} MB "
               f"(target < 1536 MB), halo-cut {m['cut']}")
+        c = crop_check(path, m, a.tile_px, a.halo_px)
+        print(f"2 x 2 whole-image crops of {a.tile_px} px across tile seams: {c['found_once']} of {c['compared']} "
+              f"particles found once in the tiled table, max relative d difference {c['max_rel_d']:.2e} (target 1e-6)")
         if not a.no_throughput:
             for r in throughput(path, a.tile_px, a.halo_px):
                 print(f"  {r['workers']!s:>4} worker(s): {r['fields_per_s']:.2f} fields/s ({r['s']:.1f} s), same table: {r['same_table']}")

@@ -86,3 +86,21 @@ def test_batch_on_local_dask_equals_local_run(tmp_path):
     assert main([str(folder), "--out", str(tmp_path / "dask"), "--no-progress", "--scheduler", "local-dask"]) == 0
     c = json.loads((tmp_path / "dask" / "report.json").read_text())
     assert c["run"]["images_measured"] == 0 and c["run"]["cache_hits"] > 0
+
+
+def test_mosaic_tiles_on_a_local_cluster_equal_the_loop(client):
+    import numpy as np
+
+    from katimage.mosaic import measure_mosaic
+
+    from _mosaic_scene import place_discs, render
+
+    rng = np.random.default_rng(11)
+    shape = (500, 520)
+    ys, xs, ds = place_discs(shape, 250, rng, gap_px=4.0)
+    img = render(shape, ys, xs, ds, seed=11)
+    loop = measure_mosaic(img, 0.5, tile_px=128, halo_px=48).table
+    dist = measure_mosaic(img, 0.5, tile_px=128, halo_px=48, scheduler=client).table
+    assert len(loop) == len(dist) > 200
+    for c in loop.columns:
+        np.testing.assert_array_equal(loop[c], dist[c], err_msg=c)
