@@ -120,8 +120,8 @@ class ZarrSource(ArraySource):
             for t in ds.get("coordinateTransformations", []):
                 if t.get("type") == "scale" and units and all(u == "micrometer" for u in units):
                     px_um = float(t["scale"][-1])
-        while len(arr.shape) > 2 and arr.shape[0] == 1:  # t, c, z of size 1
-            arr = arr[0] if not hasattr(arr, "oindex") else _Squeezed(arr)
+        if len(arr.shape) > 2:  # t, c, z axes of size 1 (anything else is refused by ArraySource)
+            arr = _Squeezed(arr)
         return arr, px_um
 
     def array(self):

@@ -136,3 +136,23 @@ def test_cli_mosaic(scene, tmp_path, capsys):
     assert len(t) == len(measure_mosaic(path, tile_px=256, halo_px=48).table) and np.all(t["image_w_px"] == SHAPE[1])
     rc = main(["mosaic", str(tmp_path / "nope.zarr"), "--csv", str(out)])
     assert rc == 2 and "nope.zarr" in capsys.readouterr().err
+
+
+def test_reads_an_ome_zarr_written_by_ome_zarr(scene, tmp_path):
+    ome_writer = pytest.importorskip("ome_zarr.writer", reason="ome-zarr not installed (pip install 'katimage[dask]')")
+    import zarr
+
+    from katimage.mosaic import open_mosaic
+
+    _, img, _ = scene
+    root = zarr.open_group(str(tmp_path / "ome.zarr"), mode="w")
+    try:
+        ome_writer.write_image(img[:, None, :].transpose(1, 0, 2), group=root, axes="cyx",
+                               scale={"c": 1.0, "y": PX_UM, "x": PX_UM}, axes_units={"y": "micrometer", "x": "micrometer"})
+    except TypeError:
+        pytest.skip("this ome-zarr version has no scale=/axes_units= (ome-zarr < 0.12)")
+    src = open_mosaic(tmp_path / "ome.zarr")
+    assert src.shape == SHAPE and src.px_um == PX_UM
+    np.testing.assert_array_equal(src.read(100, 400, 50, 300), img[100:400, 50:300])
+    ref = measure_mosaic(img, PX_UM, tile_px=256, halo_px=48).table
+    np.testing.assert_array_equal(measure_mosaic(src, tile_px=256, halo_px=48).table["d_um"], ref["d_um"])
