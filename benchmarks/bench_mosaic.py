@@ -47,7 +47,22 @@ def write_scene(path: Path, side_px: int, n: int, chunk_px: int = 2048, seed: in
         for x0 in range(0, side_px, chunk_px):
             h, w = min(chunk_px, side_px - y0), min(chunk_px, side_px - x0)
             arr[y0 : y0 + h, x0 : x0 + w] = render((h, w), ys, xs, ds, seed, y0, x0, full_w=side_px)
-    return len(ds)
+    return ys, xs, ds
+
+
+def recall(path: Path, drawn, side_px: int) -> tuple[float, float]:
+    """Fraction of the drawn discs (clear of the mosaic border) found within 1 px, and the
+    median |d / d_drawn - 1| of those found."""
+    from scipy.spatial import cKDTree
+
+    from katimage.table import read_csv
+
+    ys, xs, ds = drawn
+    t = read_csv(path.with_suffix(".csv"))
+    inside = (np.minimum(ys, xs) - ds / 2 > 1) & (np.maximum(ys, xs) + ds / 2 < side_px - 1)
+    dist, j = cKDTree(np.c_[t["y_um"], t["x_um"]] / PX_UM - 0.5).query(np.c_[ys, xs][inside])
+    hit = dist < 1.0
+    return float(hit.mean()), float(np.median(np.abs(t["d_um"][j[hit]] / PX_UM / ds[inside][hit] - 1)))
 
 
 def _child(path: str, tile_px: int, halo_px: int) -> None:
@@ -158,12 +173,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "mosaic.zarr"
         t0 = time.perf_counter()
-        n = write_scene(path, side, n_want)
+        drawn = write_scene(path, side, n_want)
+        n = len(drawn[2])
         print(f"scene: {side} x {side} px ({side * side / 2**20:.0f} MiB as uint8), {n} discs, written in {time.perf_counter() - t0:.0f} s")
         m = memory(path, a.tile_px, a.halo_px)
-        print(f"tiled ({m['tiles']} tiles of {a.tile_px} px, halo {a.halo_px} px): {m['n']} particles "
-              f"(recall vs drawn {m['n'] / n:.3f}), {m['s']:.1f} s, peak RSS {m['peak_rss_mb']:.0f} MB "
-              f"(target < 1536 MB), halo-cut {m['cut']}")
+        rec, err = recall(path, drawn, side)
+        print(f"tiled ({m['tiles']} tiles of {a.tile_px} px, halo {a.halo_px} px): {m['n']} particles, "
+              f"recall {rec:.4f} of the drawn discs clear of the border, median |d/d_drawn - 1| {err:.4f}, "
+              f"{m['s']:.1f} s, peak RSS {m['peak_rss_mb']:.0f} MB (target < 1536 MB), halo-cut {m['cut']}")
         c = crop_check(path, m, a.tile_px, a.halo_px)
         print(f"2 x 2 whole-image crops of {a.tile_px} px across tile seams: {c['found_once']} of {c['compared']} "
               f"particles found once in the tiled table, max relative d difference {c['max_rel_d']:.2e} (target 1e-6)")
