@@ -52,7 +52,11 @@ def run(args) -> int:
     from katimage.segment import Pipeline, default_pipeline
 
     pipeline = Pipeline.from_toml(args.pipeline) if args.pipeline else default_pipeline()
+    from katimage.errors import ConfigError
+
     sched, client = args.scheduler, None
+    if sched and sched not in ("threads", "processes", "sync", "local-dask") and "://" not in sched:
+        raise ConfigError(f"--scheduler {sched!r}: expected threads, processes, sync, local-dask or tcp://HOST:8786")
     if sched and (sched == "local-dask" or "://" in sched):
         client = dask_client(sched)
         sched = client
