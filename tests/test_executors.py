@@ -104,3 +104,40 @@ def test_mosaic_tiles_on_a_local_cluster_equal_the_loop(client):
     assert len(loop) == len(dist) > 200
     for c in loop.columns:
         np.testing.assert_array_equal(loop[c], dist[c], err_msg=c)
+
+
+def test_killing_a_worker_during_a_mosaic_run_does_not_change_the_table(client):
+    import signal
+    import threading
+    import time
+
+    import numpy as np
+
+    from katimage.mosaic import measure_mosaic
+
+    from _mosaic_scene import place_discs, render
+
+    rng = np.random.default_rng(5)
+    shape = (640, 640)
+    ys, xs, ds = place_discs(shape, 350, rng, gap_px=4.0)
+    img = render(shape, ys, xs, ds, seed=5)
+    want = measure_mosaic(img, 0.5, tile_px=96, halo_px=48).table
+    before = set(client.scheduler_info()["workers"])
+    out = {}
+    th = threading.Thread(target=lambda: out.update(t=measure_mosaic(img, 0.5, tile_px=96, halo_px=48, scheduler=client).table))
+    th.start()
+    deadline = time.time() + 30
+    busy = []
+    while time.time() < deadline and not busy:
+        busy = [w for w, tasks in client.processing().items() if tasks]
+        time.sleep(0.01)
+    victim = busy[0]
+    pid = client.run(os.getpid, workers=[victim])[victim]
+    os.kill(pid, signal.SIGKILL)  # the worker process dies mid-task
+    th.join(120)
+    client.wait_for_workers(2, timeout=60)
+    assert victim not in set(client.scheduler_info()["workers"]) and len(before) == 2  # the nanny started a new one
+    got = out["t"]
+    assert len(got) == len(want)
+    for c in want.columns:
+        np.testing.assert_array_equal(got[c], want[c], err_msg=c)
