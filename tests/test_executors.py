@@ -30,6 +30,16 @@ def _die_once(marker: str, x: int) -> int:
     return x + 1
 
 
+def _disc_scene(seed, shape, n):
+    """A uint8 mosaic of n discs drawn with numpy (tests/_mosaic_scene.py)."""
+    import numpy as np
+
+    from _mosaic_scene import place_discs, render
+
+    ys, xs, ds = place_discs(shape, n, np.random.default_rng(seed), gap_px=4.0)
+    return render(shape, ys, xs, ds, seed=seed)
+
+
 @pytest.fixture(scope="module")
 def client():
     c = dask_client("local-dask", n_workers=2)
@@ -93,12 +103,7 @@ def test_mosaic_tiles_on_a_local_cluster_equal_the_loop(client):
 
     from katimage.mosaic import measure_mosaic
 
-    from _mosaic_scene import place_discs, render
-
-    rng = np.random.default_rng(11)
-    shape = (500, 520)
-    ys, xs, ds = place_discs(shape, 250, rng, gap_px=4.0)
-    img = render(shape, ys, xs, ds, seed=11)
+    img = _disc_scene(11, (500, 520), 250)
     loop = measure_mosaic(img, 0.5, tile_px=128, halo_px=48).table
     dist = measure_mosaic(img, 0.5, tile_px=128, halo_px=48, scheduler=client).table
     assert len(loop) == len(dist) > 200
@@ -115,12 +120,7 @@ def test_killing_a_worker_during_a_mosaic_run_does_not_change_the_table(client):
 
     from katimage.mosaic import measure_mosaic
 
-    from _mosaic_scene import place_discs, render
-
-    rng = np.random.default_rng(5)
-    shape = (640, 640)
-    ys, xs, ds = place_discs(shape, 350, rng, gap_px=4.0)
-    img = render(shape, ys, xs, ds, seed=5)
+    img = _disc_scene(5, (640, 640), 350)
     want = measure_mosaic(img, 0.5, tile_px=96, halo_px=48).table
     before = set(client.scheduler_info()["workers"])
     out = {}
