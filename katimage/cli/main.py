@@ -39,6 +39,7 @@ SUBCOMMANDS = {
     "plugins": "katimage.cli.plugins",
     "bench": "katimage.cli.bench",
     "export": "katimage.cli.export",
+    "mosaic": "katimage.cli.mosaic",
 }
 
 

@@ -210,6 +210,9 @@ class FlatField(FilterStage):
     """
 
     name = "flatfield"
+    #: its correction depends on the whole frame (a polynomial over the image): a tiled mosaic
+    #: cannot run it tile by tile (:func:`katimage.mosaic.tile_invariant`)
+    image_global = True
     order: int = param(2, min=1, max=4, help="degree of the background polynomial (2: gradient + vignetting)")
     min_relief: float = param(0.05, min=0.0, max=1.0, help="correct only when the relief exceeds this share of the particle contrast")
     margin_px: int = param(3, unit="px", min=0, max=100, help="particles grown by this before the background is taken")
