@@ -370,7 +370,7 @@ def main(argv=None) -> int:
         tmp = Path(tmp)
         # -- A: scenes x tools, whole process
         print("\n## Whole process, each tool on the fields of a scene (median of runs)\n")
-        print(f"| scene | fields | particles | runs | katimage s | ImageJ s (macro s) | x ImageJ | skimage s | x skimage | "
+        print(f"| scene | fields | particles | runs | katimage s | ImageJ s (macro s) | ImageJ / katimage | skimage s | skimage / katimage | "
               f"katimage particles/s | median abs ECD err % kat / IJ / sk | recall kat / IJ / sk |")
         print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         acc_field = None
@@ -400,10 +400,11 @@ def main(argv=None) -> int:
             ak = accuracy(dk, paths, truths)
             ai = accuracy(di, paths, truths) if di else (float("nan"),) * 3
             as_ = accuracy(ds, paths, truths) if ds else (float("nan"),) * 3
-            print(f"| {scene} | {args.fields} x {args.size}^2 | {count} | {reps} | {k:.2f} | {i:.2f} ({_med(tim):.2f}) | "
-                  f"{i / k:.2f} | {s:.2f} | {s / k:.2f} | {count / k:.0f} | "
-                  f"{100 * ak[0]:.2f} / {100 * ai[0]:.2f} / {100 * as_[0]:.2f} | "
-                  f"{ak[1]:.3f} / {ai[1]:.3f} / {as_[1]:.3f} |", flush=True)
+            f = lambda v, fmt: "—" if not np.isfinite(v) else format(v, fmt)  # noqa: E731
+            print(f"| {scene} | {args.fields} x {args.size}^2 | {count} | {reps} | {k:.2f} | {f(i, '.2f')} ({f(_med(tim), '.2f')}) | "
+                  f"{f(i / k, '.2f')} | {f(s, '.2f')} | {f(s / k, '.2f')} | {count / k:.0f} | "
+                  f"{f(100 * ak[0], '.2f')} / {f(100 * ai[0], '.2f')} / {f(100 * as_[0], '.2f')} | "
+                  f"{f(ak[1], '.3f')} / {f(ai[1], '.3f')} / {f(as_[1], '.3f')} |", flush=True)
             if ij_note:
                 print(f"  ({ij_note})")
             print(f"  (scene {time.perf_counter() - t_sc:.0f} s, load {os.getloadavg()[0]:.1f}; katimage runs "
@@ -464,7 +465,7 @@ def main(argv=None) -> int:
                 d_k = dk[ISO_STACK.stem][2] if ISO_STACK.stem in dk else np.zeros(0)
                 d_i = di[ISO_STACK.stem][2] if ti and ISO_STACK.stem in di else np.zeros(0)
                 print(f"\n## ISO TR 19672 A.2 10 px, 100 frames 2048^2 (median of {reps} runs)\n")
-                print("| tool | whole process s | macro s | x katimage | particles | median ECD px |")
+                print("| tool | whole process s | macro s | tool / katimage | particles | median ECD px |")
                 print("|---|---|---|---|---|---|")
                 print(f"| katimage measure | {k:.2f} | | 1 | {d_k.size} | {np.median(d_k) if d_k.size else float('nan'):.3f} |")
                 if ti:
