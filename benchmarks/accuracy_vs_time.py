@@ -206,7 +206,8 @@ def make_scenes(quick: bool, outdir: Path) -> list[Scene]:
                 side = 1024 if quick else 2048
             f = field_scene(ppd, quality, look, seed, side)
             px_um = MEDIAN_UM / ppd
-            name = f"q{list(QUALITIES).index(quality):02d}_p{ppd:02d}_l{look}_s{seed}.tif"
+            # the polarity in the name: the ImageJ macro is told it (its user ticks "dark background")
+            name = f"q{list(QUALITIES).index(quality):02d}_p{ppd:02d}_l{look}_s{seed}_{f.params['polarity']}.tif"
             path = outdir / name
             write_tiff(path, f.image, px_um)
             scenes.append(Scene(name, quality, ppd, px_um, f.image, f.truth, path))
@@ -260,7 +261,7 @@ for (i = 0; i < list.length; i++) {
     open(indir + "/" + list[i]);
     t0 = getTime();
     if (gauss != "0") run("Gaussian Blur...", "sigma=" + gauss);
-    setAutoThreshold(method);
+    if (indexOf(list[i], "_bright") >= 0) setAutoThreshold(method + " dark"); else setAutoThreshold(method);
     run("Convert to Mask");
     if (ws == "1") run("Watershed");
     run("Analyze Particles...", "display exclude clear");
@@ -623,7 +624,9 @@ def main(argv: list[str] | None = None) -> int:
             ij_rows, why = run_imagej(scenes, tmp, repeats)
             rows += ij_rows
             notes["imagej"] = why or ("ImageJ 1.x rows: the same TIFF files through Otsu, Convert to Mask, "
-                                      "[Watershed], Analyze Particles (exclude edges); time measured inside the macro.")
+                                      "[Watershed], Analyze Particles (exclude edges); time measured inside the macro. "
+                                      "ImageJ is told each field's polarity (\"Otsu dark\" for bright particles, "
+                                      "as its user would set it); katimage's pipelines are not.")
             print(f"imagej done ({time.perf_counter() - t0:.0f} s) {why}", flush=True)
     dc_rows, notes["dc"] = run_dc(args.quick, 1)
     rows += dc_rows
