@@ -71,11 +71,11 @@ def realistic(ppd: int):
 
 #: Targets the default pipeline misses today, with the figure measured (re-measured at each commit).
 MISSES = {
-    "ecd10": "median 6.82 %, p95 18.1 % (bias -0.5 %) misses 0.5 % / 2 %",
-    "rp10": "recall 0.896 misses 0.98 (precision 0.991)",
-    "ecd20": "median 3.18 %, p95 17.7 % (bias +1.5 %) misses 0.3 % / 1 %",
-    "rp20": "recall 0.890 misses 0.98 (precision 0.993)",
-    "empty": "209 resolved particles (1136 rows) on an empty field misses 0",
+    "ecd10": "median 6.62 %, p95 14.9 % (bias -0.6 %) misses 0.5 % / 2 %",
+    "rp10": "recall 0.897 misses 0.98 (precision 0.991)",
+    "ecd20": "median 4.86 %, p95 17.3 % (bias -0.1 %) misses 0.3 % / 1 %",
+    "rp20": "recall 0.889 misses 0.98 (precision 0.993)",
+    "empty": "132 resolved particles (1225 rows) on an empty field (30 % gradient, 25 % vignetting) misses 0",
 }
 
 
