@@ -19,6 +19,7 @@ from katimage.physics.uncertainty import (
     eq14_budget,
     eq14_single_budget,
     format_budget,
+    SIZING_ACCURACY,
     sizing_uncertainty_rel,
 )
 
@@ -53,8 +54,12 @@ def test_material_table_uncertainty_keys():
 
 def test_sizing_uncertainty_from_the_accuracy_table():
     # docs/accuracy_vs_time.md, default pipeline, standard: 10 px/d bias 0.19 %, median error 0.48 %
-    assert sizing_uncertainty_rel(10) == pytest.approx(math.hypot(0.19, 0.48) / 100)
-    assert sizing_uncertainty_rel(5) > sizing_uncertainty_rel(10) > sizing_uncertainty_rel(40)
+    assert sizing_uncertainty_rel(10) == pytest.approx(math.hypot(*SIZING_ACCURACY[10.0]) / 100)
+    # between the table's nodes: linear in log(px/d)
+    lo, hi = math.hypot(*SIZING_ACCURACY[10.0]) / 100, math.hypot(*SIZING_ACCURACY[15.0]) / 100
+    t = math.log(12 / 10) / math.log(15 / 10)
+    assert sizing_uncertainty_rel(12) == pytest.approx(lo + t * (hi - lo))
+    assert sizing_uncertainty_rel(5) > sizing_uncertainty_rel(10)
     assert sizing_uncertainty_rel(2) == sizing_uncertainty_rel(5)
 
 

@@ -61,17 +61,21 @@ __all__ = [
 #: combined standard uncertainty (the issue's acceptance, 5 %).
 MC_TOLERANCE = 0.05
 
-#: Sizing accuracy of the default pipeline on the standard-quality benchmark scenes, from
-#: docs/accuracy_vs_time.md ("Particle sizing: every condition", rows "default pipeline |
-#: standard"): px per diameter -> (bias %, median |error| %). Lognormal scenes, PSF sigma
-#: 1 px, 10 % gradient, Poisson + read noise; see that page for the scenes.
+#: Sizing accuracy of the default pipeline on the realistic benchmark scenes, from
+#: docs/accuracy_vs_time.md ("Particle sizing: every scene", rows "default pipeline |
+#: realistic"): px per diameter -> (bias %, median |error| %). Scenes drawn by code that shares
+#: nothing with katimage (tests/_truth_fields.py): highlight, limb shading, texture, halo,
+#: gradient and vignetting, PSF 0.10-0.25 d, 35 % touching pairs, dust, shot and read noise.
+#: On flat discs the same pipeline does ten times better (0.25 / 0.61 % at 10 px/d); the
+#: realistic rows are used because the user's images are not flat discs. Regenerate both
+#: together (``python benchmarks/accuracy_vs_time.py --quick``).
 SIZING_ACCURACY = {
-    5.0: (1.73, 2.04),
-    7.0: (0.49, 0.87),
-    10.0: (0.19, 0.48),
-    15.0: (0.09, 0.19),
-    20.0: (0.03, 0.12),
-    40.0: (-0.02, 0.05),
+    5.0: (6.53, 7.35),
+    7.0: (2.85, 4.67),
+    10.0: (-0.17, 4.43),
+    15.0: (0.59, 4.87),
+    20.0: (-1.83, 3.57),
+    40.0: (0.36, 5.26),
 }
 
 
@@ -95,8 +99,8 @@ def sizing_uncertainty_rel(px_per_d: float) -> float:
     The bias is not subtracted: it was measured on the benchmark's scenes, not on the
     user's images. It is counted as an uncertainty, and the median per-particle error
     enters beside it as the scale by which the bias of other images may differ from the
-    benchmark's (at 10 px/d the bias ranges from +0.01 % on clean to -0.37 % on noisy
-    scenes in the same table). Below 5 px/d the table's 5 px/d value is used and is an
+    benchmark's (at 10 px/d the bias of single effects on flat discs ranges from -3.9 %,
+    a bright halo, to +13.5 %, a PSF of 0.25 d, in the same page). Below 5 px/d the table's 5 px/d value is used and is an
     underestimate (particles are flagged unresolved there anyway).
     """
     p = positive("px_per_d", px_per_d)
