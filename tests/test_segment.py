@@ -281,3 +281,28 @@ def test_bad_image_inputs():
         default_pipeline().run(np.full((8, 8), np.nan), 1.0)
     with pytest.raises(InputError, match="px_um"):
         default_pipeline().run(np.zeros((8, 8)), 0.0)
+
+
+def test_split_distance_is_the_same_for_one_and_two_cv2_threads():
+    """The watershed's distance map is bit-identical whatever OpenCV's thread count."""
+    import cv2
+
+    from katimage.plugins.stages.split import exact_distance
+
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[:600, :600]
+    mask = np.zeros((600, 600), bool)
+    for _ in range(150):
+        cy, cx, r = rng.uniform(0, 600, 2).tolist() + [rng.uniform(5, 30)]
+        mask |= (yy - cy) ** 2 + (xx - cx) ** 2 < r * r
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(1)
+        one = exact_distance(mask)
+        cv2.setNumThreads(2)
+        two = exact_distance(mask)
+    finally:
+        cv2.setNumThreads(before)
+    assert np.array_equal(one, two)
+    d2 = one.astype(np.float64) ** 2
+    assert np.allclose(d2, np.rint(d2), atol=1e-3)  # squared distances are whole numbers

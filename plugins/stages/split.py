@@ -32,7 +32,7 @@ from scipy import ndimage
 from katimage.registry import param, register
 from katimage.segment.stages import SplitStage
 
-__all__ = ["Watershed", "NoSplit", "candidate", "split_components"]
+__all__ = ["Watershed", "NoSplit", "candidate", "exact_distance", "split_components"]
 
 
 def candidate(area_px, bbox_w_px, bbox_h_px) -> np.ndarray:
@@ -66,6 +66,19 @@ def _saddles(basins: np.ndarray, dist: np.ndarray, connectivity: int):
     return np.c_[u[sel], v[sel]], s[sel]
 
 
+
+def exact_distance(mask: np.ndarray) -> np.ndarray:
+    """Euclidean distance of each ``mask`` pixel to the nearest background pixel, bit-reproducible.
+
+    ``cv2.distanceTransform`` with ``DIST_MASK_PRECISE`` is the exact Euclidean transform, so
+    every squared distance is a whole number; its float32 results, however, differ in the last
+    bits with the number of OpenCV threads (up to 4e-6 px measured), which flips borderline
+    necks of touching pairs between runs, tiles and executors. Rounding the squared distance to
+    its integer restores the exact value, the same on every run.
+    """
+    d = cv2.distanceTransform(np.asarray(mask).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.sqrt(np.rint(d * d)).astype(np.float32)
+
 def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2) -> np.ndarray:
     """Cut every component of ``own`` at its real necks, in one pass over the whole array.
 
@@ -94,7 +107,7 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     from skimage.morphology import local_maxima
     from skimage.segmentation import watershed
 
-    dist = cv2.distanceTransform(own.view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dist = exact_distance(own)
     footprint = ndimage.generate_binary_structure(2, 2)
     peaks = local_maxima(dist, footprint=footprint, allow_borders=True) & own
     markers, nm = ndimage.label(peaks, structure=footprint)
