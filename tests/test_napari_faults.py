@@ -364,7 +364,9 @@ def test_ricm_summary_excludes_flagged_contacts_and_says_why(make_napari_viewer,
     ok = summarize(table.filter(np.array([True, False])))
     both = float(np.mean(table["gamma_J_m2"]))
     text = ricm.status.value
-    assert f"Gamma = {ok['mean']:.4g} +-" in text and f"Gamma = {both:.4g} +-" not in text
+    assert f"Gamma = {ok['mean']:.4g} +-" in text
+    if f"{both:.4g}" != f"{ok['mean']:.4g}":  # the flagged contact may measure the same Gamma; n = 1 below decides
+        assert f"Gamma = {both:.4g} +-" not in text
     assert "n = 1" in text and "1 flagged (1 window cut by the image border)" in text, text
     assert any(sev == "warning" and "flagged" in msg for sev, msg in notes)
     assert ricm.shapes.edge_color.shape[0] == 2
@@ -509,18 +511,21 @@ def test_smaller_points_legend_row_box_stage_add_spin_boxes_units(make_napari_vi
     assert "index" not in la.features.columns and la.features["label"][5] == 5
 
     # "add" of a second threshold replaces the first; filters add up
+    from katimage.segment import default_pipeline
+
+    th = default_pipeline().threshold.name
     names = [s["use"] for s in seg.pipeline_dict()["stages"]]
-    assert names.count("otsu") == 1
+    assert names.count(th) == 1
     seg.add_stage("li")
     names = [s["use"] for s in seg.pipeline_dict()["stages"]]
-    assert "otsu" not in names and names.count("li") == 1 and "replaced" in seg.status.value
+    assert th not in names and names.count("li") == 1 and "replaced" in seg.status.value
     seg.pipeline()  # valid: no stage-order error
     n = len(names)
     seg.add_stage("median")
     assert len(seg.pipeline_dict()["stages"]) == n + 1
 
     # spin boxes keep an out-of-range value, mark it, and the run refuses it in one line
-    box = seg.stages_box[0].form["sigma_px"]
+    box = next(row.form for row in seg.stages_box if row.form.plugin_name == "gaussian")["sigma_px"]
     box.value = 500.0  # the gaussian allows 0 .. 100 px
     assert box.value == 500.0 and "d62728" in box.native.styleSheet()
     with pytest.raises(ConfigError, match="sigma_px"):
