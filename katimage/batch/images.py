@@ -17,7 +17,6 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -311,36 +310,23 @@ def run_tasks(
     old = ({sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
            if _main_thread() else {})
     try:
-        from katimage.batch.executors import current
+        from katimage.batch.executors import ProcessExecutor, SerialExecutor, current
 
-        if current() is not None and todo:  # --scheduler: an executor set by executors.use()
-            def done(k, meta):
-                metas[todo[k]] = meta
-                if progress:
-                    progress(1)
-
-            current().map(measure_file, [(tasks[i], pipeline_toml, str(cache_dir), overlay_max_px) for i in todo],
-                          on_done=done, poll=_check_interrupt)
+        if current() is not None:  # --scheduler: an executor set by executors.use()
+            ex = current()
         elif workers <= 1 or len(todo) <= 1:
-            for i in todo:
-                _check_interrupt()
-                metas[i] = measure_file(tasks[i], pipeline_toml, str(cache_dir), overlay_max_px)
-                if progress:
-                    progress(1)
+            ex = SerialExecutor()
         else:
-            pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_worker_init)
-            try:
-                futures = {pool.submit(measure_file, tasks[i], pipeline_toml, str(cache_dir), overlay_max_px): i for i in todo}
-                pending = set(futures)
-                while pending:
-                    _check_interrupt()
-                    done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        metas[futures[fut]] = fut.result()
-                        if progress:
-                            progress(1)
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
+            ex = ProcessExecutor(workers, initializer=_worker_init)
+
+        def done(k, meta):
+            metas[todo[k]] = meta
+            if progress:
+                progress(1)
+
+        if todo:
+            ex.map(measure_file, [(tasks[i], pipeline_toml, str(cache_dir), overlay_max_px) for i in todo],
+                   on_done=done, poll=_check_interrupt)
         _check_interrupt()
     finally:
         for sig, handler in old.items():
