@@ -76,5 +76,6 @@ def test_measure_imports_only_what_it_uses(tmp_path):
         "bad = ('matplotlib', 'scipy.stats', 'scipy.optimize', 'katimage.batch', 'katimage.dc', 'napari', 'qtpy')\n"
         "print(rc, sorted(m for m in sys.modules if m.split('.')[0] in bad or m.startswith(bad)))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=tmp_path).stdout  # the installed package, not the source folder
     assert out.strip().splitlines()[-1] == "0 []"

@@ -197,10 +197,11 @@ def test_unknown_levels_are_empty_not_borrowed(tmp_path):
     assert row["fg_grey"] is None and row["bg_grey"] == 200.0
 
 
-def test_core_never_imports_a_plugin_module():
+def test_core_never_imports_a_plugin_module(tmp_path):
     code = ("import sys, katimage.synth.kat, katimage.overlay, katimage.segment.geometry, "
             "katimage.segment.measure_kernel; print(sorted(m for m in sys.modules if m.startswith('katimage.plugins')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=tmp_path).stdout.strip()  # the installed package, not the source folder
     assert out == "[]"
 
 

@@ -441,7 +441,8 @@ def test_die_with_parent_watch_thread_fallback(tmp_path):
         "    os._exit(0)\n"
         "time.sleep(60)\n"
     )
-    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                              cwd=tmp_path)  # the installed package, not the source folder
     try:
         how, pid = parent.stdout.readline().strip().split("|")
         assert how == "watch thread"
