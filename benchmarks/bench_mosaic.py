@@ -103,7 +103,9 @@ def crop_check(path: Path, m: dict, tile_px: int, halo_px: int) -> dict:
     tiled = read_csv(path.with_suffix(".csv"))
     tree = cKDTree(np.c_[tiled["y_um"], tiled["x_um"]] / PX_UM)
     src = open_mosaic(path)
-    p = default_pipeline()
+    from katimage.mosaic import tile_invariant
+
+    p, _ = tile_invariant(default_pipeline())  # the mosaic's own pipeline (image-global stages left out)
     th = create("stage", {"use": "manual", "level_grey": m["level"], "polarity": m["polarity"]})
     pipe = Pipeline([th if s is p.threshold else s for s in p.stages])
     reach = stage_reach_px(p)
