@@ -257,6 +257,11 @@ def test_bench_output_folder(monkeypatch, tmp_path, argv, expect):
     def fake_run_path(path):
         return {"main": lambda a: seen.setdefault("argv", a) and 0}
 
+    # a source checkout's layout (an installed package has no benchmarks/ beside it)
+    script = tmp_path / "checkout" / "benchmarks" / "accuracy_vs_time.py"
+    script.parent.mkdir(parents=True)
+    script.write_text("", encoding="utf-8")
+    monkeypatch.setattr(bench, "_script", lambda: script)
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(runpy, "run_path", fake_run_path)
     assert main(["bench", "--quick", *argv]) == 0
