@@ -78,7 +78,8 @@ def _per_impact(values, n: int, flag: str) -> list:
 
 def _sample(path: str, table, area_mm2, name: str):
     """A Sample with its area: given, else the images sidecar, else the particle rows (with a warning)."""
-    from katimage.dc.sample import area_from_images_csv, images_sidecar_path, sample_from_table
+    from katimage.dc.sample import area_from_images_csv, sample_from_table
+    from katimage.table import images_sidecar_path
 
     if area_mm2 is not None:
         return sample_from_table(table, area_mm2=area_mm2, name=name)

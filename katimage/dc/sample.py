@@ -16,10 +16,10 @@ import numpy as np
 
 from katimage._validate import positive
 from katimage.errors import InputError
-from katimage.table import Table, images_sidecar_path  # noqa: F401 - re-exported (katimage dc reads it)
+from katimage.table import Table
 
 __all__ = ["Sample", "DcData", "sample_from_table", "area_from_table_mm2", "area_from_images_csv",
-           "images_sidecar_path", "match_fields"]
+           "match_fields"]
 
 
 @dataclass(frozen=True)
