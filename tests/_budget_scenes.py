@@ -34,10 +34,11 @@ def _dc_m(gamma, v, K, rho):
 
 
 def _sizing_table(px_per_d):
-    """Bias and median |error| (fractions) of the default pipeline at each px/d (docs/accuracy_vs_time.md)."""
+    """Bias and median |error| (fractions) of the default pipeline at each px/d on the realistic
+    independent scenes (docs/accuracy_vs_time.md, "default pipeline | realistic" rows)."""
     pts = np.log([5, 7, 10, 15, 20, 40.0])
-    bias = np.array([1.73, 0.49, 0.19, 0.09, 0.03, -0.02])
-    mae = np.array([2.04, 0.87, 0.48, 0.19, 0.12, 0.05])
+    bias = np.array([6.53, 2.85, -0.17, 0.59, -1.83, 0.36])
+    mae = np.array([7.35, 4.67, 4.43, 4.87, 3.57, 5.26])
     x = np.log(px_per_d)
     return np.interp(x, pts, bias) / 100, np.interp(x, pts, mae) / 100
 
