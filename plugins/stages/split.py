@@ -79,7 +79,8 @@ def exact_distance(mask: np.ndarray) -> np.ndarray:
     d = cv2.distanceTransform(np.asarray(mask).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     return np.sqrt(np.rint(d * d)).astype(np.float32)
 
-def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2) -> np.ndarray:
+def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2,
+                     notch: float = 0.0) -> np.ndarray:
     """Cut every component of ``own`` at its real necks, in one pass over the whole array.
 
     Parameters
@@ -91,6 +92,9 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     neck_ratio : float
         Maximum ``s / p_lo`` of a neck.
     connectivity : {1, 2}
+    notch : float
+        Minimum notch depth / inscribed radius of the smaller piece of a cut between two
+        notches of the outline (:func:`notch_cuts`; 0 = distance-transform necks only).
 
     Returns
     -------
@@ -112,7 +116,10 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     peaks = local_maxima(dist, footprint=footprint, allow_borders=True) & own
     markers, nm = ndimage.label(peaks, structure=footprint)
     if nm < 2:
-        return own.astype(np.int32)
+        parts = own.astype(np.int32)
+        if notch > 0:
+            notch_cuts(parts, notch)
+        return parts
     basins = watershed(-dist, markers, mask=own, connectivity=connectivity).astype(np.int32)
     height = np.zeros(nm + 1)
     np.maximum.at(height, markers[peaks], dist[peaks])  # peak pixels only (markers are the peaks)
@@ -136,7 +143,129 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     roots = np.array([root(i) for i in range(nm + 1)])
     _, lut = np.unique(roots[1:], return_inverse=True)
     lut = np.r_[0, lut + 1].astype(np.int32)
-    return lut[basins]
+    parts = lut[basins]
+    if notch > 0:
+        notch_cuts(parts, notch)
+    return parts
+
+
+#: defects of the outline shallower than this are pixelisation, not notches [px]
+_MIN_NOTCH_PX = 1.0
+#: the smaller piece of a notch cut must hold a disc of this radius [px] (4 px across)
+_MIN_PIECE_R_PX = 2.0
+#: a notch cut's half-length is at most this many inscribed radii of the smaller piece
+_MAX_NECK = 2.0
+
+
+def _notches(m: np.ndarray, k: int = 8):
+    """(far points (j, 2) int, depths (j,) px) of the ``k`` deepest defects of the outline of ``m``."""
+    cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not cs:
+        return None, None
+    c = max(cs, key=len)
+    if len(c) < 8:
+        return None, None
+    try:
+        de = cv2.convexityDefects(c, cv2.convexHull(c, returnPoints=False))
+    except cv2.error:  # a self-touching outline (one-pixel isthmus): no reliable hull order
+        return None, None
+    if de is None:
+        return None, None
+    de = de.reshape(-1, 4)
+    de = de[de[:, 3] >= int(_MIN_NOTCH_PX * 256)]
+    if len(de) < 2:
+        return None, None
+    de = de[np.argsort(-de[:, 3], kind="stable")[:k]]
+    return c.reshape(-1, 2)[de[:, 2]], de[:, 3] / 256.0
+
+
+def _best_notch_cut(m: np.ndarray, notch: float):
+    """(h, w) int32 pieces 1, 2 of ``m`` (uint8 crop with a background frame) cut between two notches, or None.
+
+    Every pair of notches is tried; a cut (the 4-connected chord between their deepest points,
+    which separates 8-connected pieces) is valid when the chord lies inside ``m``, the smaller
+    piece holds a disc of radius ``r >= _MIN_PIECE_R_PX``, both notches are at least
+    ``notch * r`` deep, and the chord's half-length is at most ``_MAX_NECK * r``. Of the
+    valid cuts the one with the shortest chord per notch depth is kept. The chord's pixels
+    go to the nearer piece.
+    """
+    pts, dep = _notches(m)
+    if pts is None:
+        return None
+    best, best_score = None, np.inf
+    for i in range(len(pts)):
+        for j in range(i + 1, len(pts)):
+            a, b = (int(pts[i, 0]), int(pts[i, 1])), (int(pts[j, 0]), int(pts[j, 1]))
+            length = float(np.hypot(a[0] - b[0], a[1] - b[1]))
+            score = length / (dep[i] + dep[j])
+            if score >= best_score or length / 2 > _MAX_NECK * min(dep[i], dep[j]) / notch:
+                continue  # cannot beat the best, or cannot pass the depth and neck tests together
+            line = np.zeros_like(m)
+            cv2.line(line, a, b, 1, 1, cv2.LINE_4)
+            on = line.view(bool)
+            if np.count_nonzero(m[on]) < 0.9 * np.count_nonzero(on):
+                continue  # the chord leaves the particle: not a neck
+            cut = m.copy()
+            cut[on] = 0
+            n, lab = cv2.connectedComponents(cut, connectivity=8, ltype=cv2.CV_32S)
+            if n < 3:
+                continue
+            size = np.bincount(lab.ravel(), minlength=n)
+            size[0] = 0
+            two = np.argsort(-size, kind="stable")[:2]
+            dist = exact_distance(np.isin(lab, two))
+            r = min(float(dist[lab == two[0]].max()), float(dist[lab == two[1]].max()))
+            if r < _MIN_PIECE_R_PX or min(dep[i], dep[j]) < notch * r or length / 2 > _MAX_NECK * r:
+                continue
+            best_score = score
+            best = np.where(lab == two[0], 1, np.where(lab == two[1], 2, 0)).astype(np.int32)
+    if best is None:
+        return None
+    rest = (best == 0) & (m > 0)
+    if rest.any():  # chord and slivers: to the nearest piece
+        _, (iy, ix) = ndimage.distance_transform_edt(best == 0, return_indices=True)
+        best[rest] = best[iy[rest], ix[rest]]
+    return best
+
+
+def notch_cuts(parts: np.ndarray, notch: float, max_cuts: int = 16) -> None:
+    """Cut the parts of ``parts`` between notches of their outline, in place (see :func:`_best_notch_cut`).
+
+    A touching pair whose contact blur and threshold have filled leaves no neck in the
+    distance transform (the smaller particle has no maximum of its own, or one a few
+    tenths of a pixel above the saddle), but its outline keeps two notches, as deep as a
+    good share of the smaller particle's radius. A round, elongated or textured particle
+    has none deeper than a pixel or two of its outline; a satellite fused into a sphere
+    leaves shallow notches on a wide neck. Only parts that fail the disc test
+    (:func:`candidate`) are examined; each piece is examined again (clusters of three or more).
+    """
+    sl = ndimage.find_objects(parts)
+    nxt = int(parts.max(initial=0)) + 1
+    H, W = parts.shape
+    for k, s in enumerate(sl, start=1):
+        if s is None:
+            continue
+        h, w = s[0].stop - s[0].start, s[1].stop - s[1].start
+        if h < 2 * _MIN_PIECE_R_PX * 2 and w < 2 * _MIN_PIECE_R_PX * 2:
+            continue
+        y0, x0 = max(s[0].start - 1, 0), max(s[1].start - 1, 0)
+        y1, x1 = min(s[0].stop + 1, H), min(s[1].stop + 1, W)
+        win = parts[y0:y1, x0:x1]
+        own = win == k
+        if not candidate(np.count_nonzero(own), w, h):
+            continue
+        todo, pieces, n_cut = [own.view(np.uint8)], [], 0
+        while todo:
+            m = todo.pop()
+            cut = _best_notch_cut(m, notch) if n_cut < max_cuts else None
+            if cut is None:
+                pieces.append(m)
+                continue
+            n_cut += 1
+            todo += [(cut == 1).view(np.uint8), (cut == 2).view(np.uint8)]
+        for m in pieces[1:]:
+            win[m.view(bool)] = nxt
+            nxt += 1
 
 
 @register
@@ -152,6 +281,10 @@ class Watershed(SplitStage):
     neck_ratio: float = param(
         0.9, min=0.0, max=1.0,
         help="maximum saddle / smaller maximum of a neck (scale-aware; 1 = depth test only)",
+    )
+    notch: float = param(
+        0.25, min=0.0, max=10.0,
+        help="cut between two outline notches at least notch x the smaller piece's inscribed radius deep (0 = off)",
     )
 
     def apply(self, mask: np.ndarray, connectivity: int) -> np.ndarray:
@@ -189,7 +322,7 @@ class Watershed(SplitStage):
         own = np.zeros((y1 - y0 + 2, x1 - x0 + 2), bool)
         win = labels[y0:y1, x0:x1]
         own[1:-1, 1:-1] = cand_lab[win]
-        parts = split_components(own, self.h_px, self.neck_ratio, connectivity)[1:-1, 1:-1]
+        parts = split_components(own, self.h_px, self.neck_ratio, connectivity, self.notch)[1:-1, 1:-1]
         new = parts > 0
         win[new] = parts[new] + (n - 1)  # unique ids above the component labels
         return labels
