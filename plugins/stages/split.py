@@ -155,15 +155,33 @@ _MIN_NOTCH_PX = 1.0
 _MIN_PIECE_R_PX = 2.0
 #: a notch cut's half-length is at most this many inscribed radii of the smaller piece
 _MAX_NECK = 2.0
+#: both pieces of a notch cut are round: area / convex hull area at least this (an irregular
+#: or crumpled particle, whose outline has deep notches of its own, is not cut into pieces)
+_MIN_PIECE_SOLIDITY = 0.9
+
+
+def _solidity(m: np.ndarray) -> float:
+    """Area / convex hull area of the pixel-centre outline of the uint8 region ``m`` (one piece)."""
+    cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    c = max(cs, key=len)
+    hull = cv2.contourArea(cv2.convexHull(c))
+    return cv2.contourArea(c) / hull if hull > 0 else 1.0
 
 
 def _notches(m: np.ndarray, k: int = 8):
-    """(far points (j, 2) int, depths (j,) px) of the ``k`` deepest defects of the outline of ``m``."""
+    """(far points (j, 2) int, depths (j,) px) of the ``k`` deepest defects of the outline of ``m``.
+
+    None, None when the outline has fewer than two defects of at least ``_MIN_NOTCH_PX``.
+    """
     cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not cs:
         return None, None
-    c = max(cs, key=len)
-    if len(c) < 8:
+    return _contour_notches(max(cs, key=len), k)
+
+
+def _contour_notches(c: np.ndarray, k: int):
+    """:func:`_notches` of one (n, 1, 2) int32 contour."""
+    if len(c) < 4:
         return None, None
     try:
         de = cv2.convexityDefects(c, cv2.convexHull(c, returnPoints=False))
@@ -185,7 +203,8 @@ def _best_notch_cut(m: np.ndarray, notch: float):
     Every pair of notches is tried; a cut (the 4-connected chord between their deepest points,
     which separates 8-connected pieces) is valid when the chord lies inside ``m``, the smaller
     piece holds a disc of radius ``r >= _MIN_PIECE_R_PX``, both notches are at least
-    ``notch * r`` deep, and the chord's half-length is at most ``_MAX_NECK * r``. Of the
+    ``notch * r`` deep, the chord's half-length is at most ``_MAX_NECK * r``, and both pieces
+    are round (solidity at least ``_MIN_PIECE_SOLIDITY``). Of the
     valid cuts the one with the shortest chord per notch depth is kept. The chord's pixels
     go to the nearer piece.
     """
@@ -217,6 +236,8 @@ def _best_notch_cut(m: np.ndarray, notch: float):
             r = min(float(dist[lab == two[0]].max()), float(dist[lab == two[1]].max()))
             if r < _MIN_PIECE_R_PX or min(dep[i], dep[j]) < notch * r or length / 2 > _MAX_NECK * r:
                 continue
+            if min(_solidity((lab == t).view(np.uint8)) for t in two) < _MIN_PIECE_SOLIDITY:
+                continue
             best_score = score
             best = np.where(lab == two[0], 1, np.where(lab == two[1], 2, 0)).astype(np.int32)
     if best is None:
@@ -236,8 +257,8 @@ def notch_cuts(parts: np.ndarray, notch: float, max_cuts: int = 16) -> None:
     tenths of a pixel above the saddle), but its outline keeps two notches, as deep as a
     good share of the smaller particle's radius. A round, elongated or textured particle
     has none deeper than a pixel or two of its outline; a satellite fused into a sphere
-    leaves shallow notches on a wide neck. Only parts that fail the disc test
-    (:func:`candidate`) are examined; each piece is examined again (clusters of three or more).
+    leaves shallow notches on a wide neck. Each piece is examined again (clusters of three
+    or more).
     """
     sl = ndimage.find_objects(parts)
     nxt = int(parts.max(initial=0)) + 1
@@ -252,8 +273,6 @@ def notch_cuts(parts: np.ndarray, notch: float, max_cuts: int = 16) -> None:
         y1, x1 = min(s[0].stop + 1, H), min(s[1].stop + 1, W)
         win = parts[y0:y1, x0:x1]
         own = win == k
-        if not candidate(np.count_nonzero(own), w, h):
-            continue
         todo, pieces, n_cut = [own.view(np.uint8)], [], 0
         while todo:
             m = todo.pop()
@@ -311,7 +330,10 @@ class Watershed(SplitStage):
         area = np.array([cv2.contourArea(c) for c in outer])
         # contour area is that of the pixel-centre polygon: add the half-pixel rim
         perim = np.array([cv2.arcLength(c, True) for c in outer])
-        cand = np.flatnonzero(candidate(area + perim / 2 + 1, rect[:, 2], rect[:, 3]))
+        cand = candidate(area + perim / 2 + 1, rect[:, 2], rect[:, 3])
+        if self.notch > 0:  # a small particle at the corner of a large one's box passes the box test
+            cand |= np.array([_contour_notches(c, 2)[0] is not None for c in outer], bool)
+        cand = np.flatnonzero(cand)
         if cand.size == 0:
             return labels
         cand_lab = np.zeros(n, bool)
