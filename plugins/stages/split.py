@@ -79,6 +79,27 @@ def exact_distance(mask: np.ndarray) -> np.ndarray:
     d = cv2.distanceTransform(np.asarray(mask).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     return np.sqrt(np.rint(d * d)).astype(np.float32)
 
+def _take_neighbours(flat: np.ndarray, idx: np.ndarray, width: int) -> None:
+    """Give the pixels ``idx`` of the raveled label image ``flat`` (0 there) the label of a 4-neighbour, in place.
+
+    Repeated until every pixel reachable through labelled pixels has a label; the
+    directions are tried in a fixed order (up, down, left, right), so the result does not
+    depend on anything but the input. The image must have a background frame (no wrap).
+    """
+    while idx.size:
+        left = idx
+        for off in (-width, width, -1, 1):
+            if left.size == 0:
+                break
+            nb = flat[left + off]
+            take = nb > 0
+            flat[left[take]] = nb[take]
+            left = left[~take]
+        if left.size == idx.size:
+            break  # no labelled pixel within reach
+        idx = left
+
+
 def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2,
                      notch: float = 0.0) -> np.ndarray:
     """Cut every component of ``own`` at its real necks, in one pass over the whole array.
@@ -114,17 +135,33 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     dist = exact_distance(own)
     footprint = ndimage.generate_binary_structure(2, 2)
     peaks = local_maxima(dist, footprint=footprint, allow_borders=True) & own
-    markers, nm = ndimage.label(peaks, structure=footprint)
-    if nm < 2:
-        parts = own.astype(np.int32)
+    nm, markers = cv2.connectedComponents(peaks.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    nm -= 1
+    # only components with two maxima or more need a flood; the others are one part each
+    n_comp, comp = cv2.connectedComponents(own.view(np.uint8), connectivity=8 if connectivity == 2 else 4,
+                                           ltype=cv2.CV_32S)
+    comp_of_marker = np.zeros(nm + 1, np.int64)
+    comp_of_marker[markers[peaks]] = comp[peaks]
+    per_comp = np.bincount(comp_of_marker[1:], minlength=n_comp)
+    multi = per_comp >= 2
+    multi[0] = False
+    if not multi.any():
+        parts = comp
         if notch > 0:
             notch_cuts(parts, notch)
         return parts
-    basins = watershed(-dist, markers, mask=own, connectivity=connectivity).astype(np.int32)
-    height = np.zeros(nm + 1)
+    flood = multi[comp]
+    basins = watershed(-dist, np.where(flood, markers, 0), mask=flood, connectivity=connectivity).astype(np.int32)
+    single = np.flatnonzero(~multi[1:]) + 1  # components left whole get labels above the markers'
+    lut_c = np.zeros(n_comp, np.int32)
+    lut_c[single] = nm + 1 + np.arange(single.size, dtype=np.int32)
+    rest = ~flood & own
+    basins[rest] = lut_c[comp[rest]]
+    nm_all = nm + single.size
+    height = np.zeros(nm_all + 1)
     np.maximum.at(height, markers[peaks], dist[peaks])  # peak pixels only (markers are the peaks)
-    edges, sad = _saddles(basins, dist, connectivity)
-    parent = np.arange(nm + 1)
+    edges, sad = _saddles(basins, dist, connectivity)  # whole components have no neighbours
+    parent = np.arange(nm_all + 1)
 
     def root(i: int) -> int:
         while parent[i] != i:
@@ -140,7 +177,7 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
         if height[lo] - s >= h_px and s <= neck_ratio * height[lo]:
             continue  # a real neck: keep both
         parent[lo] = hi
-    roots = np.array([root(i) for i in range(nm + 1)])
+    roots = np.array([root(i) for i in range(nm_all + 1)])
     _, lut = np.unique(roots[1:], return_inverse=True)
     lut = np.r_[0, lut + 1].astype(np.int32)
     parts = lut[basins]
@@ -157,7 +194,7 @@ _MIN_PIECE_R_PX = 2.0
 _MAX_NECK = 2.0
 #: both pieces of a notch cut are round: area / convex hull area at least this (an irregular
 #: or crumpled particle, whose outline has deep notches of its own, is not cut into pieces)
-_MIN_PIECE_SOLIDITY = 0.9
+_MIN_PIECE_SOLIDITY = 0.85
 
 
 def _solidity(m: np.ndarray) -> float:
@@ -206,7 +243,7 @@ def _best_notch_cut(m: np.ndarray, notch: float):
     ``notch * r`` deep, the chord's half-length is at most ``_MAX_NECK * r``, and both pieces
     are round (solidity at least ``_MIN_PIECE_SOLIDITY``). Of the
     valid cuts the one with the shortest chord per notch depth is kept. The chord's pixels
-    go to the nearer piece.
+    go to a neighbouring piece.
     """
     pts, dep = _notches(m)
     if pts is None:
@@ -226,26 +263,26 @@ def _best_notch_cut(m: np.ndarray, notch: float):
                 continue  # the chord leaves the particle: not a neck
             cut = m.copy()
             cut[on] = 0
-            n, lab = cv2.connectedComponents(cut, connectivity=8, ltype=cv2.CV_32S)
+            n, lab, st, _ = cv2.connectedComponentsWithStats(cut, connectivity=8, ltype=cv2.CV_32S)
             if n < 3:
                 continue
-            size = np.bincount(lab.ravel(), minlength=n)
-            size[0] = 0
-            two = np.argsort(-size, kind="stable")[:2]
-            dist = exact_distance(np.isin(lab, two))
-            r = min(float(dist[lab == two[0]].max()), float(dist[lab == two[1]].max()))
-            if r < _MIN_PIECE_R_PX or min(dep[i], dep[j]) < notch * r or length / 2 > _MAX_NECK * r:
-                continue
+            area = st[:, cv2.CC_STAT_AREA].copy()
+            area[0] = 0
+            two = np.argsort(-area, kind="stable")[:2]
             if min(_solidity((lab == t).view(np.uint8)) for t in two) < _MIN_PIECE_SOLIDITY:
+                continue
+            small = int(two[1])  # the smaller piece holds the smaller inscribed disc
+            x, y, w, h = (int(v) for v in st[small, :4])
+            r = float(exact_distance(np.pad(lab[y:y + h, x:x + w] == small, 1)).max())
+            if r < _MIN_PIECE_R_PX or min(dep[i], dep[j]) < notch * r or length / 2 > _MAX_NECK * r:
                 continue
             best_score = score
             best = np.where(lab == two[0], 1, np.where(lab == two[1], 2, 0)).astype(np.int32)
     if best is None:
         return None
-    rest = (best == 0) & (m > 0)
-    if rest.any():  # chord and slivers: to the nearest piece
-        _, (iy, ix) = ndimage.distance_transform_edt(best == 0, return_indices=True)
-        best[rest] = best[iy[rest], ix[rest]]
+    rest = np.flatnonzero((best == 0) & (m > 0))
+    if rest.size:  # chord and slivers: to a neighbouring piece
+        _take_neighbours(best.reshape(-1), rest, best.shape[1])
     return best
 
 
