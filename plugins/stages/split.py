@@ -191,7 +191,7 @@ _MIN_NOTCH_PX = 1.0
 #: the smaller piece of a notch cut must hold a disc of this radius [px] (4 px across)
 _MIN_PIECE_R_PX = 2.0
 #: a notch cut's half-length is at most this many inscribed radii of the smaller piece
-_MAX_NECK = 2.0
+_MAX_NECK = 1.75
 #: both pieces of a notch cut are round: area / convex hull area at least this (an irregular
 #: or crumpled particle, whose outline has deep notches of its own, is not cut into pieces)
 _MIN_PIECE_SOLIDITY = 0.85
