@@ -72,9 +72,7 @@ def realistic(ppd: int):
 #: Targets the default pipeline misses today, with the figure measured (re-measured at each commit).
 MISSES = {
     "ecd10": "median 6.62 %, p95 14.9 % (bias -0.6 %) misses 0.5 % / 2 %",
-    "rp10": "recall 0.897 misses 0.98 (precision 0.991)",
     "ecd20": "median 4.86 %, p95 17.3 % (bias -0.1 %) misses 0.3 % / 1 %",
-    "rp20": "recall 0.889 misses 0.98 (precision 0.993)",
     "empty": "132 resolved particles (1225 rows) on an empty field (30 % gradient, 25 % vignetting) misses 0",
 }
 
@@ -186,9 +184,9 @@ def kat_case():
         before.append(default_pipeline().run(fb.image, KAT_PX_UM, name=f"before_{k}", keep_intermediates=False).table)
         after.append(default_pipeline().run(fa.image, KAT_PX_UM, name=f"after_{k}", keep_intermediates=False).table)
     area_mm2 = KAT_FIELDS * 1024 * 1024 * KAT_PX_UM**2 * 1e-6
-    # min_retention 0.005: detect's default (0.02) calls an overall retention of 1 % "all detached"
+    # detect's defaults: the survivors are told from false detections by a count test
     res = detect(Table.concat(before), Table.concat(after), pair=pair, v_m_s=KAT_V_M_S,
-                 area_before_mm2=area_mm2, area_after_mm2=area_mm2, min_retention=0.005)
+                 area_before_mm2=area_mm2, area_after_mm2=area_mm2)
     return {"status": res.status, "reason": res.reason, "gamma": res.gamma_J_m2, "gamma_true": gamma_true,
             "d_c_um": res.d_c_um, "d_c_true_um": dc_px * KAT_PX_UM, "n_before": n_before, "n_surv": n_surv,
             "rows_after": int(sum(len(t) for t in after))}

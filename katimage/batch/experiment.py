@@ -78,7 +78,7 @@ _ROI_KEYS = ("rect", "mask", "detect_data_bar")
 _SET_KEYS = ("images",)
 _PIPE_KEYS = ("file", "stages", "shared_threshold")
 #: [dc] keys of the detector (katimage.dc.detect); other keys are the estimator's parameters
-_DETECT_KEYS = ("match", "match_tol_um", "confidence", "min_above", "alpha", "min_retention")
+_DETECT_KEYS = ("match", "match_tol_um", "confidence", "min_above", "alpha", "min_retention", "false_share")
 _DC_KEYS = ("estimator", "compare", *_DETECT_KEYS)
 
 
@@ -289,6 +289,7 @@ _DETECT_RANGES = {
     "confidence": (0.0, 1.0, True, True, False),
     "alpha": (0.0, 1.0, True, True, False),
     "min_retention": (0.0, 1.0, False, True, False),
+    "false_share": (0.0, 1.0, False, True, False),
     "min_above": (1, None, False, False, True),
 }
 

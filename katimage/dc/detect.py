@@ -5,11 +5,23 @@ paper's Gamma vs v trend).
 
 Verdicts are decided before any number is reported:
 
-1. ``all_detached``: no particle after, or the after density is below ``min_retention``
-   of the before density (the few left are dust or stuck particles).
+1. ``all_detached``: no particle after, or no more than false detections alone would give:
+   the after fields of an impact that removed everything still show a few resolved
+   "particles" (dust, debris, a speck of noise), at an expected ``false_share`` per before
+   particle on the same area (the default 0.002: the default pipeline's false resolved
+   detections on near-empty fields, an upper bound). A Poisson test of the after count
+   ``n_a`` against that expectation ``mu_0 = false_share n_before A_after / A_before`` at
+   level ``alpha``: when ``P(N >= n_a | mu_0) > alpha`` the survivors cannot be told from
+   false detections and no d_C is read from them. This is a count test, not a fixed share:
+   at ``alpha = 0.01`` the fewest after particles taken for survivors are 3 of 100 before
+   particles, 7 of 1000 (0.7 %; 2 expected) and 32 of 10000 (0.32 %). ``min_retention``
+   adds an explicit floor on the overall retention (off by default).
 2. ``no_truncation``: a likelihood-ratio test of the probit retention model
    (:mod:`katimage.dc.model`) against a size-independent retention does not reject at
-   level ``alpha``: retention does not fall with size in the measured range.
+   level ``alpha``: retention does not fall with size in the measured range. Eq. 12
+   removes by size, so a size-independent retention is 1 (nothing detached) or 0 in
+   truth; below an overall retention of 0.5 the verdict is ``all_detached`` (the few
+   left, of any size, are false detections or stuck particles).
 3. the estimator's own verdict (no crossing, a fit outside the range).
 4. ``too_few_above``: fewer than ``min_above`` before particles lie above the estimate.
 
@@ -143,9 +155,9 @@ def _subcut_slope(data: DcData, d_cut_um: float) -> dict | str:
             "change": math.expm1(abs(t[1]) * span), "d_max_um": d_cut_um}
 
 
-def _verdict(data: DcData, *, alpha: float, min_retention: float) -> tuple[str, str, dict]:
+def _verdict(data: DcData, *, alpha: float, min_retention: float, false_share: float) -> tuple[str, str, dict]:
     """Global verdicts (before any estimator): status, reason, diagnostics."""
-    from scipy.special import chdtrc
+    from scipy.special import chdtrc, pdtrc
 
     diag: dict = {}
     if data.before.n == 0:
@@ -157,6 +169,16 @@ def _verdict(data: DcData, *, alpha: float, min_retention: float) -> tuple[str, 
         return ("all_detached",
                 f"{len(d_a)} particle(s) after the impact, {100 * ratio:.3g} % of the before density "
                 f"(< {100 * min_retention:g} %): everything detached", diag)
+    area_ratio = 1.0 if data.matched else data.after.area_mm2 / data.before.area_mm2
+    mu0 = false_share * data.before.n * area_ratio
+    p_false = float(pdtrc(len(d_a) - 1, mu0)) if mu0 > 0 else 0.0  # P(N >= n_a) for N ~ Poisson(mu0)
+    diag.update(false_expected=mu0, false_p=p_false)
+    if p_false > alpha:
+        return ("all_detached",
+                f"{len(d_a)} particle(s) after the impact ({100 * ratio:.3g} % of the before density): no more than "
+                f"false detections alone give ({mu0:.3g} expected at false_share = {false_share:g}; Poisson "
+                f"p = {p_false:.3g} > {alpha:g}); image more area before and after, or set [dc] false_share "
+                f"from the after fields' own false rate", diag)
     model, theta, nll = fit_retention(data)
     nll0, _ = model.nll_constant()
     lr = max(2.0 * (nll0 - nll), 0.0)
@@ -164,6 +186,13 @@ def _verdict(data: DcData, *, alpha: float, min_retention: float) -> tuple[str, 
     curve = model.curve(theta)
     diag.update(lr_stat=lr, lr_p=p, fit_d50_um=curve.d50_um, fit_s_log=curve.s, fit_plateau=curve.r0,
                 fit_floor=curve.floor)
+    if p > alpha and ratio < 0.5:
+        # Eq. 12 removes by size: a retention that does not depend on size is 0 or 1 in truth
+        # (all detached, or none); the few, size-independent particles left are false detections
+        return ("all_detached",
+                f"{len(d_a)} particle(s) after the impact ({100 * ratio:.3g} % of the before density) whose "
+                f"retention does not fall with size (likelihood-ratio p = {p:.3g} > {alpha:g}): dust, debris or "
+                f"stuck particles of an impact that removed everything in the measured range", diag)
     if p > alpha:
         return ("no_truncation",
                 f"retention does not fall with size in the measured range "
@@ -187,7 +216,8 @@ def detect(
     confidence: float = 0.9,
     min_above: int = 10,
     alpha: float = 0.01,
-    min_retention: float = 0.02,
+    min_retention: float = 0.0,
+    false_share: float = 0.002,
     seed: int | None = 0,
     label: str = "",
 ) -> DcResult:
@@ -218,7 +248,11 @@ def detect(
     alpha : float
         Level of the test for a size-dependent retention (else ``no_truncation``).
     min_retention : float
-        Below this overall retention everything counts as detached.
+        Below this overall retention everything counts as detached (0: no floor; the
+        count test of ``false_share`` decides).
+    false_share : float
+        Expected false detections in the after fields per before particle on the same
+        area; an after count not above it at level ``alpha`` (Poisson) is ``all_detached``.
     seed : int or None
         Seed of the bootstrap.
     label : str
@@ -261,7 +295,9 @@ def detect(
     base = dict(estimator=est_plugin.name, estimator_params=est_plugin.to_dict(), n_before=data.before.n,
                 n_after=len(d_a), area_before_mm2=data.before.area_mm2, area_after_mm2=data.after.area_mm2,
                 v_m_s=float(v_m_s), sigma_v_m_s=float(sigma_v_m_s), confidence=confidence, label=label)
-    status, reason, diag = _verdict(data, alpha=alpha, min_retention=min_retention)
+    if not (math.isfinite(false_share) and false_share >= 0):
+        raise ConfigError(f"false_share = {false_share!r} must be a finite number >= 0 (0 = no false detections)")
+    status, reason, diag = _verdict(data, alpha=alpha, min_retention=min_retention, false_share=false_share)
     diag["matched"] = data.matched
     if data.matched:
         diag["n_unmatched_after"] = data.n_unmatched_after
