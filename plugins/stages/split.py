@@ -100,6 +100,28 @@ def _take_neighbours(flat: np.ndarray, idx: np.ndarray, width: int) -> None:
         idx = left
 
 
+def _shelf_pack(sizes) -> tuple[list, tuple[int, int]]:
+    """Top-left corners of boxes ``(h, w)`` packed in shelves, 1 px apart and 1 px from the border.
+
+    Returns the corners (in the order given) and the shape of the packed array. Boxes are
+    placed tallest first, left to right, in shelves about as wide as the packed array is tall.
+    """
+    if not sizes:
+        return [], (2, 2)
+    h = np.array([s[0] for s in sizes])
+    w = np.array([s[1] for s in sizes])
+    width = int(max(w.max() + 2, np.sqrt(float(np.sum((h + 1) * (w + 1)))) * 1.1))
+    pos = [None] * len(sizes)
+    y, x, shelf = 1, 1, 0
+    for k in np.argsort(-h, kind="stable").tolist():
+        if x + w[k] + 1 > width:
+            y, x, shelf = y + shelf + 1, 1, 0
+        pos[k] = (y, x)
+        x += int(w[k]) + 1
+        shelf = max(shelf, int(h[k]))
+    return pos, (y + shelf + 1, width)
+
+
 def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2,
                      notch: float = 0.0) -> np.ndarray:
     """Cut every component of ``own`` at its real necks, in one pass over the whole array.
@@ -150,17 +172,33 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
         if notch > 0:
             notch_cuts(parts, notch)
         return parts
-    flood = multi[comp]
-    basins = watershed(-dist, np.where(flood, markers, 0), mask=flood, connectivity=connectivity).astype(np.int32)
     single = np.flatnonzero(~multi[1:]) + 1  # components left whole get labels above the markers'
     lut_c = np.zeros(n_comp, np.int32)
     lut_c[single] = nm + 1 + np.arange(single.size, dtype=np.int32)
-    rest = ~flood & own
-    basins[rest] = lut_c[comp[rest]]
+    basins = lut_c[comp]
     nm_all = nm + single.size
     height = np.zeros(nm_all + 1)
     np.maximum.at(height, markers[peaks], dist[peaks])  # peak pixels only (markers are the peaks)
-    edges, sad = _saddles(basins, dist, connectivity)  # whole components have no neighbours
+    # the components to flood, packed side by side (1-px gaps) into one small array
+    ids = np.flatnonzero(multi)
+    sl = ndimage.find_objects(comp)
+    boxes = [sl[i - 1] for i in ids]
+    pos, packed_shape = _shelf_pack([(b[0].stop - b[0].start, b[1].stop - b[1].start) for b in boxes])
+    own_p = np.zeros(packed_shape, bool)
+    dist_p = np.zeros(packed_shape, np.float32)
+    mark_p = np.zeros(packed_shape, np.int32)
+    for (y, x), b, i in zip(pos, boxes, ids.tolist()):
+        win = (slice(y, y + b[0].stop - b[0].start), slice(x, x + b[1].stop - b[1].start))
+        m = comp[b] == i
+        own_p[win] = m
+        dist_p[win] = np.where(m, dist[b], 0)
+        mark_p[win] = np.where(m, markers[b], 0)
+    basins_p = watershed(-dist_p, mark_p, mask=own_p, connectivity=connectivity).astype(np.int32, copy=False)
+    edges, sad = _saddles(basins_p, dist_p, connectivity)  # whole components have no neighbours
+    for (y, x), b, i in zip(pos, boxes, ids.tolist()):
+        win = (slice(y, y + b[0].stop - b[0].start), slice(x, x + b[1].stop - b[1].start))
+        m = comp[b] == i
+        basins[b][m] = basins_p[win][m]
     parent = np.arange(nm_all + 1)
 
     def root(i: int) -> int:
