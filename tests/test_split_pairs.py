@@ -10,7 +10,7 @@ told the pixel size only.
   partner's diameter;
 - an 8 px satellite sunk by half its diameter into a 40 px sphere is one particle with it
   (a satellite sunk by less is where the two readings meet: at 0.3 of its diameter and a
-  sharp PSF the split cuts most of them off, as it does touching pairs blurred by 0.25 d).
+  sharp PSF the split cuts a fifth to a third of them off).
 """
 
 from __future__ import annotations

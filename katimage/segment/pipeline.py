@@ -56,10 +56,11 @@ real micrographs drawn by others (dense SEM powder):
   neck is only about 0.5 px deep (saddle about 0.89 of the peak), while the spurious
   maxima of pixelisation on one round particle lie within 0.2 px of the peak (measured
   on synthetic pairs, :mod:`tests.test_segment`); particles more elongated than about
-  3 : 1 at 10 px width may be cut. Limit, measured: a small particle touching one 3 to
-  5 times larger (30 + 8, 40 + 8, 12 + 6 px, PSF 1 px) has no distance maximum of its
-  own once blur fills the contact, and stays merged; these pairs are almost all of the
-  misses on the independent truth fields (recall 0.89 at 10 px/d, 0.93 at 20 px/d);
+  3 : 1 at 10 px width may be cut. A small particle touching one 3 to 5 times larger
+  (30 + 8, 40 + 8 px), or any pair under a PSF of 0.2-0.25 d, has no distance maximum
+  of its own once blur fills the contact; ``notch = 0.25`` then cuts between the two
+  notches the contact leaves in the outline (plugins/stages/split.py): recall 0.98 at
+  10 and 20 px/d on the independent truth fields (0.89 without);
 - ``label`` 8-connected, holes filled, ``min_size_px = 5`` (drops noise specks; they
   would be unresolved anyway), edge particles kept and flagged;
 - ``measure`` sub-pixel ECD, ``min_px_per_d = 10`` (the paper's resolution rule).

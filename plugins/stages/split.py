@@ -1,24 +1,44 @@
-"""Built-in split stages: distance-transform watershed, and none.
+"""Built-in split stages: distance-transform watershed with notch cuts, and none.
 
 One pass over the outer contours of the mask gives every connected component's bounding
 box and pixel area; a component can hold touching particles only if it is elongated or
 fills its box poorly (``candidate``: aspect ratio > 1.15 or fill < 0.70; a digital disc
 has aspect 1 and fill pi / 4, two touching disks at any angle have aspect >= 1.24 or
-fill <= 0.64). All candidates are cut together, in one pass over the crop of their
-union (:func:`split_components`; no per-component Python loop):
+fill <= 0.64), or if its outline has two notches (convexity defects of at least 1 px: a
+small particle at the corner of a large one's box passes the box test; these get the
+notch cut of step 4 only: the ragged outline of a particle barely above the noise has
+notches, and its distance transform spurious necks). All candidates are cut together, in
+one pass over the crop of their union (:func:`split_components`; no per-component Python
+loop but for the rare notch cut):
 
 1. the exact Euclidean distance transform ``D`` of the component;
-2. its regional maxima (plateaus count once) seed a watershed of ``-D``;
+2. its regional maxima (plateaus count once) seed a watershed of ``-D``, run only on the
+   components with two maxima or more, packed side by side into one small array;
 3. neighbouring basins are merged in order of decreasing saddle height ``s`` (the
    highest ``min(D)`` across their common boundary) unless the neck is real: two
    basins with peaks ``p_lo <= p_hi`` stay apart only when ``p_lo - s >= h_px``
    (depth) **and** ``s <= neck_ratio * p_lo`` (scale-aware: the neck is narrower than
-   a fraction of the smaller inscribed radius).
+   a fraction of the smaller inscribed radius);
+4. each resulting part whose outline still has two notches is cut along the chord
+   between them when the chord is a neck of round pieces (:func:`notch_cuts`).
 
 For two touching disks of radius r the saddle is the half-width of the neck (near 0
 for a point contact, about 0.9 r when blur and threshold fill the contact); for the
 spurious maxima of pixelisation on a single round or elongated particle the saddle
 lies within a few tenths of a pixel of the peak, so they are merged.
+
+Why step 4: when the PSF is a good share of the smaller particle (0.2-0.25 d) or the
+partners are unequal (down to 1 : 5), blur and threshold fill the contact so far that
+the smaller particle has no distance maximum of its own, or one 0.1-0.4 px above the
+saddle (measured on the independent scenes of ``tests/_truth_fields.py``: most of the
+merged pairs behind a recall of 0.89). The outline keeps the contact as two notches as
+deep as a good share of the smaller particle's inscribed radius ``r``. A cut is made
+when both notches are at least ``notch * r`` deep, the chord's half-length is at most
+1.75 r and both pieces are round (solidity >= 0.85). A round, elongated or textured
+particle has no such notch pair; holes and texture inside a particle do not enter (the
+outer outline only); an irregular or crumpled particle's pieces are not round; a
+satellite sunk by half its diameter into a sphere leaves a neck of two of its own
+pieces' inscribed radii and stays with the sphere.
 """
 
 from __future__ import annotations
@@ -228,6 +248,9 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
 _MIN_NOTCH_PX = 1.0
 #: the smaller piece of a notch cut must hold a disc of this radius [px] (4 px across)
 _MIN_PIECE_R_PX = 2.0
+#: the smaller piece's inscribed radius is at least this share of the larger piece's (pairs down
+#: to 1 : 5 in diameter; the chord lowers the small piece's radius, hence below 0.2)
+_MIN_PIECE_RATIO = 0.15
 #: a notch cut's half-length is at most this many inscribed radii of the smaller piece
 _MAX_NECK = 1.75
 #: both pieces of a notch cut are round: area / convex hull area at least this (an irregular
@@ -314,6 +337,10 @@ def _best_notch_cut(m: np.ndarray, notch: float):
             r = float(exact_distance(np.pad(lab[y:y + h, x:x + w] == small, 1)).max())
             if r < _MIN_PIECE_R_PX or min(dep[i], dep[j]) < notch * r or length / 2 > _MAX_NECK * r:
                 continue
+            big = int(two[0])
+            x, y, w, h = (int(v) for v in st[big, :4])
+            if r < _MIN_PIECE_RATIO * float(exact_distance(np.pad(lab[y:y + h, x:x + w] == big, 1)).max()):
+                continue  # a sliver of a larger particle: smaller than the 1 : 5 partners cut
             best_score = score
             best = np.where(lab == two[0], 1, np.where(lab == two[1], 2, 0)).astype(np.int32)
     if best is None:
@@ -405,23 +432,34 @@ class Watershed(SplitStage):
         area = np.array([cv2.contourArea(c) for c in outer])
         # contour area is that of the pixel-centre polygon: add the half-pixel rim
         perim = np.array([cv2.arcLength(c, True) for c in outer])
-        cand = candidate(area + perim / 2 + 1, rect[:, 2], rect[:, 3])
+        box = candidate(area + perim / 2 + 1, rect[:, 2], rect[:, 3])
+        notched = np.zeros_like(box)
         if self.notch > 0:  # a small particle at the corner of a large one's box passes the box test
-            cand |= np.array([_contour_notches(c, 2)[0] is not None for c in outer], bool)
-        cand = np.flatnonzero(cand)
-        if cand.size == 0:
-            return labels
-        cand_lab = np.zeros(n, bool)
-        cand_lab[[labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in cand]] = True
-        x0, y0 = int(rect[cand, 0].min()), int(rect[cand, 1].min())
-        x1, y1 = int((rect[cand, 0] + rect[cand, 2]).max()), int((rect[cand, 1] + rect[cand, 3]).max())
-        # one pass over the crop of the union of all candidates, with a 1-px background frame
-        own = np.zeros((y1 - y0 + 2, x1 - x0 + 2), bool)
-        win = labels[y0:y1, x0:x1]
-        own[1:-1, 1:-1] = cand_lab[win]
-        parts = split_components(own, self.h_px, self.neck_ratio, connectivity, self.notch)[1:-1, 1:-1]
-        new = parts > 0
-        win[new] = parts[new] + (n - 1)  # unique ids above the component labels
+            notched = np.array([_contour_notches(c, 2)[0] is not None for c in outer], bool) & ~box
+        nxt = n - 1
+        # the box candidates: distance-transform necks, then notches; the others with two
+        # notches: notch cuts only (a ragged outline near the noise has notches, not necks)
+        for sel, dt in ((np.flatnonzero(box), True), (np.flatnonzero(notched), False)):
+            if sel.size == 0:
+                continue
+            cand_lab = np.zeros(nxt + 2, bool)  # labels so far: 0..nxt
+            cand_lab[[labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in sel]] = True
+            x0, y0 = int(rect[sel, 0].min()), int(rect[sel, 1].min())
+            x1, y1 = int((rect[sel, 0] + rect[sel, 2]).max()), int((rect[sel, 1] + rect[sel, 3]).max())
+            # one pass over the crop of the union of the candidates, with a 1-px background frame
+            own = np.zeros((y1 - y0 + 2, x1 - x0 + 2), bool)
+            win = labels[y0:y1, x0:x1]
+            own[1:-1, 1:-1] = cand_lab[win]
+            if dt:
+                parts = split_components(own, self.h_px, self.neck_ratio, connectivity, self.notch)
+            else:
+                parts = cv2.connectedComponents(own.view(np.uint8), connectivity=8 if connectivity == 2 else 4,
+                                                ltype=cv2.CV_32S)[1]
+                notch_cuts(parts, self.notch)
+            parts = parts[1:-1, 1:-1]
+            new = parts > 0
+            win[new] = parts[new] + nxt  # unique ids above the component labels
+            nxt += int(parts.max(initial=0))
         return labels
 
 
