@@ -84,7 +84,8 @@ QUALITIES = {
 def seg_methods(ppd: float) -> dict[str, list[dict]]:
     """Segmentation pipelines (stage tables) compared, by display name."""
     label = {"use": "label", "connectivity": 2, "fill_holes": True, "min_size_px": 5}
-    meas = {"use": "measure", "min_px_per_d": 0.0, "shape": False}
+    edge = {"use": "measure", "min_px_per_d": 0.0, "shape": False}  # diameter = "edge" (the default)
+    meas = dict(edge, diameter="subpixel")
     count = dict(meas, diameter="count")
     contour = {"use": "measure_contour", "min_px_per_d": 0.0, "shape": False}
     ws = {"use": "watershed", "h_px": 1.0}
@@ -95,6 +96,7 @@ def seg_methods(ppd: float) -> dict[str, list[dict]]:
         "count + watershed": [otsu, ws, label, count],
         "subpixel": [otsu, label, meas],
         "subpixel + watershed": [otsu, ws, label, meas],
+        "edge fit + watershed": [otsu, ws, label, edge],
         "contour + watershed": [otsu, ws, label, contour],
         "background + subpixel + ws": [bg, otsu, ws, label, meas],
         "default pipeline": None,  # katimage.segment.pipeline.default_pipeline(), min_px_per_d kept
@@ -530,7 +532,9 @@ Interior particles, matched one to one by centroid (within 0.35 d).
 
 Notes: the pixel-count ECD's error is set by the threshold level and the pixel grid; the sub-pixel
 grey-level ECD integrates the grey values around each particle, so whatever is not flat disc
-(halo, limb shading, a wide PSF) enters it; the contour ECD follows the half-intensity iso-line.
+(halo, limb shading, a wide PSF) enters it; the edge fit (the default measure) locates the step of
+each particle's radial profile with the image's fitted blur and halo, and falls back to the
+integral where no edge is seen (PSF wider than 0.4 r); the contour ECD follows the half-intensity iso-line.
 Without watershed, touching pairs are merged and lost (recall). The table below separates the
 effects: each added alone to flat discs at 10 px/d. {notes.get('imagej', '')}
 

@@ -102,11 +102,19 @@ def test_isolated_and_crowded_owner_rules_agree():
             r = rng.uniform(3.0, 11.0)
             lab[(yy - cy - rng.uniform(-3, 3)) ** 2 + (xx - cx - rng.uniform(-3, 3)) ** 2 <= r * r] = k
     img = np.clip(ndimage.gaussian_filter(np.where(lab > 0, 50.0, 190.0), 1.2) + rng.normal(0, 5, lab.shape), 0, 255)
+    from katimage.segment.measure_kernel import label_moments
+
+    ids = np.arange(1, lab.max() + 1)
+    count, cy, cx = label_moments(lab, ids)
+    prof = (cy, cx, np.sqrt(count / np.pi), 6.0, 0.25, 3)
     for image in (np.rint(img).astype(np.uint8), img):
-        a = particle_sums(image, lab, **KW)
-        b = particle_sums(image, lab, owner_rule="nearest", **KW)
+        a = particle_sums(image, lab, profile=prof, **KW)
+        b = particle_sums(image, lab, owner_rule="nearest", profile=prof, **KW)
         assert not a.crowded.any()
-        for x, y in ((a.grey_sum, b.grey_sum), (a.n_px, b.n_px), (a.cy, b.cy), (a.cx, b.cx)):
+        np.testing.assert_allclose(a.cy, cy, rtol=1e-12, atol=0)
+        np.testing.assert_array_equal(a.count, count)
+        for x, y in ((a.grey_sum, b.grey_sum), (a.n_px, b.n_px), (a.cy, b.cy), (a.cx, b.cx),
+                     (a.prof_n, b.prof_n), (a.prof_grey, b.prof_grey), (a.prof_r, b.prof_r)):
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=0)
         for name in a.median:
             np.testing.assert_allclose(a.median[name], b.median[name], rtol=1e-12, atol=0, equal_nan=True)
@@ -129,7 +137,9 @@ def test_measure_stage_isolated_and_crowded_particles_agree():
     lab2[disc(60, 177, 2)] = 3
     img2 = img.copy()
     img2[disc(60, 177, 2)] = 60.0
-    meas = create("stage", {"use": "measure", "adapt_to_blur": False})  # same class limits in both images
+    # same class limits in both images; the grey-level integral (the edge fit shares its optics
+    # image-wide, so a new particle may move them: its kernel sums are compared above)
+    meas = create("stage", {"use": "measure", "adapt_to_blur": False, "diameter": "subpixel"})
     t1, t2 = meas.apply(img, lab, 1.0), meas.apply(img2, lab2, 1.0)
     from katimage.segment.geometry import crowded
 
@@ -180,7 +190,7 @@ def test_unknown_levels_are_empty_not_borrowed(tmp_path):
     img[big] = 40.0
     img[small] = 100.0
     lab[big], lab[small] = 1, 2
-    t = create("stage", {"use": "measure"}).apply(img, lab, 1.0)
+    t = create("stage", {"use": "measure", "diameter": "subpixel"}).apply(img, lab, 1.0)
     assert t["fg_local"].tolist() == [True, False] and t["subpx_ok"].tolist() == [True, False]
     assert t["fg_grey"][0] == 40.0 and np.isnan(t["fg_grey"][1]) and t["bg_grey"][1] == 200.0
     assert t["d_um"][1] == t["d_count_um"][1]
@@ -223,3 +233,63 @@ def test_blur_estimate_follows_the_psf():
         got = blur_sigma_px(f.image, lab, s.box, s.ids, s.count)
         total = np.hypot(psf, np.sqrt(1 / 12))  # PSF and pixel box
         assert abs(got / total - 1) < 0.25, (d_px, psf, got)
+
+
+def _blurred_discs(rng, shape, n, d_lo, d_hi, sigma, halo=0.0, halo_w=0.9, dark=True):
+    """Discs (analytic pixel coverage by 8 x 8 supersampling), an optional exponential halo ring,
+    Gaussian blur and noise; returns image, labels (threshold at half contrast) and true radii."""
+    H, W = shape
+    s = 8
+    yy, xx = (np.mgrid[: H * s, : W * s] + 0.5) / s - 0.5
+    obj = np.zeros((H * s, W * s))
+    radii, cen = [], []
+    while len(radii) < n:
+        r = rng.uniform(d_lo, d_hi) / 2
+        cy, cx = rng.uniform(r + 8, H - r - 8), rng.uniform(r + 8, W - r - 8)
+        if any(np.hypot(cy - a, cx - b) < r + q + 10 for (a, b), q in zip(cen, radii)):
+            continue
+        radii.append(r)
+        cen.append((cy, cx))
+        y0, y1, x0, x1 = (int(max(0, (cy - r - 8) * s)), int(min(H * s, (cy + r + 8) * s)),
+                          int(max(0, (cx - r - 8) * s)), int(min(W * s, (cx + r + 8) * s)))
+        rr = np.hypot(yy[y0:y1, x0:x1] - cy, xx[y0:y1, x0:x1] - cx)
+        obj[y0:y1, x0:x1] += np.where(rr <= r, 1.0, -halo * np.exp(-(rr - r) / halo_w) * (rr < r + 6 * halo_w))
+    obj = obj.reshape(H, s, W, s).mean((1, 3))
+    c = -0.5 if dark else 0.6
+    img = 1000.0 * (1.0 + c * ndimage.gaussian_filter(obj, sigma)) + rng.normal(0, 5.0, shape)
+    lab, _ = ndimage.label(ndimage.gaussian_filter(obj, sigma) > 0.5)
+    order = [lab[int(round(a)), int(round(b))] for a, b in cen]
+    return img, lab, np.array(radii), np.array(order)
+
+
+@pytest.mark.parametrize("halo", [0.0, 0.2])
+def test_edge_fit_finds_the_radius_under_blur_and_halo(halo):
+    """The edge-profile diameter of blurred discs (with a bright halo ring outside the edge, where
+    the grey-level integral is biased) is within 0.5 % (median) of the drawn one; not told the PSF."""
+    from katimage.registry import create
+
+    rng = np.random.default_rng(11)
+    img, lab, radii, order = _blurred_discs(rng, (260, 260), 40, 9.0, 13.0, 1.0, halo=halo)
+    t = create("stage", {"use": "measure", "min_px_per_d": 0.0}).apply(img, lab, 1.0)
+    row = {k: i for i, k in enumerate(np.asarray(t["label"]).tolist())}
+    j = np.array([row[k] for k in order.tolist()])
+    rel = np.asarray(t["d_um"])[j] / (2 * radii) - 1
+    assert np.asarray(t["edge_ok"])[j].all()
+    assert abs(t["edge_sigma_px"][0] / np.hypot(1.0, np.sqrt(1 / 12)) - 1) < 0.1
+    assert np.median(np.abs(rel)) < 0.005, np.median(rel)
+    if halo:
+        integral = 2 * np.sqrt(np.asarray(t["area_subpx_um2"])[j] / np.pi) / (2 * radii) - 1
+        assert np.median(integral) < -0.01  # the integral counts the halo's light
+
+
+def test_edge_fit_flags_a_blob_blurred_over_its_width():
+    """A PSF as wide as the particle: no edge is seen; edge_ok is False and d_um is another estimate."""
+    from katimage.registry import create
+
+    rng = np.random.default_rng(12)
+    img, lab, radii, order = _blurred_discs(rng, (200, 200), 20, 9.0, 11.0, 3.0)
+    t = create("stage", {"use": "measure", "min_px_per_d": 0.0}).apply(img, lab, 1.0)
+    ok = np.asarray(t["edge_ok"])
+    assert ok.mean() < 0.2
+    np.testing.assert_array_equal(np.isnan(np.asarray(t["d_edge_um"])), ~ok)
+    assert np.all(np.isfinite(np.asarray(t["d_um"])))

@@ -40,8 +40,8 @@ import numpy as np
 
 from katimage.segment.geometry import crowded, disc
 
-__all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "nearest_owner", "particle_sums", "reach_px",
-           "blur_sigma_px", "subpixel_area"]
+__all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "label_moments", "nearest_owner",
+           "particle_sums", "reach_px", "blur_sigma_px", "subpixel_area"]
 
 N_CLASSES = 6  # 0 (unused) + the five classes of the module notes
 _ROWS_PER_STRIP = 512  # strips bound the temporaries (about 30 bytes per strip pixel)
@@ -71,6 +71,10 @@ class ParticleSums:
         Another particle within ``reach`` of the bounding box.
     blur_sigma_px : float
         The image blur the class limits were set for (NaN: not measured).
+    prof_n, prof_grey, prof_r : (n, bins) float64 ndarray or None
+        Radial profiles (when asked for): pixels, mean grey and mean distance from the
+        given centre of the classed pixels each particle owns, in bins of ``bin_px`` of
+        ``r - r0`` over ``[-half_px, half_px)`` (NaN in empty bins).
     """
 
     ids: np.ndarray
@@ -83,6 +87,9 @@ class ParticleSums:
     median: dict
     crowded: np.ndarray
     blur_sigma_px: float = float("nan")
+    prof_n: np.ndarray | None = None
+    prof_grey: np.ndarray | None = None
+    prof_r: np.ndarray | None = None
 
 
 def reach_px(margin_px: float, bg_width_px: float, core_depth_px: float, ring_px: float) -> int:
@@ -161,9 +168,31 @@ def _dilated_owner(lab: np.ndarray, half: int) -> np.ndarray:
     return cv2.dilate(lab.astype(np.float32), k).astype(np.int32)
 
 
+def label_moments(labels: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel count and centroid (row, column) of the labels ``ids`` (NaN centroid where empty).
+
+    Row strips of ``np.bincount`` (the same sums as :func:`particle_sums`' classes 2-4).
+    """
+    labels = np.ascontiguousarray(labels, dtype=np.int32)
+    H, W = labels.shape
+    m = int(ids[-1]) + 1 if ids.size else 1
+    cnt, sy, sx = np.zeros(m), np.zeros(m), np.zeros(m)
+    cols = np.arange(W, dtype=np.float64)
+    for r0 in range(0, H, _ROWS_PER_STRIP):
+        r1 = min(r0 + _ROWS_PER_STRIP, H)
+        lab = labels[r0:r1]
+        flat = lab.ravel()
+        cnt += np.bincount(flat, minlength=m)[:m]
+        sx += np.bincount(flat, weights=np.broadcast_to(cols, lab.shape).ravel(), minlength=m)[:m]
+        sy += np.bincount(flat, weights=np.repeat(np.arange(r0, r1, dtype=np.float64), W), minlength=m)[:m]
+    c = cnt[ids]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return c, sy[ids] / c, sx[ids] / c
+
+
 def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg_width_px: float,
                   core_depth_px: float, ring_px: float = 2.0, slices=None,
-                  owner_rule: str = "auto") -> ParticleSums:
+                  owner_rule: str = "auto", profile: tuple | None = None) -> ParticleSums:
     """Sums, moments and local levels of every particle (module notes).
 
     Parameters
@@ -179,6 +208,14 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
     owner_rule : {"auto", "nearest"}, optional
         ``"nearest"`` takes the nearest-label owner in every strip (for tests; the result
         is the same).
+    profile : (cy, cx, r0, half_px, bin_px, apart_px) or None, optional
+        Also accumulate each particle's radial profile (``prof_*`` of
+        :class:`ParticleSums`) around the centres ``cy, cx`` (n,) [px], in bins of
+        ``r - r0`` (``r0`` (n,) [px]); the rows follow ``ids``. Pixels with two different
+        labels within ``apart_px`` (Chebyshev) are left out of every profile: there the
+        grey is a mix of two particles' light; so are their mirror images through the
+        particle's centre, so that the angles kept stay symmetric and a centroid pulled
+        toward the neighbour moves no edge (a particle without neighbours keeps all).
 
     Returns
     -------
@@ -204,6 +241,18 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
     u8 = image.dtype == np.uint8
     sy = np.zeros(n)
     sx = np.zeros(n)
+    if profile is not None:
+        pcy, pcx, pr0, half, bin_px, apart = profile
+        mixed = None
+        if crowd.any():  # pixels with two labels within apart_px (float32 labels: exact below 2^24)
+            k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * int(apart) + 1, 2 * int(apart) + 1))
+            labf = labels.astype(np.float32)
+            lo = cv2.erode(np.where(labels > 0, labf, np.float32(3e38)), k)
+            mixed = (cv2.dilate(labf, k) != lo) & (lo < np.float32(1e38))
+            del labf, lo
+        pcy, pcx, pr0 = (np.asarray(v, np.float64) for v in (pcy, pcx, pr0))
+        nb = int(np.ceil(2.0 * half / bin_px))
+        out.prof_n, out.prof_grey, out.prof_r = (np.zeros(n * nb) for _ in range(3))
     pending: dict[int, np.ndarray] = {}  # u8: (3, 256) histograms of particles that span strips
     samples: list[tuple] = []  # other dtypes: (row, median class, grey)
     for r0 in range(0, H, _ROWS_PER_STRIP):
@@ -236,6 +285,21 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         jp, pp = j[part], px[part]
         sy += np.bincount(jp, weights=(pp // W + r0).astype(np.float64), minlength=n)
         sx += np.bincount(jp, weights=(pp % W).astype(np.float64), minlength=n)
+        if profile is not None:
+            rr = np.hypot(px // W + (r0 - pcy[j]), px % W - pcx[j])
+            kb = np.floor((rr - pr0[j] + half) / bin_px)
+            inb = (kb >= 0) & (kb < nb)
+            if mixed is not None and (crowd & hit).any():  # near two particles, or mirroring such a pixel
+                yy, xx = px // W + r0, px % W
+                my = np.clip(np.rint(2.0 * pcy[j] - yy), 0, H - 1).astype(np.int64)
+                mx = np.clip(np.rint(2.0 * pcx[j] - xx), 0, W - 1).astype(np.int64)
+                inb &= ~mixed[yy, xx] & ~mixed[my, mx]
+                del yy, xx, my, mx
+            kk = j[inb] * nb + kb[inb].astype(np.int64)
+            out.prof_n += np.bincount(kk, minlength=n * nb)
+            out.prof_grey += np.bincount(kk, weights=g[inb].astype(np.float64), minlength=n * nb)
+            out.prof_r += np.bincount(kk, weights=rr[inb], minlength=n * nb)
+            del rr, kb, inb, kk
         med = c >= 3
         jm, cm, gm = j[med], c[med] - 3, g[med]
         if not u8:
@@ -263,6 +327,10 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
     with np.errstate(invalid="ignore", divide="ignore"):
         out.cy = sy / out.count
         out.cx = sx / out.count
+        if profile is not None:
+            out.prof_n = out.prof_n.reshape(n, nb)
+            out.prof_grey = (out.prof_grey / out.prof_n.ravel()).reshape(n, nb)
+            out.prof_r = (out.prof_r / out.prof_n.ravel()).reshape(n, nb)
     return out
 
 

@@ -1,4 +1,4 @@
-"""Built-in measure stage: pixel-count and sub-pixel (partial-area) diameters, shape, trust flags.
+"""Built-in measure stage: edge-profile, grey-level integral and pixel-count diameters, shape, trust flags.
 
 Sub-pixel area (partial-area / grey-level integral)
 ---------------------------------------------------
@@ -26,62 +26,58 @@ PSF), no annulus, no contrast -- the particle keeps its pixel-count diameter and
 cell). No particle borrows another particle's level or the image's. ``fg_local`` says
 that the particle has a core at ``core_depth_px``; ``blur_sigma_px`` is the measured blur.
 
+Edge-profile diameter
+---------------------
+The grey-level integral counts every grey value that differs from the particle's
+background: a halo, a rim darker or brighter than the interior, the tails of a wide PSF.
+The edge-profile diameter (:mod:`katimage.segment.edge_profile`) locates the edge
+instead: the kernel's pass also bins each particle's own pixels by their distance to
+its centroid (the nearest-label partition, so a neighbour's light is never in it), and a
+blurred-disc model with the particle's own contrast and background, plus a halo ring,
+is fitted to that radial profile. The blur and the halo are the optics: fitted once per
+image on up to 150 median-sized isolated particles (never told). ``edge_ok`` is False
+where the model cannot hold (no minimum in the search range, the contrast of the wrong
+sign, ``R / sigma < 2.5``: a blob blurred over its whole width); those particles keep
+the grey-level integral (``subpx_ok``), else the pixel count. Columns: ``d_edge_um``
+(NaN where not ``edge_ok``), ``edge_ok``, ``edge_sigma_px``, ``halo_amp``, ``halo_w_px``.
+
 Which diameter is ``d_um``
 --------------------------
-Measured on independent scenes (``tests/_truth_fields.py``: uint16 camera, shot and read
-noise, lognormal sizes gsd 1.1, 35 % in touching pairs down to 1 : 5, dust, random
-placement; 768^2, two seeds each; the default pipeline's own labels; |error| median /
-p95 in %, recall of the segmentation beside it), one effect at a time (PSF 0.1 d unless
-named):
+Measured on independent scenes (``tests/_truth_fields.py``: 12-bit camera, shot and read
+noise, lognormal sizes gsd 1.15, random placement; 512^2, seeds 1 (bright) and 2 (dark);
+the default pipeline's own labels; |error| median / p95 and bias in %), one effect at a
+time at 10 px/d (PSF 0.1 d unless named):
 
-============  ======  ==============  ==============  ==============
-10 px/d       recall  sub-pixel       contour         pixel count
-============  ======  ==============  ==============  ==============
-flat          0.97    0.55 / 3.9      2.5 / 5.5       2.9 / 7.0
-highlight     0.96    1.1 / 3.8       1.5 / 4.7       5.9 / 13
-halo bright   0.98    3.8 / 6.6       4.9 / 7.4       2.1 / 5.5
-halo dark     0.95    4.2 / 6.3       0.7 / 4.9       7.0 / 14
-texture       0.97    0.59 / 3.6      2.5 / 5.2       3.2 / 7.9
-limb          0.98    2.3 / 5.6       4.9 / 7.8       4.9 / 9.9
-gradient      0.97    0.56 / 3.8      2.5 / 5.4       3.3 / 7.5
-PSF 0.25 d    0.83    6.4 / 15        4.5 / 13        7.9 / 23
-dense (35 %)  0.97    0.65 / 4.4      2.4 / 5.7       5.7 / 11
-all effects   0.89    2.5 / 16        2.2 / 16        8.4 / 19
-============  ======  ==============  ==============  ==============
+===============  ======================  ======================
+10 px/d          edge fit (default)      grey-level integral
+===============  ======================  ======================
+flat             0.25-0.35 / 0.9-1.0     0.47 / 1.6 (+0.2)
+highlight        1.45 / 2.7 (-0.5)       0.98 / 3.0 (+0.1)
+halo bright      0.49 / 1.3 (+0.5)       4.1 / 5.5 (+2.9)
+halo dark        0.85 / 2.9 (+0.9)       4.1 / 5.7 (-2.4)
+texture          0.45 / 1.3 (+0.4)       0.54 / 1.6 (+0.4)
+limb -0.3        3.5 / 4.6 (-3.5)        3.1 / 4.5 (-3.1)
+limb +0.4        3.3 / 4.3 (+3.3)        3.9 / 5.2 (+3.9)
+gradient         0.31 / 1.0 (+0.1)       0.54 / 1.9 (+0.2)
+touching 35 %    0.39 / 2.3 (+0.2)       0.60 / 4.1 (+0.3)
+dense            0.34 / 2.1 (-0.1)       0.62 / 4.5 (+0.2)
+PSF 0.25 d       flagged (edge_ok 0-1 %) 12 / 21 (+12)
+===============  ======================  ======================
 
-============  ======  ==============  ==============  ==============
-20 px/d       recall  sub-pixel       contour         pixel count
-============  ======  ==============  ==============  ==============
-flat          1.00    0.48 / 2.2      1.9 / 3.6       5.2 / 8.6
-highlight     0.99    0.92 / 2.6      1.1 / 2.9       4.8 / 8.1
-halo bright   1.00    2.9 / 4.9       4.1 / 5.7       4.2 / 7.7
-halo dark     0.99    3.5 / 4.8       0.7 / 2.9       7.7 / 12
-texture       1.00    0.55 / 2.1      1.9 / 3.6       5.5 / 8.8
-limb          0.99    2.5 / 4.2       4.4 / 6.3       2.3 / 5.0
-gradient      1.00    0.53 / 2.3      1.9 / 3.5       3.8 / 6.8
-PSF 0.25 d    0.83    5.7 / 14        5.3 / 13        7.7 / 20
-dense (35 %)  0.99    0.51 / 2.3      1.7 / 3.7       5.1 / 8.8
-all effects   0.88    1.2 / 13        1.3 / 13        3.9 / 15
-============  ======  ==============  ==============  ==============
-
-So ``d_um`` is the sub-pixel diameter (``diameter = "subpixel"``): it is the best or
-within noise of the best on flat, highlighted, textured, shaded, tilted and dense fields
-at both sizes, where the pixel count carries the threshold's offset (+3 to +8 %) and
-the half-level contour the blur's curvature bias (about ``-sigma^2 / (2 r)``). It does
-*not* hold against a halo (the halo's light is integrated: -3.8 % bright, +4.2 % dark
-at 10 px/d) nor against limb darkening or brightening (-2.3 %), and a PSF of 0.25 d
-leaves no blur-free core at 10-20 px/d (``subpx_ok = False`` for 40-70 % of the
-particles, which keep the pixel count). With ``adapt_to_blur`` (blur-scaled margin and
-core) the 20 px/d errors on flat, highlighted, textured, tilted and dense fields fell
-from 1.1-2.0 % to 0.5-0.9 % (median) against fixed 4 / 3 px, and "all effects" from
-1.9 / 14 % to 1.2 / 13 %; halo-bright and limb fields got worse (1.2 -> 2.9 %,
-0.9 -> 2.5 %), where the fixed margin's truncation had cancelled part of their bias.
-The p95 on plain fields (2-4 %) comes mostly from the labels: where a touching pair is
-cut off its contact line, the cut moves area between the partners (with labels drawn at
-the true edge plus 0.5 px, flat fields give 0.47 / 1.5 % at 10 px/d and 0.30 / 0.9 % at
-20 px/d). Issue 13's targets (0.5 / 2 % at 10 px/d, 0.3 / 1 % at 20 px/d) are met by no
-row with the default pipeline's labels.
-Reproduce: ``python tests/_measure_figures.py [kinds] [px_per_d,...]``.
+So ``d_um`` is the edge-profile diameter (``diameter = "edge"``): it halves the error of
+the integral on flat, textured, tilted and crowded fields (the integral's p95 there came
+from neighbours' light and the cut between touching partners; the edge fit weighs the
+edge and the particle's own side), and removes most of the halo's bias (4 % -> 0.5-0.9 %).
+Where it does not hold it says so (``edge_ok``) and ``d_um`` falls back to the integral.
+What it does not fix: limb shading (a rim 30-40 % darker or brighter than the centre
+moves the fitted edge by 3 %, as it biases the integral), a highlight (+0.5 % worse median
+than the integral, better p95: when the fitted halo exceeds ``HALO_MAX`` = 0.6 of the
+contrast it is dropped and only the blur is kept), and a PSF of 0.25 d at 10 px/d: no
+edge is seen, and no estimate here holds (integral +12 %, pixel count +28 %); those
+particles are flagged ``edge_ok = False``. ``diameter = "subpixel"`` keeps the
+integral, ``"count"`` the pixel count.
+Reproduce: ``python tests/_measure_figures.py [kinds] [px_per_d,...]`` (integral rows) and
+the module's tests.
 
 The pixel-count ECD (``d_count_um``) is reported beside it.
 
@@ -112,7 +108,8 @@ import numpy as np
 
 from katimage.registry import param, register
 from katimage.segment.geometry import crowded, ml_weights, outlines, shapes
-from katimage.segment.measure_kernel import blur_sigma_px, particle_sums, reach_px, subpixel_area
+from katimage.segment.edge_profile import OPTICS_SAMPLE, EdgeOptics, fit_optics, fit_radii, profile_window
+from katimage.segment.measure_kernel import blur_sigma_px, label_moments, particle_sums, reach_px, subpixel_area
 from katimage.segment.stages import MeasureStage
 from katimage.table import Table
 
@@ -149,14 +146,15 @@ def _all_outlines(labels: np.ndarray, ids: np.ndarray, box: np.ndarray, crowd: n
 @register
 @dataclass(frozen=True)
 class Measure(MeasureStage):
-    """Particle table: sub-pixel and pixel-count ECD, Feret, circularity, solidity, trust flags."""
+    """Particle table: edge-profile, sub-pixel integral and pixel-count ECD, Feret, circularity, solidity, flags."""
 
     name = "measure"
     min_px_per_d: float = param(10.0, unit="px", min=0.0, help="particles with fewer px per diameter are unresolved")
     margin_px: float = param(4.0, unit="px", min=0.0, max=100.0, help="blur margin around each particle (>= 3 PSF sigma)")
     bg_width_px: float = param(3.0, unit="px", min=1.0, max=100.0, help="width of the local background annulus")
     core_depth_px: float = param(3.0, unit="px", min=1.0, max=100.0, help="depth inside the label of the foreground core")
-    diameter: str = param("subpixel", choices=("subpixel", "count"), help="which ECD is d_um")
+    diameter: str = param("edge", choices=("edge", "subpixel", "count"),
+                          help="which ECD is d_um: edge-profile fit, grey-level integral or pixel count")
     adapt_to_blur: bool = param(True, help="widen the margin to 3.5 and the core depth to 2.5 x the image's measured blur")
     shape: bool = param(True, help="compute Feret, circularity, solidity")
     accepts_slices = True
@@ -185,7 +183,7 @@ class Measure(MeasureStage):
         Table
             The particle table of :mod:`katimage.table`, plus ``feret_max_um,
             feret_min_um, circularity, solidity, bbox_w_px, bbox_h_px, bg_grey, fg_grey,
-            fg_local, subpx_ok``.
+            fg_local, subpx_ok, blur_sigma_px, d_edge_um, edge_ok, edge_sigma_px, halo_amp, halo_w_px``.
 
         Notes
         -----
@@ -207,14 +205,21 @@ class Measure(MeasureStage):
                        dtype=np.int64).reshape(ids.size, 4)
         sigma = float("nan")
         margin, depth_safe = self.margin_px, self.core_depth_px
-        if self.adapt_to_blur and ids.size:
-            count = np.bincount(labels.ravel(), minlength=int(ids[-1]) + 1)[ids].astype(np.float64)
+        edge_fit = self.diameter == "edge" and ids.size > 0
+        if (self.adapt_to_blur or edge_fit) and ids.size:
+            count, cy, cx = label_moments(labels, ids)
             sigma = blur_sigma_px(image, labels, box, ids, count)
-            if np.isfinite(sigma):
+            if np.isfinite(sigma) and self.adapt_to_blur:
                 margin = max(margin, float(np.ceil(3.5 * sigma)))
                 depth_safe = max(depth_safe, 2.5 * sigma)
         kw = dict(margin_px=margin, bg_width_px=self.bg_width_px, core_depth_px=self.core_depth_px,
                   ring_px=depth_safe - self.core_depth_px)
+        profile = None
+        if edge_fit:
+            span, half, bin_px = profile_window(sigma)
+            r0 = np.sqrt(count / np.pi)
+            apart = max(2, int(round(1.5 * sigma))) if np.isfinite(sigma) else 2  # measured: 2 px at sigma 1 px
+            profile = (cy, cx, r0, half, bin_px, apart)
         with ThreadPoolExecutor(max_workers=1) as pool:
             shape_job = None
             if self.shape and ids.size:
@@ -222,12 +227,29 @@ class Measure(MeasureStage):
                 crowd = crowded(*box.T, reach_px(**kw))
                 shape_job = pool.submit(lambda: shapes(_all_outlines(labels, ids, box, crowd),
                                                        box[:, 3] - box[:, 2], box[:, 1] - box[:, 0]))
-            sums = particle_sums(image, labels, slices=slices, **kw)
+            sums = particle_sums(image, labels, slices=slices, profile=profile, **kw)
+            edge_res = self._edge_fit(sums, sigma, span, H, W) if edge_fit else None
             shaped = shape_job.result() if shape_job is not None else None
         sums.blur_sigma_px = sigma
-        return self._table(sums, shaped, px_um, image_name, H, W)
+        return self._table(sums, shaped, px_um, image_name, H, W, edge_res)
 
-    def _table(self, s, shaped, px_um, image_name, H, W) -> Table:
+    @staticmethod
+    def _edge_fit(s, sigma: float, span: float, H: int, W: int):
+        """(fit dict of :func:`fit_radii`, EdgeOptics) of every particle's radial profile."""
+        r0 = np.sqrt(s.count / np.pi)
+        y0, y1, x0, x1 = s.box.T
+        inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & ~s.crowded & (s.count >= 12)
+        cand = np.flatnonzero(inner)
+        if cand.size < 5:  # too few isolated particles: take any interior one
+            cand = np.flatnonzero((y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (s.count >= 12))
+        order = cand[np.argsort(s.count[cand], kind="stable")]
+        mid = order.size // 2
+        sample = order[max(mid - OPTICS_SAMPLE // 2, 0): mid + OPTICS_SAMPLE // 2]  # the median-sized ones
+        optics = fit_optics(s.prof_n, s.prof_grey, s.prof_r, r0, sigma, sample, span) if sample.size else \
+            EdgeOptics(sigma if np.isfinite(sigma) else 1.0)
+        return fit_radii(s.prof_n, s.prof_grey, s.prof_r, r0, optics, span), optics
+
+    def _table(self, s, shaped, px_um, image_name, H, W, edge_res=None) -> Table:
         n = s.ids.size
         y0, y1, x0, x1 = s.box.T
         bw, bh = (x1 - x0).astype(np.int64), (y1 - y0).astype(np.int64)
@@ -237,7 +259,16 @@ class Measure(MeasureStage):
         area_sub = np.where(ok, area_sub, count)  # where the model does not hold: the pixel count
         d_sub_px = 2.0 * np.sqrt(area_sub / np.pi)
         d_count_px = 2.0 * np.sqrt(count / np.pi)
-        d_px = d_sub_px if self.diameter == "subpixel" else d_count_px
+        if edge_res is not None:
+            fit, optics = edge_res
+            edge_ok = fit["ok"]
+            d_edge_px = np.where(edge_ok, 2.0 * fit["radius_px"], np.nan)
+        else:
+            optics, edge_ok, d_edge_px = None, np.zeros(n, bool), np.full(n, np.nan)
+        if self.diameter == "edge":  # where the edge model does not hold: the integral, else the count
+            d_px = np.where(edge_ok, d_edge_px, d_sub_px)
+        else:
+            d_px = d_sub_px if self.diameter == "subpixel" else d_count_px
         out = {
             "image": np.full(n, image_name, dtype=object),
             "label": s.ids,
@@ -261,6 +292,11 @@ class Measure(MeasureStage):
             "fg_local": np.isfinite(s.median["core"]),
             "subpx_ok": ok,
             "blur_sigma_px": np.full(n, s.blur_sigma_px),
+            "d_edge_um": d_edge_px * px_um,
+            "edge_ok": edge_ok,
+            "edge_sigma_px": np.full(n, optics.sigma_px if optics is not None else np.nan),
+            "halo_amp": np.full(n, optics.halo_amp if optics is not None else np.nan),
+            "halo_w_px": np.full(n, optics.halo_w_px if optics is not None else np.nan),
         }
         if self.shape:
             fmax, fmin, hull, perim = shaped if shaped is not None else (np.zeros(n),) * 4

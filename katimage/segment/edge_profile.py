@@ -1,0 +1,296 @@
+"""Edge-profile diameter: the radius at which each particle's own radial grey profile steps.
+
+The grey-level integral (:func:`katimage.segment.measure_kernel.subpixel_area`) counts
+every grey value around a particle that differs from its background: a halo, limb
+shading and the tails of a wide PSF enter the area. This module locates the edge instead.
+
+Model
+-----
+Around its centre (the label's centroid), a particle's radial profile ``I(r)`` (the
+mean grey of its own pixels, background pixels nearest to it included, in bins of
+``bin_px`` of the distance ``r``) is fitted in the window ``|r - r0| <= half_px`` by
+
+    ``I(r) = b + a [P(r; R, sigma) + eta H(r - R; w, sigma)]``
+
+- ``P``: a uniform disc of radius ``R`` blurred by a Gaussian of sd ``sigma`` (exactly:
+  ``P = F(R^2 / sigma^2; 2, r^2 / sigma^2)``, the cdf of a non-central chi-square, so the
+  curvature of a small blurred disc is in the model, not a bias to correct);
+- ``H``: an exponential ring ``exp(-(s - R) / w)`` just outside the edge (``s > R``),
+  blurred by the same Gaussian (closed form, straight-edge approximation): a halo;
+  with ``eta < 0`` and a small ``w`` it also absorbs a rim that is darker or brighter
+  than the interior (limb shading);
+- ``a``, ``b``: the particle's own contrast and background (linear, solved exactly for
+  each trial ``R``), so gradients and neighbours' levels never enter; ``R``: a grid
+  search and a parabola through the three best trials.
+
+``sigma``, ``eta`` and ``w`` belong to the optics and are shared by the whole image. They
+are estimated from the image itself: on up to 80 median-sized, isolated particles,
+``sigma`` first on a grid (no halo), then ``(sigma, eta, w)`` by Nelder-Mead on the sum
+of their fits' residuals (each normalised by its contrast squared and its pixel count).
+Nothing is told: not the PSF, the polarity, the halo, nor the sizes.
+
+Where the model cannot hold, ``ok`` is False: the fit found no minimum inside the search
+range, its contrast has the sign opposite to most particles', ``R / sigma < rho_min``
+(a blob blurred over its whole width: its edge is not seen, ``R`` trades against the
+contrast), or the image's fitted blur is below the pixel box's (``SIGMA_MIN_PX``: a
+binary or hard-thresholded rendering, not a camera's area-integrating pixels; on the
+ISO TR 19672 binary disks the fit is 1.2 % low at 5 px). The caller keeps another diameter there and says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["EdgeOptics", "HALO_MAX", "OPTICS_SAMPLE", "RHO_MIN", "SIGMA_MIN_PX", "fit_optics", "fit_radii", "profile_window"]
+
+#: least R / sigma at which the edge of a blurred disc is located (module notes)
+RHO_MIN = 2.5
+#: least image blur [px] of the model: the pixel box alone has sd sqrt(1/12) = 0.29 px; a
+#: sharper profile is a hard (binary, thresholded) rendering whose edge the model does not describe
+SIGMA_MIN_PX = 0.3
+_LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 240)
+_V = np.linspace(-10.0, 10.0, 401)
+_CHUNK = 2048  # particles per fitting block (bounds the (n, K, bins) temporaries)
+OPTICS_SAMPLE = 150  # particles the optics are fitted on (the median-sized isolated ones)
+_NM_EVALS = 150
+#: largest halo amplitude (share of the contrast) taken for a halo (fit_optics)
+HALO_MAX = 0.6
+
+
+@dataclass(frozen=True)
+class EdgeOptics:
+    """The image-wide part of the edge model.
+
+    Attributes
+    ----------
+    sigma_px : float
+        Gaussian blur sd [px] (PSF and pixel box).
+    halo_amp : float
+        Halo amplitude as a share of the particle's contrast (0: none).
+    halo_w_px : float
+        Halo decay length [px].
+    """
+
+    sigma_px: float
+    halo_amp: float = 0.0
+    halo_w_px: float = 1.0
+
+
+def profile_window(sigma_px: float) -> tuple[float, float, float]:
+    """(search span, half window, bin width) [px] for an image blur ``sigma_px`` (NaN: 1 px)."""
+    s = float(sigma_px) if np.isfinite(sigma_px) and sigma_px > 0 else 1.0
+    span = 1.0 + 0.6 * s
+    return span, span + 6.0 * s + 0.5, 0.25
+
+
+@lru_cache(maxsize=1)
+def _disc_tables() -> tuple[np.ndarray, np.ndarray]:
+    """``P(rho, v)``, a unit-sigma blurred disc of radius ``rho`` at distance ``|rho + v|``, and
+    ``dP/d rho - dP/dv`` (sigma times the derivative with respect to the radius at fixed distance)."""
+    from scipy.special import chndtr
+
+    rho = np.exp(_LOG_RHO)[:, None]
+    t = np.abs(rho + _V[None, :])
+    P = chndtr(rho**2, 2, t**2)
+    dP = np.gradient(P, _LOG_RHO, axis=0) / rho - np.gradient(P, _V, axis=1)
+    return P, dP
+
+
+def _lookup(rho: np.ndarray, v: np.ndarray) -> list:
+    """Bilinear look-up of :func:`_disc_tables` (rho clipped to 0.3-300, v to +-10)."""
+    tabs = _disc_tables()
+    fi = (np.clip(np.log(rho), _LOG_RHO[0], _LOG_RHO[-1]) - _LOG_RHO[0]) * (1.0 / (_LOG_RHO[1] - _LOG_RHO[0]))
+    i0 = np.minimum(fi.astype(np.int64), _LOG_RHO.size - 2)
+    wi = fi - i0
+    fv = np.clip((v - _V[0]) * (1.0 / (_V[1] - _V[0])), 0.0, _V.size - 1.000001)
+    j0 = fv.astype(np.int64)
+    wj = fv - j0
+    k = i0 * _V.size + j0
+    out = []
+    for tab in (t.ravel() for t in tabs):
+        a, b, c, d = tab[k], tab[k + 1], tab[k + _V.size], tab[k + _V.size + 1]
+        lo = a + (b - a) * wj
+        out.append(lo + (c + (d - c) * wj - lo) * wi)
+    return out
+
+
+def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
+    """Model shape ``B`` and ``dB/dR`` at bin radii ``r`` (n, bins) for radii ``R`` (n,)."""
+    from scipy.special import erfcx
+
+    s = o.sigma_px
+    v = (r - R[:, None]) / s
+    B, dB = _lookup(np.broadcast_to((R / s)[:, None], v.shape), v)
+    dB /= s
+    if o.halo_amp != 0.0:
+        k = s / o.halo_w_px
+        phi = np.exp(-0.5 * v * v)
+        H = 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi  # exp(k^2/2 - k v) Phi(v - k)
+        B += o.halo_amp * H
+        dB += o.halo_amp * (k * H - phi / np.sqrt(2.0 * np.pi)) / s
+    return B, dB
+
+
+def _solve2(w, g, B):
+    """Weighted least squares ``g = a B + b``: (sse, a, b) per row."""
+    s0 = w.sum(-1)
+    WB = w * B
+    s1 = WB.sum(-1)
+    s11 = (WB * B).sum(-1)
+    y0 = (w * g).sum(-1)
+    y1 = (WB * g).sum(-1)
+    det = s0 * s11 - s1 * s1
+    det = np.where(det > 1e-12 * np.maximum(s0 * s11, 1e-300), det, np.nan)
+    a = (s0 * y1 - s1 * y0) / det
+    b = (s11 * y0 - s1 * y1) / det
+    return (w * g * g).sum(-1) - a * y1 - b * y0, a, b
+
+
+def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int = 6):
+    """Radius by a coarse grid and Gauss-Newton steps (the linear contrast and background
+    solved with it at each step); ``at_edge`` where it leaves ``r0 +- span``."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (w * g).sum(1) / w.sum(1)
+    mean = np.where(np.isfinite(mean), mean, 0.0)
+    g = g - mean[:, None]  # residuals as small differences, not of squared grey values
+    n = r0.size
+    if R_start is None:
+        offs = np.linspace(-span, span, 7)
+        best = np.full(n, np.inf)
+        R = r0.copy()
+        for off in offs:
+            Rt = np.maximum(r0 + off, 0.3)
+            e, _, _ = _solve2(w, g, _basis(r, Rt, o)[0])
+            e = np.where(np.isfinite(e), e, np.inf)
+            take = e < best
+            best[take], R[take] = e[take], Rt[take]
+    else:
+        R = R_start.copy()
+    step_max = 0.5 * max(o.sigma_px, 0.5)
+    for _ in range(iters):
+        B, dB = _basis(r, R, o)
+        # g = b + a B + c dB (c = a dR), normal equations of the three columns
+        cols = (np.ones_like(B), B, dB)
+        A = np.empty((n, 3, 3))
+        y = np.empty((n, 3))
+        for i in range(3):
+            wi = w * cols[i]
+            y[:, i] = (wi * g).sum(1)
+            for j in range(i, 3):
+                A[:, i, j] = A[:, j, i] = (wi * cols[j]).sum(1)
+        good = np.abs(np.linalg.det(A)) > 1e-300
+        A[~good] = np.eye(3)
+        c = np.linalg.solve(A, y[..., None])[..., 0]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d = np.where(good & (c[:, 1] != 0), c[:, 2] / c[:, 1], 0.0)
+        d = np.clip(np.nan_to_num(d), -step_max, step_max)
+        R = np.maximum(R + d, 0.3)
+        if np.max(np.abs(d)) < 1e-4:
+            break
+    e, a, b = _solve2(w, g, _basis(r, R, o)[0])
+    at_edge = np.abs(R - r0) > span
+    return R, a, b + mean, e, at_edge
+
+
+def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.ndarray, optics: EdgeOptics,
+              span_px: float, rho_min: float = RHO_MIN) -> dict:
+    """Edge radius of every particle from its radial profile (module notes).
+
+    Parameters
+    ----------
+    n_px, grey, r_px : (n, bins) ndarray
+        Pixels, mean grey and mean distance from the centre [px] of each profile bin.
+    r0_px : (n,) ndarray
+        Centre of the radius search [px] (the bins are laid around it).
+    optics : EdgeOptics
+        The image's blur and halo.
+    span_px : float
+        The search covers ``r0 +- span_px``.
+    rho_min : float, optional
+        Least ``R / sigma`` for ``ok``.
+
+    Returns
+    -------
+    dict
+        ``radius_px``, ``contrast``, ``bg``, ``rel_resid`` (residual rms / |contrast|),
+        ``ok`` (n,) arrays.
+    """
+    n = r0_px.size
+    out = {k: np.full(n, np.nan) for k in ("radius_px", "contrast", "bg", "rel_resid")}
+    edge = np.ones(n, bool)
+    w = np.asarray(n_px, np.float64)
+    g = np.where(w > 0, grey, 0.0)
+    r = np.where(w > 0, r_px, 0.0)
+    for i0 in range(0, n, _CHUNK):
+        sl = slice(i0, min(i0 + _CHUNK, n))
+        R, a, b, e, at_edge = _fit_block(w[sl], g[sl], r[sl], np.asarray(r0_px[sl], np.float64), optics, span_px)
+        out["radius_px"][sl], out["contrast"][sl], out["bg"][sl] = R, a, b
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out["rel_resid"][sl] = np.sqrt(np.maximum(e, 0) / np.maximum(w[sl].sum(1), 1)) / np.abs(a)
+        edge[sl] = at_edge
+    a = out["contrast"]
+    fin = np.isfinite(out["radius_px"]) & np.isfinite(a) & (a != 0)
+    sign = np.sign(np.median(a[fin])) if fin.any() else 0.0
+    out["ok"] = (fin & ~edge & (np.sign(a) == sign) & (out["radius_px"] >= rho_min * optics.sigma_px)
+                 & (optics.sigma_px >= SIGMA_MIN_PX))
+    return out
+
+
+def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.ndarray, sigma0_px: float,
+               sample: np.ndarray, span_px: float) -> EdgeOptics:
+    """The image's blur and halo from the profiles of the particles ``sample`` (module notes).
+
+    Parameters
+    ----------
+    n_px, grey, r_px, r0_px :
+        As in :func:`fit_radii` (all particles).
+    sigma0_px : float
+        First guess of the blur [px] (:func:`katimage.segment.measure_kernel.blur_sigma_px`).
+    sample : (k,) int ndarray
+        Rows to estimate the optics on (median-sized, isolated particles).
+    span_px : float
+        Radius search span [px].
+
+    Returns
+    -------
+    EdgeOptics
+        ``sigma_px`` within ``[0.5, 3] x sigma0_px``; a halo only where its fitted amplitude
+        is at most ``HALO_MAX`` of the contrast (beyond, the ring stands for something else,
+        e.g. a highlight or a rim brighter than the interior, and the fitted blur is kept
+        without it).
+    """
+    from scipy.optimize import minimize
+
+    s0 = float(sigma0_px) if np.isfinite(sigma0_px) and sigma0_px > 0 else 1.0
+    if not len(sample):
+        return EdgeOptics(s0)
+    w = np.asarray(n_px[sample], np.float64)
+    g = np.where(w > 0, grey[sample], 0.0)
+    r = np.where(w > 0, r_px[sample], 0.0)
+    r0 = np.asarray(r0_px[sample], np.float64)
+    npx = np.maximum(w.sum(1), 1.0)
+    R_warm = _fit_block(w, g, r, r0, EdgeOptics(s0), span_px)[0]
+
+    def cost(o: EdgeOptics) -> float:
+        _, a, _, e, _ = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=4)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c = e / (a * a) / npx
+        c = c[np.isfinite(c)]
+        return float(np.sum(c)) if c.size else np.inf
+
+    lo, hi = 0.5 * s0, 3.0 * s0
+
+    def optics(x) -> EdgeOptics:
+        sig = float(np.clip(np.exp(x[0]), lo, hi))
+        return EdgeOptics(sig, float(np.clip(x[1], -1.0, 1.0)), float(np.clip(np.exp(x[2]), 0.1, 3.0 * sig)))
+
+    x0 = np.array([np.log(s0), 0.0, np.log(0.7 * s0)])
+    simplex = x0 + np.vstack([np.zeros(3), np.diag([0.2, 0.15, 0.5])])
+    f0 = cost(optics(x0))
+    res = minimize(lambda x: cost(optics(x)), x0, method="Nelder-Mead",
+                   options={"initial_simplex": simplex, "xatol": 0.005, "fatol": 1e-4 * f0, "maxfev": _NM_EVALS})
+    o = optics(res.x)
+    return o if abs(o.halo_amp) <= HALO_MAX else EdgeOptics(o.sigma_px)  # the blur alone
