@@ -71,9 +71,9 @@ def realistic(ppd: int):
 
 #: Targets the default pipeline misses today, with the figure measured (re-measured at each commit).
 MISSES = {
-    "ecd10": "median 6.62 %, p95 14.9 % (bias -0.6 %) misses 0.5 % / 2 %",
+    "ecd10": "median 4.47 %, p95 14.9 % (bias +1.0 %) misses 0.5 % / 2 %",
     "rp10": "recall 0.897 misses 0.98 (precision 0.991)",
-    "ecd20": "median 4.86 %, p95 17.3 % (bias -0.1 %) misses 0.3 % / 1 %",
+    "ecd20": "median 3.07 %, p95 18.4 % (bias +0.8 %) misses 0.3 % / 1 %",
     "rp20": "recall 0.889 misses 0.98 (precision 0.993)",
     "empty": "132 resolved particles (1225 rows) on an empty field (30 % gradient, 25 % vignetting) misses 0",
 }

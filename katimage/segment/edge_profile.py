@@ -16,17 +16,19 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   ``P = F(R^2 / sigma^2; 2, r^2 / sigma^2)``, the cdf of a non-central chi-square, so the
   curvature of a small blurred disc is in the model, not a bias to correct);
 - ``H``: an exponential ring ``exp(-(s - R) / w)`` just outside the edge (``s > R``),
-  blurred by the same Gaussian (closed form, straight-edge approximation): a halo;
-  with ``eta < 0`` and a small ``w`` it also absorbs a rim that is darker or brighter
-  than the interior (limb shading);
+  blurred by the same Gaussian (closed form, straight-edge approximation): a halo
+  (``w >= sigma / 2``: a narrower ring, once blurred, is an edge shift); it also takes
+  up part of a rim darker than the interior (limb shading);
 - ``a``, ``b``: the particle's own contrast and background (linear, solved exactly for
   each trial ``R``), so gradients and neighbours' levels never enter; ``R``: a grid
   search and a parabola through the three best trials.
 
 ``sigma``, ``eta`` and ``w`` belong to the optics and are shared by the whole image. They
-are estimated from the image itself: on up to 80 median-sized, isolated particles,
-``sigma`` first on a grid (no halo), then ``(sigma, eta, w)`` by Nelder-Mead on the sum
-of their fits' residuals (each normalised by its contrast squared and its pixel count).
+are estimated from the image itself: on up to 150 median-sized, isolated particles,
+``(sigma, eta, w)`` by Nelder-Mead from the edge-gradient blur estimate, on the sum of
+their fits' residuals (each normalised by its contrast squared and its pixel count); a
+fitted halo above ``HALO_MAX`` of the contrast is dropped (it stands for a highlight or a
+bright rim, not a halo) and the fitted blur kept.
 Nothing is told: not the PSF, the polarity, the halo, nor the sizes.
 
 Where the model cannot hold, ``ok`` is False: the fit found no minimum inside the search
@@ -51,8 +53,8 @@ RHO_MIN = 2.5
 #: least image blur [px] of the model: the pixel box alone has sd sqrt(1/12) = 0.29 px; a
 #: sharper profile is a hard (binary, thresholded) rendering whose edge the model does not describe
 SIGMA_MIN_PX = 0.3
-_LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 240)
-_V = np.linspace(-10.0, 10.0, 401)
+_LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 160)
+_V = np.linspace(-10.0, 10.0, 321)
 _CHUNK = 2048  # particles per fitting block (bounds the (n, K, bins) temporaries)
 OPTICS_SAMPLE = 150  # particles the optics are fitted on (the median-sized isolated ones)
 _NM_EVALS = 150
@@ -89,12 +91,22 @@ def profile_window(sigma_px: float) -> tuple[float, float, float]:
 @lru_cache(maxsize=1)
 def _disc_tables() -> tuple[np.ndarray, np.ndarray]:
     """``P(rho, v)``, a unit-sigma blurred disc of radius ``rho`` at distance ``|rho + v|``, and
-    ``dP/d rho - dP/dv`` (sigma times the derivative with respect to the radius at fixed distance)."""
-    from scipy.special import chndtr
+    ``dP/d rho - dP/dv`` (sigma times the derivative with respect to the radius at fixed distance).
+
+    ``P(rho, t) = int_0^rho s exp(-(s - t)^2 / 2) I0e(s t) ds`` (the non-central chi-square cdf
+    ``F(rho^2; 2, t^2)``), by 64-point Gauss-Legendre over ``|s - t| <= 9`` (the rest weighs
+    below 1e-18), all entries at once.
+    """
+    from scipy.special import i0e
 
     rho = np.exp(_LOG_RHO)[:, None]
     t = np.abs(rho + _V[None, :])
-    P = chndtr(rho**2, 2, t**2)
+    x, wq = np.polynomial.legendre.leggauss(64)
+    lo = np.maximum(t - 9.0, 0.0)
+    hi = np.clip(t + 9.0, None, rho)
+    half = 0.5 * np.maximum(hi - lo, 0.0)
+    sq = (lo + half)[..., None] + half[..., None] * x
+    P = (wq * sq * np.exp(-0.5 * (sq - t[..., None]) ** 2) * i0e(sq * t[..., None])).sum(-1) * half
     dP = np.gradient(P, _LOG_RHO, axis=0) / rho - np.gradient(P, _V, axis=1)
     return P, dP
 
@@ -257,7 +269,9 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     Returns
     -------
     EdgeOptics
-        ``sigma_px`` within ``[0.5, 3] x sigma0_px``; a halo only where its fitted amplitude
+        ``sigma_px`` within ``[0.5, 3] x sigma0_px``; ``halo_w_px`` within ``[0.5, 3] x
+        sigma_px`` (a narrower ring is, once blurred, an edge shift: fitted, it would move
+        every edge); a halo only where its fitted amplitude
         is at most ``HALO_MAX`` of the contrast (beyond, the ring stands for something else,
         e.g. a highlight or a rim brighter than the interior, and the fitted blur is kept
         without it).
@@ -285,7 +299,8 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
 
     def optics(x) -> EdgeOptics:
         sig = float(np.clip(np.exp(x[0]), lo, hi))
-        return EdgeOptics(sig, float(np.clip(x[1], -1.0, 1.0)), float(np.clip(np.exp(x[2]), 0.1, 3.0 * sig)))
+        # a ring narrower than half the blur is an edge shift, not a halo: it is not fitted
+        return EdgeOptics(sig, float(np.clip(x[1], -1.0, 1.0)), float(np.clip(np.exp(x[2]), 0.5 * sig, 3.0 * sig)))
 
     x0 = np.array([np.log(s0), 0.0, np.log(0.7 * s0)])
     simplex = x0 + np.vstack([np.zeros(3), np.diag([0.2, 0.15, 0.5])])

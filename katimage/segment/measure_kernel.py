@@ -109,10 +109,22 @@ def hist_median(hist: np.ndarray) -> np.ndarray:
 def grouped_median(group: np.ndarray, values: np.ndarray, n_groups: int) -> np.ndarray:
     """Median of ``values`` per group id 0..n_groups-1 (as :func:`numpy.median`); NaN if empty.
 
-    One sort by (group, value) for all groups.
+    One sort for all groups: of the packed key ``group << bits | value`` for non-negative
+    integer values (a plain integer sort, several times faster than a two-key lexsort),
+    else a lexsort by (group, value).
     """
-    order = np.lexsort((values, group))
-    v = values[order].astype(np.float64)
+    values = np.asarray(values)
+    group = np.asarray(group, np.int64)
+    vmax = int(values.max()) if values.size else 0
+    bits = max(vmax, 1).bit_length()
+    if values.dtype.kind in "ui" and (not values.size or values.min() >= 0) and \
+            bits + max(int(n_groups), 1).bit_length() <= 62:
+        key = (group << bits) | values.astype(np.int64)
+        key.sort()
+        v = (key & ((1 << bits) - 1)).astype(np.float64)
+    else:
+        order = np.lexsort((values, group))
+        v = values[order].astype(np.float64)
     cnt = np.bincount(group, minlength=n_groups)
     start = np.cumsum(cnt) - cnt
     med = np.full(n_groups, np.nan)

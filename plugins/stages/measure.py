@@ -44,40 +44,49 @@ the grey-level integral (``subpx_ok``), else the pixel count. Columns: ``d_edge_
 Which diameter is ``d_um``
 --------------------------
 Measured on independent scenes (``tests/_truth_fields.py``: 12-bit camera, shot and read
-noise, lognormal sizes gsd 1.15, random placement; 512^2, seeds 1 (bright) and 2 (dark);
-the default pipeline's own labels; |error| median / p95 and bias in %), one effect at a
-time at 10 px/d (PSF 0.1 d unless named):
+noise, lognormal sizes gsd 1.15, random placement; 512^2, seeds 1 (bright particles) and
+2 (dark); the default pipeline's own labels; |error| median / p95 (bias) in %), one
+effect at a time at 10 px/d (PSF 0.1 d unless named); seeds 3-4 (not tuned on) in
+brackets:
 
-===============  ======================  ======================
-10 px/d          edge fit (default)      grey-level integral
-===============  ======================  ======================
-flat             0.25-0.35 / 0.9-1.0     0.47 / 1.6 (+0.2)
-highlight        1.45 / 2.7 (-0.5)       0.98 / 3.0 (+0.1)
-halo bright      0.49 / 1.3 (+0.5)       4.1 / 5.5 (+2.9)
-halo dark        0.85 / 2.9 (+0.9)       4.1 / 5.7 (-2.4)
-texture          0.45 / 1.3 (+0.4)       0.54 / 1.6 (+0.4)
-limb -0.3        3.5 / 4.6 (-3.5)        3.1 / 4.5 (-3.1)
-limb +0.4        3.3 / 4.3 (+3.3)        3.9 / 5.2 (+3.9)
-gradient         0.31 / 1.0 (+0.1)       0.54 / 1.9 (+0.2)
-touching 35 %    0.39 / 2.3 (+0.2)       0.60 / 4.1 (+0.3)
-dense            0.34 / 2.1 (-0.1)       0.62 / 4.5 (+0.2)
-PSF 0.25 d       flagged (edge_ok 0-1 %) 12 / 21 (+12)
-===============  ======================  ======================
+===============  ==============================  ======================
+10 px/d          edge fit (default)              grey-level integral
+===============  ==============================  ======================
+flat             0.23 / 0.84 (+0.0)              0.47 / 1.6 (+0.2)
+highlight        0.88 / 2.2 (+0.9)               0.98 / 3.0 (+0.1)
+halo bright      0.80 / 1.7 (+0.8) [0.89 / 2.8]  4.1 / 5.5 [4.0 / 5.8]
+halo dark        0.80 / 2.7 (+0.8) [1.1 / 1.9]   4.1 / 5.7 [4.0 / 5.5]
+texture          0.38 / 1.1 (+0.3) [0.25 / 0.78] 0.54 / 1.6 [0.49 / 1.6]
+limb -0.3        1.4 / 2.0 (-1.4)                3.1 / 4.5 (-3.1)
+limb +0.4        3.2 / 4.1 (+3.2)                3.9 / 5.2 (+3.9)
+gradient         0.30 / 1.0 (+0.1)               0.54 / 1.9 (+0.2)
+touching 35 %    0.35 / 1.2 (-0.0)               0.60 / 4.1 (+0.3)
+dense            0.25 / 1.1 (-0.1)               0.62 / 4.5 (+0.2)
+PSF 0.25 d       flagged (edge_ok 0-1 %)         12 / 21 (+12)
+===============  ==============================  ======================
+
+On issue 13's realistic fields (every effect, PSF 0.10-0.25 d, four 1024^2 fields,
+``tests/test_accuracy_independent.py``) the default pipeline's median |error| at 10 px/d
+went from 6.6 % to 4.5 % (p95 14.9 % both), at 20 px/d from 4.9 % to 3.1 % (p95 17 % ->
+18 %): half of those fields have a PSF of 0.2-0.25 d, where the edge is not seen and the
+integral (+8 to +12 %) is kept; the p95 did not move (merged pairs and cut satellites
+are in it; not separated from the sizing here).
 
 So ``d_um`` is the edge-profile diameter (``diameter = "edge"``): it halves the error of
 the integral on flat, textured, tilted and crowded fields (the integral's p95 there came
 from neighbours' light and the cut between touching partners; the edge fit weighs the
-edge and the particle's own side), and removes most of the halo's bias (4 % -> 0.5-0.9 %).
+edge and the particle's own side, and leaves out the pixels near a neighbour), and
+removes most of a halo's bias (4 % -> 0.8-1.1 %) and of a darker rim's (3 % -> 1.4 %).
 Where it does not hold it says so (``edge_ok``) and ``d_um`` falls back to the integral.
-What it does not fix: limb shading (a rim 30-40 % darker or brighter than the centre
-moves the fitted edge by 3 %, as it biases the integral), a highlight (+0.5 % worse median
-than the integral, better p95: when the fitted halo exceeds ``HALO_MAX`` = 0.6 of the
-contrast it is dropped and only the blur is kept), and a PSF of 0.25 d at 10 px/d: no
-edge is seen, and no estimate here holds (integral +12 %, pixel count +28 %); those
-particles are flagged ``edge_ok = False``. ``diameter = "subpixel"`` keeps the
-integral, ``"count"`` the pixel count.
-Reproduce: ``python tests/_measure_figures.py [kinds] [px_per_d,...]`` (integral rows) and
-the module's tests.
+What it does not fix: a rim 40 % brighter than the centre (+3.2 %: the fitted halo
+exceeds ``HALO_MAX`` = 0.6 of the contrast, so only the blur is kept), the residual
++0.8 to +1.1 % of a halo (its amplitude and width trade against each other in the
+image-wide fit), and a PSF of 0.25 d at 10 px/d: no edge is seen and no estimate here
+holds (integral +12 %, pixel count +28 %); those particles are flagged
+``edge_ok = False``.
+``diameter = "subpixel"`` keeps the integral, ``"count"`` the pixel count.
+Reproduce: ``python tests/_measure_figures.py [kinds] [px_per_d,...]`` (integral and contour
+rows) and ``tests/test_measure_kernel.py`` (edge fit on blurred discs with and without halo).
 
 The pixel-count ECD (``d_count_um``) is reported beside it.
 
