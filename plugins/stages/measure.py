@@ -65,6 +65,12 @@ dense            0.25 / 1.1 (-0.1)               0.62 / 4.5 (+0.2)
 PSF 0.25 d       flagged (edge_ok 0-1 %)         12 / 21 (+12)
 ===============  ==============================  ======================
 
+At 20 px/d (same kinds, tuned at 10 px/d only), edge fit against integral: flat 0.12 /
+0.40 against 0.44 / 1.4; halo bright 0.62 / 1.3 against 3.3 / 4.4; halo dark 1.5 / 2.1
+against 3.1 / 4.4; limb -0.3 1.1 / 1.4 against 3.3 / 4.2; limb +0.4 3.0 / 3.8 against
+3.8 / 4.7; highlight 0.95 / 2.0 against 0.70 / 2.3; touching 0.17 / 1.0 against 0.60 /
+3.0; PSF 0.25 d flagged (the integral kept: +8.7 %).
+
 On issue 13's realistic fields (every effect, PSF 0.10-0.25 d, four 1024^2 fields,
 ``tests/test_accuracy_independent.py``) the default pipeline's median |error| at 10 px/d
 went from 6.6 % to 4.5 % (p95 14.9 % both), at 20 px/d from 4.9 % to 3.1 % (p95 17 % ->
