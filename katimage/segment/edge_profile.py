@@ -111,36 +111,46 @@ def _disc_tables() -> tuple[np.ndarray, np.ndarray]:
     return P, dP
 
 
+@lru_cache(maxsize=1)
+def _pairs() -> np.ndarray:
+    """(rho x v, 2) table of ``(P, dP)`` pairs: one gather fetches both."""
+    P, dP = _disc_tables()
+    return np.stack([P.ravel(), dP.ravel()], -1)
+
+
 def _lookup(rho: np.ndarray, v: np.ndarray) -> list:
-    """Bilinear look-up of :func:`_disc_tables` (rho clipped to 0.3-300, v to +-10)."""
-    tabs = _disc_tables()
+    """Bilinear look-up of :func:`_disc_tables` (rho clipped to 0.3-300, v to +-10).
+
+    ``rho`` may be (n, 1) (one radius per row of ``v``): its index is then computed per row.
+    """
+    tab = _pairs()
     fi = (np.clip(np.log(rho), _LOG_RHO[0], _LOG_RHO[-1]) - _LOG_RHO[0]) * (1.0 / (_LOG_RHO[1] - _LOG_RHO[0]))
     i0 = np.minimum(fi.astype(np.int64), _LOG_RHO.size - 2)
-    wi = fi - i0
+    wi = (fi - i0)[..., None]
     fv = np.clip((v - _V[0]) * (1.0 / (_V[1] - _V[0])), 0.0, _V.size - 1.000001)
     j0 = fv.astype(np.int64)
-    wj = fv - j0
+    wj = (fv - j0)[..., None]
     k = i0 * _V.size + j0
-    out = []
-    for tab in (t.ravel() for t in tabs):
-        a, b, c, d = tab[k], tab[k + 1], tab[k + _V.size], tab[k + _V.size + 1]
-        lo = a + (b - a) * wj
-        out.append(lo + (c + (d - c) * wj - lo) * wi)
-    return out
+    a, b, c, d = tab[k], tab[k + 1], tab[k + _V.size], tab[k + _V.size + 1]
+    lo = a + (b - a) * wj
+    out = lo + (c + (d - c) * wj - lo) * wi
+    return [out[..., 0], out[..., 1]]
 
 
 def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
     """Model shape ``B`` and ``dB/dR`` at bin radii ``r`` (n, bins) for radii ``R`` (n,)."""
-    from scipy.special import erfcx
+    from scipy.special import erfcx, ndtr
 
     s = o.sigma_px
     v = (r - R[:, None]) / s
-    B, dB = _lookup(np.broadcast_to((R / s)[:, None], v.shape), v)
+    B, dB = _lookup((R / s)[:, None], v)
     dB /= s
     if o.halo_amp != 0.0:
         k = s / o.halo_w_px
         phi = np.exp(-0.5 * v * v)
-        H = 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi  # exp(k^2/2 - k v) Phi(v - k)
+        with np.errstate(over="ignore", invalid="ignore", under="ignore"):  # each branch where it is finite
+            H = np.where(v < k, 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi,  # exp(k^2/2 - k v) Phi(v - k)
+                         np.exp(0.5 * k * k - k * v) * ndtr(v - k))
         B += o.halo_amp * H
         dB += o.halo_amp * (k * H - phi / np.sqrt(2.0 * np.pi)) / s
     return B, dB
