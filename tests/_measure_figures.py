@@ -2,9 +2,11 @@
 
 Run ``python tests/_measure_figures.py [kinds] [px_per_d,...]`` (slow: about a minute per
 row on one core). Scenes: :mod:`_truth_fields` (independent of katimage), two seeds of
-768^2 per row; labels from the default pipeline; sub-pixel (``measure``), contour
+768^2 per row; labels from the default pipeline; edge fit (``measure``), sub-pixel
+(``measure`` with ``diameter = "subpixel"``), contour
 (``measure_contour``) and pixel-count diameters of the same labels, matched to the truth
-one to one (recall of the segmentation beside them).
+one to one (recall of the segmentation beside them). ``edge fit``: the default ``d_um``
+(edge-profile fit, the integral where ``edge_ok`` is False).
 """
 
 from __future__ import annotations
@@ -45,15 +47,17 @@ def row(kind: str, d_px: float, seeds=(0, 1)) -> dict:
     from katimage.registry import create
     from katimage.segment import default_pipeline
 
-    errs: dict[str, list] = {"sub-pixel": [], "contour": [], "pixel count": []}
+    errs: dict[str, list] = {"edge fit": [], "sub-pixel": [], "contour": [], "pixel count": []}
     recall = []
     for seed in seeds:
         f = scene(kind, d_px, seed)
         labels = default_pipeline().run(f.image, 1.0).labels
-        sub = create("stage", {"use": "measure"}).apply(f.image, labels, 1.0)
+        edge = create("stage", {"use": "measure"}).apply(f.image, labels, 1.0)
+        sub = create("stage", {"use": "measure", "diameter": "subpixel"}).apply(f.image, labels, 1.0)
         con = create("stage", {"use": "measure_contour"}).apply(f.image, labels, 1.0)
         y, x = sub["y_um"] - 0.5, sub["x_um"] - 0.5
-        for name, d in (("sub-pixel", sub["d_um"]), ("contour", con["d_um"]), ("pixel count", sub["d_count_um"])):
+        for name, d in (("edge fit", edge["d_um"]), ("sub-pixel", sub["d_um"]), ("contour", con["d_um"]),
+                        ("pixel count", sub["d_count_um"])):
             m = match_truth(f.truth, y, x, d, edge=sub["edge"], resolved=d >= 0.6 * d_px)
             errs[name].append(m.rel_err)
             if name == "sub-pixel":

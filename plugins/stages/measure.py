@@ -91,8 +91,9 @@ image-wide fit), and a PSF of 0.25 d at 10 px/d: no edge is seen and no estimate
 holds (integral +12 %, pixel count +28 %); those particles are flagged
 ``edge_ok = False``.
 ``diameter = "subpixel"`` keeps the integral, ``"count"`` the pixel count.
-Reproduce: ``python tests/_measure_figures.py [kinds] [px_per_d,...]`` (integral and contour
-rows) and ``tests/test_measure_kernel.py`` (edge fit on blurred discs with and without halo).
+The same kinds on other seeds (768^2, gsd 1.1): ``python tests/_measure_figures.py [kinds]
+[px_per_d,...]`` (edge fit, integral, contour, pixel count); ``tests/test_measure_kernel.py``
+checks the edge fit on blurred discs with and without a halo, and its flag on a blob.
 
 The pixel-count ECD (``d_count_um``) is reported beside it.
 
