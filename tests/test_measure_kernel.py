@@ -293,3 +293,18 @@ def test_edge_fit_flags_a_blob_blurred_over_its_width():
     assert ok.mean() < 0.2
     np.testing.assert_array_equal(np.isnan(np.asarray(t["d_edge_um"])), ~ok)
     assert np.all(np.isfinite(np.asarray(t["d_um"])))
+
+
+def test_nelder_mead_steps_as_scipy():
+    """The edge fit's Nelder-Mead (kept out of the measure command's imports) takes scipy's steps."""
+    from scipy.optimize import minimize
+
+    from katimage.segment.edge_profile import _nelder_mead
+
+    f = lambda x: (1 - x[0]) ** 2 + 5 * (x[1] - x[0] ** 2) ** 2 + 0.3 * (x[2] - 0.5) ** 2  # noqa: E731
+    x0 = np.array([-0.5, 1.2, 2.0])
+    simplex = x0 + np.vstack([np.zeros(3), np.diag([0.2, 0.15, 0.5])])
+    for maxfev in (40, 400):
+        ref = minimize(f, x0, method="Nelder-Mead",
+                       options={"initial_simplex": simplex, "xatol": 1e-6, "fatol": 1e-9, "maxfev": maxfev}).x
+        np.testing.assert_allclose(_nelder_mead(f, simplex, xatol=1e-6, fatol=1e-9, maxfev=maxfev), ref, rtol=0, atol=1e-12)

@@ -286,8 +286,6 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
         e.g. a highlight or a rim brighter than the interior, and the fitted blur is kept
         without it).
     """
-    from scipy.optimize import minimize
-
     s0 = float(sigma0_px) if np.isfinite(sigma0_px) and sigma0_px > 0 else 1.0
     if not len(sample):
         return EdgeOptics(s0)
@@ -315,7 +313,72 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     x0 = np.array([np.log(s0), 0.0, np.log(0.7 * s0)])
     simplex = x0 + np.vstack([np.zeros(3), np.diag([0.2, 0.15, 0.5])])
     f0 = cost(optics(x0))
-    res = minimize(lambda x: cost(optics(x)), x0, method="Nelder-Mead",
-                   options={"initial_simplex": simplex, "xatol": 0.005, "fatol": 1e-4 * f0, "maxfev": _NM_EVALS})
-    o = optics(res.x)
+    o = optics(_nelder_mead(lambda x: cost(optics(x)), simplex, xatol=0.005, fatol=1e-4 * f0, maxfev=_NM_EVALS))
     return o if abs(o.halo_amp) <= HALO_MAX else EdgeOptics(o.sigma_px)  # the blur alone
+
+
+class _Budget(Exception):
+    pass
+
+
+def _nelder_mead(f, simplex: np.ndarray, *, xatol: float, fatol: float, maxfev: int) -> np.ndarray:
+    """Nelder-Mead (Nelder & Mead 1965; the steps and stopping rule of ``scipy.optimize``'s
+    ``Nelder-Mead``, which the measure command does not import for its start-up time).
+
+    Returns the best vertex when the simplex is within ``xatol`` and its values within
+    ``fatol``, or after ``maxfev`` evaluations.
+    """
+    calls = [0]
+
+    def fun(x):
+        if calls[0] >= maxfev:
+            raise _Budget
+        calls[0] += 1
+        return f(x)
+
+    sim = np.array(simplex, dtype=np.float64)
+    n = sim.shape[1]
+    fsim = np.full(n + 1, np.inf)
+    try:
+        for k in range(n + 1):
+            fsim[k] = fun(sim[k])
+        order = np.argsort(fsim)
+        sim, fsim = sim[order], fsim[order]
+        it = 0
+        while calls[0] < maxfev and it < 200 * n:
+            if np.max(np.abs(sim[1:] - sim[0])) <= xatol and np.max(np.abs(fsim[0] - fsim[1:])) <= fatol:
+                break
+            xbar = sim[:-1].mean(0)
+            xr = 2.0 * xbar - sim[-1]
+            fxr = fun(xr)
+            shrink = False
+            if fxr < fsim[0]:
+                xe = 3.0 * xbar - 2.0 * sim[-1]
+                fxe = fun(xe)
+                sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
+            elif fxr < fsim[-2]:
+                sim[-1], fsim[-1] = xr, fxr
+            elif fxr < fsim[-1]:
+                xc = 1.5 * xbar - 0.5 * sim[-1]
+                fxc = fun(xc)
+                if fxc <= fxr:
+                    sim[-1], fsim[-1] = xc, fxc
+                else:
+                    shrink = True
+            else:
+                xcc = 0.5 * xbar + 0.5 * sim[-1]
+                fxcc = fun(xcc)
+                if fxcc < fsim[-1]:
+                    sim[-1], fsim[-1] = xcc, fxcc
+                else:
+                    shrink = True
+            if shrink:
+                for j in range(1, n + 1):
+                    sim[j] = sim[0] + 0.5 * (sim[j] - sim[0])
+                    fsim[j] = fun(sim[j])
+            it += 1
+            order = np.argsort(fsim)
+            sim, fsim = sim[order], fsim[order]
+    except _Budget:
+        pass
+    return sim[int(np.argmin(fsim))]
