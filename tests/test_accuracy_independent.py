@@ -75,7 +75,6 @@ MISSES = {
     "rp10": "recall 0.897 misses 0.98 (precision 0.991)",
     "ecd20": "median 4.86 %, p95 17.3 % (bias -0.1 %) misses 0.3 % / 1 %",
     "rp20": "recall 0.889 misses 0.98 (precision 0.993)",
-    "empty": "132 resolved particles (1225 rows) on an empty field (30 % gradient, 25 % vignetting) misses 0",
 }
 
 

@@ -73,9 +73,6 @@ def test_sem_sio2_dense_touching_spheres():
         assert fragment_share(r.labels) < 0.02, f.name
 
 
-@pytest.mark.xfail(strict=True, reason="the field with a 20 % gradient gives 5 unresolved specks at its bright edge "
-                   "(the flat-field surface, fitted on the first split's background, is extrapolated there); the image "
-                   "is refused (all_unresolved), so no size is reported, but the target is no object at all")
 def test_field_without_particles_gives_no_particles():
     rng = np.random.default_rng(1)
     yy, xx = np.mgrid[:512, :512]

@@ -78,9 +78,10 @@ def physical_float(quantity: str, *, allow_zero: bool = False):
 
     With ``allow_zero`` (an uncertainty) 0 is accepted too.
     """
-    from katimage._validate import in_physical_range
 
     def parse(text: str) -> float:
+        from katimage._validate import in_physical_range  # here, not at parser build: it imports numpy
+
         value = nonnegative_float(text) if allow_zero else positive_float(text)
         if value == 0:
             return value

@@ -139,15 +139,27 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     if not use.any():
         return float("nan")
     img = cv2.GaussianBlur(np.asarray(image, np.float32), (0, 0), 1.0)
-    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-    grad = np.hypot(gx, gy)
-    lab32 = labels.astype(np.float32)  # exact for labels < 2**24
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    del img
+    grad = cv2.magnitude(gx, gy)
+    del gx, gy
+    n_lab = int(labels.max())
+    lab_cv = labels.astype(np.uint16 if n_lab < 2**16 else np.float32)  # exact (float32: labels < 2**24)
     k = np.ones((5, 5), np.uint8)
-    grown = cv2.dilate(lab32, k)
-    ring = (grown > 0) & ~(cv2.erode(lab32, k) > 0)  # 2 px either side of the outlines
-    per = np.zeros(int(labels.max()) + 1)
-    np.maximum.at(per, grown[ring].astype(np.int64), grad[ring])
+    grown = cv2.dilate(lab_cv, k)
+    ring = cv2.erode(lab_cv, k) == 0
+    ring &= grown > 0  # 2 px either side of the outlines
+    lab_ring = grown[ring].astype(np.int64)
+    g_ring = grad[ring]
+    del grown, grad, ring
+    # the largest gradient of each label: sort by label, reduce each run
+    order = np.argsort(lab_ring, kind="stable")
+    lab_ring, g_ring = lab_ring[order], g_ring[order]
+    per = np.zeros(n_lab + 1)
+    if lab_ring.size:
+        starts = np.flatnonzero(np.r_[True, lab_ring[1:] != lab_ring[:-1]])
+        per[lab_ring[starts]] = np.maximum.reduceat(g_ring, starts)
     ids = np.asarray(table["label"], np.int64)[use]
     gmax = per[ids]
     contrast = np.abs(np.asarray(table["fg_grey"], float) - np.asarray(table["bg_grey"], float))[use]
@@ -200,7 +212,7 @@ def _noise_gain(pipeline, px_um: float) -> float:
     return float(np.std(core))
 
 
-def image_figures(res, pipeline=None) -> dict:
+def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noise_sd: float | None = None) -> dict:
     """The measured figures the image checks decide on.
 
     Parameters
@@ -209,6 +221,11 @@ def image_figures(res, pipeline=None) -> dict:
     pipeline : Pipeline, optional
         The pipeline that produced ``res`` (for ``min_px_per_d`` and, when ``res.filtered``
         was not kept, to filter the image again for the noise floor of the threshold).
+    filtered : (M, N) ndarray, optional
+        The image after the pipeline's filters, when the caller still holds it
+        (:meth:`Pipeline.run <katimage.segment.pipeline.Pipeline.run>`): not filtered again.
+    noise_sd : float, optional
+        :func:`~katimage.segment.noise.pixel_noise_sd` of ``res.image``, when already measured.
 
     Returns
     -------
@@ -238,7 +255,7 @@ def image_figures(res, pipeline=None) -> dict:
     fig["background_connected"] = _background_connected(labels)
     nf, nt = _fragments(labels) if n else (0, 0)
     fig["n_fragments"], fig["fragment_share"] = nf, (nf / nt if nt else float("nan"))
-    noise = pixel_noise_sd(res.image)
+    noise = float(noise_sd) if noise_sd is not None else pixel_noise_sd(res.image)
     fig["noise_sd"] = noise
     if n and "fg_grey" in t and "bg_grey" in t:
         use = resolved if resolved.any() else np.ones(n, bool)
@@ -248,7 +265,7 @@ def image_figures(res, pipeline=None) -> dict:
         fig["contrast_noise"] = float("nan")
     fig["threshold_k"] = float("nan")
     if n and noise > 0:
-        filt = np.asarray(_filtered(res, pipeline), dtype=np.float64)
+        filt = np.asarray(filtered if filtered is not None else _filtered(res, pipeline))
         c, _, nb = background_stats(filt, fg)
         noise_f = noise * _noise_gain(pipeline, res.px_um)
         fig["noise_sd_filtered"] = noise_f
@@ -351,12 +368,14 @@ def image_findings(fig: dict) -> list[Finding]:
     return out
 
 
-def check_segmentation(res, pipeline=None) -> list[Finding]:
+def check_segmentation(res, pipeline=None, *, filtered: np.ndarray | None = None,
+                       noise_sd: float | None = None) -> list[Finding]:
     """The image findings of ``res`` (:func:`image_figures` then :func:`image_findings`).
 
     The figures are stored in ``res.info["checks"]`` so that reports can show them.
+    ``filtered`` and ``noise_sd``: as in :func:`image_figures`.
     """
-    fig = image_figures(res, pipeline)
+    fig = image_figures(res, pipeline, filtered=filtered, noise_sd=noise_sd)
     if isinstance(res.info, dict):
         res.info["checks"] = fig
     return image_findings(fig)

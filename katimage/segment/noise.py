@@ -42,13 +42,34 @@ _MAD_TO_SD = 1.482602218505602  # 1 / Phi^-1(3/4)
 def robust_stats(values) -> tuple[float, float]:
     """Median and MAD-based sd of ``values`` (NaN-free 1-D array) -> ``(center, sd)``.
 
-    Returns ``(nan, nan)`` for an empty input.
+    Returns ``(nan, nan)`` for an empty input. Integer values of at most 16 bits (8- and
+    16-bit images) take an exact counting path: the same two numbers as the float64
+    medians, without a float64 copy or a sort of the values.
     """
-    v = np.asarray(values, dtype=np.float64).ravel()
+    v = np.asarray(values).ravel()
     if v.size == 0:
         return float("nan"), float("nan")
+    if v.dtype.kind in "ui" and v.dtype.itemsize <= 2:
+        lo = int(v.min())
+        counts = np.bincount((v.astype(np.int32) - lo) if lo or v.dtype.kind == "i" else v)
+        vals = np.flatnonzero(counts)
+        counts = counts[vals]
+        vals = (vals + lo).astype(np.float64)
+        c = _median_of_counts(vals, counts)
+        d = np.abs(vals - c)
+        order = np.argsort(d, kind="stable")
+        return c, float(_MAD_TO_SD * _median_of_counts(d[order], counts[order]))
+    v = v.astype(np.float64, copy=False)
     c = float(np.median(v))
     return c, float(_MAD_TO_SD * np.median(np.abs(v - c)))
+
+
+def _median_of_counts(sorted_vals: np.ndarray, counts: np.ndarray) -> float:
+    """``np.median`` of the values ``sorted_vals`` repeated ``counts`` times (the mean of the two middle ones)."""
+    cum = np.cumsum(counts)
+    n = int(cum[-1])
+    lo, hi = np.searchsorted(cum, [(n - 1) // 2, n // 2], side="right")
+    return float(np.mean([sorted_vals[lo], sorted_vals[hi]]))
 
 
 def pixel_noise_sd(image: np.ndarray, *, block_px: int = 32) -> float:
@@ -73,20 +94,27 @@ def pixel_noise_sd(image: np.ndarray, *, block_px: int = 32) -> float:
     absolute response times sqrt(pi/2)/6 estimates s [1]_; the median over blocks rejects
     the blocks that hold particle edges.
     """
-    img = np.asarray(image, dtype=np.float64)
+    img = np.asarray(image)
     if img.ndim != 2 or min(img.shape) < 3:
         return 0.0
-    r = (img[:-2, :-2] - 2 * img[:-2, 1:-1] + img[:-2, 2:]
-         - 2 * img[1:-1, :-2] + 4 * img[1:-1, 1:-1] - 2 * img[1:-1, 2:]
-         + img[2:, :-2] - 2 * img[2:, 1:-1] + img[2:, 2:])
-    a = np.abs(r)
+    import cv2
+
+    if img.dtype not in (np.uint8, np.uint16, np.int16, np.float32):
+        img = img.astype(np.float32)
+    # the 3 x 3 operator in one cv2 pass (float32 output); the border rows/columns are cut off
+    r = cv2.filter2D(img, cv2.CV_32F, _IMMERKAER, borderType=cv2.BORDER_REPLICATE)
+    a = np.abs(r[1:-1, 1:-1], out=r[1:-1, 1:-1])
     b = int(max(4, block_px))
     m, n = (a.shape[0] // b) * b, (a.shape[1] // b) * b
     scale = np.sqrt(np.pi / 2.0) / 6.0
     if m == 0 or n == 0:
-        return float(scale * a.mean())
-    local = a[:m, :n].reshape(m // b, b, n // b, b).mean(axis=(1, 3))
+        return float(scale * a.mean(dtype=np.float64))
+    # block means: an area resize by an integer factor averages exactly the b x b blocks
+    local = cv2.resize(np.ascontiguousarray(a[:m, :n]), (n // b, m // b), interpolation=cv2.INTER_AREA)
     return float(scale * np.median(local))
+
+
+_IMMERKAER = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 
 def background_stats(image: np.ndarray, mask: np.ndarray, *, margin_px: int = 2) -> tuple[float, float, int]:

@@ -314,9 +314,14 @@ class Pipeline:
         px_um = positive("px_um", px_um, fix="give the pixel size [um/px] (--px-um)")
         filtered = image
         info: dict = {}
-        for stage in self.filters:
+        raw_noise = None  # the pixel noise of ``image``, when the first filter measured it
+        for i, stage in enumerate(self.filters):
             if _owns(stage, "apply_with_info", "apply"):
                 filtered, stage_info = stage.apply_with_info(filtered, px_um)
+                stage_info = dict(stage_info)
+                noise = stage_info.pop("noise_sd", None)
+                if i == 0:
+                    raw_noise = noise
                 info.update(stage_info)
             else:
                 filtered = stage.apply(filtered, px_um)
@@ -326,8 +331,11 @@ class Pipeline:
         else:  # a third-party stage that overrides level/mask only
             level = self.threshold.level(filtered)
             mask, polarity = self.threshold.mask(filtered, level)
+        # the checks need the filtered image (the noise floor of the threshold): kept, not
+        # filtered again; for an 8-bit image it is one byte a pixel
+        for_checks = filtered
         if not keep_intermediates:
-            filtered = None  # free it before the label image exists
+            filtered = None
         partition = self.split.apply(mask, self.label.connectivity) if self.split is not None else None
         if _with_apply(self.label, "apply_with_slices"):
             labels, slices = self.label.apply_with_slices(mask, partition)
@@ -353,7 +361,7 @@ class Pipeline:
         )
         from katimage.segment.checks import check_segmentation
 
-        res.findings = check_segmentation(res, self)  # image verdicts (katimage.segment.checks)
+        res.findings = check_segmentation(res, self, filtered=for_checks, noise_sd=raw_noise)  # image verdicts
         return res
 
 

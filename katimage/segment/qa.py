@@ -47,23 +47,69 @@ def hull_fragments(labels: np.ndarray, *, min_px: int = 10) -> tuple[np.ndarray,
     n = int(lab.max(initial=0))
     if n == 0:
         return np.zeros(0, np.int64), np.zeros(0, bool)
-    area = np.bincount(lab.ravel(), minlength=n + 1)
+    flat = lab.ravel()
+    area = np.bincount(flat, minlength=n + 1)
     ids = np.flatnonzero(area >= min_px)
     ids = ids[ids > 0]
     if ids.size == 0:
         return ids, np.zeros(0, bool)
-    cy, cx = (np.asarray(c) for c in zip(*ndimage.center_of_mass(np.ones(lab.shape), lab, ids)))
+    # centroids: mean pixel row and column of each label (as ndimage.center_of_mass, exactly)
+    idx = np.flatnonzero(flat)
+    own = flat[idx]
+    rows, cols = np.divmod(idx, lab.shape[1])
+    cnt = area.astype(np.float64)
+    cy = np.bincount(own, weights=rows, minlength=n + 1)[ids] / cnt[ids]
+    cx = np.bincount(own, weights=cols, minlength=n + 1)[ids] / cnt[ids]
+    del idx, own, rows, cols
+    py = np.clip(np.rint(cy).astype(np.int64), 0, lab.shape[0] - 1)
+    px = np.clip(np.rint(cx).astype(np.int64), 0, lab.shape[1] - 1)
     slices = ndimage.find_objects(lab)
-    hull_img = np.zeros(lab.shape, np.int32)
-    for k in ids[np.argsort(area[ids], kind="stable")]:  # the largest hull is drawn last
-        sl = slices[k - 1]
-        own = (lab[sl] == k).astype(np.uint8)
-        contours, _ = cv2.findContours(own, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        pts = np.concatenate(contours).reshape(-1, 2) + np.array([sl[1].start, sl[0].start])
-        cv2.fillConvexPoly(hull_img, cv2.convexHull(pts), int(k))
-    at = hull_img[np.clip(np.rint(cy).astype(int), 0, lab.shape[0] - 1), np.clip(np.rint(cx).astype(int), 0, lab.shape[1] - 1)]
-    inside = (at != ids) & (at > 0) & (area[at] > area[ids])
+    box = np.array([(sl[0].start, sl[0].stop, sl[1].start, sl[1].stop) for sl in (slices[k - 1] for k in ids)], np.int64)
+    # a hull lies within its object's bounding box: only the (point, box) pairs where the box
+    # holds the point and its object is the larger one need a hull (few, on round particles)
+    pts, objs = _points_in_boxes(py, px, box)
+    sel = area[ids[objs]] > area[ids[pts]]
+    pts, objs = pts[sel], objs[sel]
+    inside = np.zeros(ids.size, bool)
+    for o in np.unique(objs):
+        k = int(ids[o])
+        y0, y1, x0, x1 = (int(v) for v in box[o])
+        own_k = (lab[y0:y1, x0:x1] == k).astype(np.uint8)
+        contours, _ = cv2.findContours(own_k, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        hull = np.zeros(own_k.shape, np.uint8)
+        cv2.fillConvexPoly(hull, cv2.convexHull(np.concatenate(contours).reshape(-1, 2)), 1)
+        p = pts[objs == o]
+        inside[p[hull[py[p] - y0, px[p] - x0] > 0]] = True
     return ids, inside
+
+
+def _points_in_boxes(py: np.ndarray, px: np.ndarray, box: np.ndarray, cell: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """All (point i, box j) with point i inside box j (rows ``y0 <= y < y1``, columns ``x0 <= x < x1``).
+
+    Boxes are binned into ``cell`` x ``cell`` cells; a point meets only the boxes of its cell.
+    """
+    if box.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    cy0, cy1 = box[:, 0] // cell, (box[:, 1] - 1) // cell
+    cx0, cx1 = box[:, 2] // cell, (box[:, 3] - 1) // cell
+    ny, nx = cy1 - cy0 + 1, cx1 - cx0 + 1
+    per = ny * nx
+    j = np.repeat(np.arange(box.shape[0]), per)
+    k = np.arange(per.sum()) - np.repeat(np.cumsum(per) - per, per)
+    cyy = cy0[j] + k // nx[j]
+    cxx = cx0[j] + k % nx[j]
+    width = int(cx1.max()) + 2
+    key_box = cyy * width + cxx
+    order = np.argsort(key_box, kind="stable")
+    key_box, j = key_box[order], j[order]
+    key_pt = (py // cell) * width + (px // cell)
+    lo = np.searchsorted(key_box, key_pt, side="left")
+    hi = np.searchsorted(key_box, key_pt, side="right")
+    m = hi - lo
+    i = np.repeat(np.arange(py.size), m)
+    jj = j[np.repeat(lo, m) + (np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m))]
+    ok = (py[i] >= box[jj, 0]) & (py[i] < box[jj, 1]) & (px[i] >= box[jj, 2]) & (px[i] < box[jj, 3])
+    return i[ok], jj[ok]
 
 
 def fragment_share(labels: np.ndarray, *, min_px: int = 10) -> float:
