@@ -89,6 +89,7 @@ near-empty by design; it is reported only together with a threshold inside the n
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -204,6 +205,15 @@ def _noise_gain(pipeline, px_um: float) -> float:
     filters = tuple(pipeline.filters) if pipeline is not None else ()
     if not filters:
         return 1.0
+    try:
+        return _noise_gain_of(filters, float(px_um))
+    except TypeError:  # a third-party filter that is not hashable
+        return _noise_gain_of.__wrapped__(filters, float(px_um))
+
+
+@functools.lru_cache(maxsize=32)
+def _noise_gain_of(filters: tuple, px_um: float) -> float:
+    """:func:`_noise_gain` of a tuple of (frozen, hashable) filter stages, once per process."""
     patch = np.random.default_rng(12345).normal(0.0, 1.0, (128, 128))
     out = patch
     for stage in filters:

@@ -129,17 +129,25 @@ def _poly_terms(y: np.ndarray, x: np.ndarray, order: int) -> np.ndarray:
 def _poly_surface(coef: np.ndarray, ys: np.ndarray, xs: np.ndarray, order: int) -> np.ndarray:
     """(len(ys), len(xs)) float32 polynomial of :func:`_poly_terms` at every (y, x) of a grid, exactly.
 
-    ``sum_i y^i (sum_j c_ij x^j)`` is one (M, order + 1) @ (order + 1, N) product: no
-    coarse grid, no interpolation, no (M, N, T) temporary.
+    ``sum_i y^i (sum_j c_ij x^j)``: a polynomial in y whose coefficients are rows of x
+    polynomials, by Horner's rule in float32; no coarse grid, no interpolation, no
+    (M, N, T) temporary.
     """
-    Y = np.stack([ys**i for i in range(order + 1)], axis=1)
     X = np.zeros((order + 1, xs.size))
     k = 0
     for i in range(order + 1):
         for j in range(order + 1 - i):
             X[i] += coef[k] * xs**j
             k += 1
-    return (Y @ X).astype(np.float32)
+    X = X.astype(np.float32)
+    # Horner in y over rows of x polynomials (broadcast products: no threaded BLAS call)
+    y = ys.astype(np.float32)[:, None]
+    out = np.empty((ys.size, xs.size), np.float32)
+    out[...] = X[order]
+    for i in range(order - 1, -1, -1):
+        out *= y
+        out += X[i]
+    return out
 
 
 def _unit(n_px: int, full_px: int, step: float = 1.0, offset: float = 0.0) -> np.ndarray:
@@ -200,7 +208,10 @@ def fit_background(image: np.ndarray, background: np.ndarray, order: int = 2, *,
     for _ in range(3):
         if np.count_nonzero(keep) < n_terms * 4:
             break
-        coef = np.linalg.lstsq(A[keep], v[keep], rcond=None)[0]
+        Ak = A[keep]
+        # normal equations (coordinates in [-1, 1], at most 15 terms: well conditioned); einsum
+        # and a 15 x 15 solve stay out of the threaded BLAS, which stalls on a loaded machine
+        coef = np.linalg.solve(np.einsum("ki,kj->ij", Ak, Ak), np.einsum("ki,k->i", Ak, v[keep]))
         r = v - A @ coef
         _, sd = robust_stats(r[keep])
         if not np.isfinite(sd) or sd == 0:
