@@ -140,20 +140,18 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     if not use.any():
         return float("nan")
     img = cv2.GaussianBlur(np.asarray(image, np.float32), (0, 0), 1.0)
-    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-    del img
-    grad = cv2.magnitude(gx, gy)
-    del gx, gy
     n_lab = int(labels.max())
     lab_cv = labels.astype(np.uint16 if n_lab < 2**16 else np.float32)  # exact (float32: labels < 2**24)
     k = np.ones((5, 5), np.uint8)
     grown = cv2.dilate(lab_cv, k)
     ring = cv2.erode(lab_cv, k) == 0
+    del lab_cv
     ring &= grown > 0  # 2 px either side of the outlines
-    lab_ring = grown[ring].astype(np.int64)
-    g_ring = grad[ring]
-    del grown, grad, ring
+    ys, xs = np.nonzero(ring)
+    lab_ring = grown[ys, xs].astype(np.int64)
+    del grown, ring
+    g_ring = _sobel_magnitude_at(img, ys, xs)
+    del img, ys, xs
     # the largest gradient of each label: sort by label, reduce each run
     order = np.argsort(lab_ring, kind="stable")
     lab_ring, g_ring = lab_ring[order], g_ring[order]
@@ -171,6 +169,22 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     sd_tot = contrast[ok] / (np.sqrt(2 * np.pi) * gmax[ok])
     sd = np.sqrt(np.clip(sd_tot**2 - 1.2**2, 0.0, None))  # 1.2 px: the 1 px smoothing and the Sobel, measured on drawn discs
     return float(np.median(sd / d_px[ok]))
+
+
+def _sobel_magnitude_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """|gradient| of 3 x 3 Sobel kernels / 8 at the pixels ``(ys, xs)`` of a float32 image.
+
+    The values of ``cv2.Sobel`` (reflected borders, ``BORDER_REFLECT_101``) at those pixels
+    only: no full-image gradient images.
+    """
+    h, w = img.shape
+    ym = np.where(ys > 0, ys - 1, min(1, h - 1))
+    yp = np.where(ys < h - 1, ys + 1, max(h - 2, 0))
+    xm = np.where(xs > 0, xs - 1, min(1, w - 1))
+    xp = np.where(xs < w - 1, xs + 1, max(w - 2, 0))
+    gx = (img[ym, xp] + 2 * img[ys, xp] + img[yp, xp]) - (img[ym, xm] + 2 * img[ys, xm] + img[yp, xm])
+    gy = (img[yp, xm] + 2 * img[yp, xs] + img[yp, xp]) - (img[ym, xm] + 2 * img[ym, xs] + img[ym, xp])
+    return np.hypot(gx, gy) * np.float32(0.125)
 
 
 def _background_connected(labels: np.ndarray) -> float:

@@ -101,17 +101,24 @@ def pixel_noise_sd(image: np.ndarray, *, block_px: int = 32) -> float:
 
     if img.dtype not in (np.uint8, np.uint16, np.int16, np.float32):
         img = img.astype(np.float32)
-    # the 3 x 3 operator in one cv2 pass (float32 output); the border rows/columns are cut off
-    r = cv2.filter2D(img, cv2.CV_32F, _IMMERKAER, borderType=cv2.BORDER_REPLICATE)
-    a = np.abs(r[1:-1, 1:-1], out=r[1:-1, 1:-1])
     b = int(max(4, block_px))
-    m, n = (a.shape[0] // b) * b, (a.shape[1] // b) * b
     scale = np.sqrt(np.pi / 2.0) / 6.0
+    M, N = img.shape[0] - 2, img.shape[1] - 2  # the operator's valid region
+    m, n = (M // b) * b, (N // b) * b
     if m == 0 or n == 0:
-        return float(scale * a.mean(dtype=np.float64))
-    # block means: an area resize by an integer factor averages exactly the b x b blocks
-    local = cv2.resize(np.ascontiguousarray(a[:m, :n]), (n // b, m // b), interpolation=cv2.INTER_AREA)
-    return float(scale * np.median(local))
+        r = cv2.filter2D(img, cv2.CV_32F, _IMMERKAER, borderType=cv2.BORDER_REPLICATE)[1:-1, 1:-1]
+        return float(scale * np.abs(r).mean(dtype=np.float64))
+    # the 3 x 3 operator by cv2, in bands of whole blocks (float32 temporaries of one band);
+    # a band of valid rows [r0, r1) needs image rows [r0, r1 + 2): the same values as one pass
+    band = b * max(1, 512 // b)
+    local = []
+    for r0 in range(0, m, band):
+        r1 = min(m, r0 + band)
+        r = cv2.filter2D(img[r0 : r1 + 2], cv2.CV_32F, _IMMERKAER, borderType=cv2.BORDER_REPLICATE)
+        a = np.abs(np.ascontiguousarray(r[1:-1, 1 : n + 1]))
+        # block means: an area resize by an integer factor averages exactly the b x b blocks
+        local.append(cv2.resize(a, (n // b, (r1 - r0) // b), interpolation=cv2.INTER_AREA))
+    return float(scale * np.median(np.concatenate(local, axis=0)))
 
 
 _IMMERKAER = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)

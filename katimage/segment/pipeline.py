@@ -31,9 +31,12 @@ The default pipeline (:func:`default_pipeline`) is the one above, chosen for the
 micrographs (bright-field, about 10 px per diameter, sparse to touching spheres) and for
 real micrographs drawn by others (dense SEM powder):
 
-- ``flatfield``: detects an uneven background (a robust polynomial through the
-  background pixels; relief above 2 x the pixel noise and 5 % of the contrast) and
-  corrects it; a no-op on a flat background. On the independent truth fields of
+- ``flatfield``: detects an uneven background (a robust cubic through the background
+  pixels of a block-mean copy: a linear gradient times a radial vignetting is cubic;
+  relief above 2 x the pixel noise and 5 % of the contrast) and corrects it; a no-op on
+  a flat background. A field without particles gives none (the fit also starts from
+  "no particles", so the surface is not extrapolated over the half of the frame that
+  Otsu's split of a gradient calls particles). On the independent truth fields of
   ``tests/_truth_fields.py`` (10 px/d, gradient 0.3, vignetting 0.25, highlight, halo,
   texture, PSF 0.1-0.25 d, 35 % touching; seeds 0-3, 768 x 768) it raises the mean
   recall from 0.87 to 0.91 and the precision from 0.90 to 0.99 with Otsu (0.90 / 0.99
