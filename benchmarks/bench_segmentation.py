@@ -24,8 +24,10 @@ interleaved run by run so that the load of other users hits all of them:
 - scikit-image chain: gaussian, threshold_otsu, distance transform, peak_local_max,
   watershed, regionprops (``python bench_segmentation.py --skimage-child``).
 
-Reported: median wall time of ``--repeat`` runs (``--quick``: 3 on the acceptance scene,
-1 elsewhere, scikit-image on the acceptance scene only), ratios to katimage, particles per second, accuracy (median |ECD error|,
+Reported: median wall time of ``--repeat`` runs and the median CPU time (user + system) of
+each tool's process (on a shared machine the wall time follows the load; a multi-threaded
+tool such as ImageJ gets a larger share of a crowded machine; ``--quick``: 3 runs on the
+acceptance scene, 1 elsewhere, scikit-image on the acceptance scene only), ratios to katimage, particles per second, accuracy (median |ECD error|,
 recall; matched one to one to the truth), katimage's in-process time per particle
 against particle count, and the peak memory of one image (fresh subprocess, tracemalloc
 and the growth of the resident set ``VmHWM``) relative to the image's bytes.
@@ -120,13 +122,27 @@ def scene_files(scene: str, size: int, fields: int, folder: Path, cache: Path | 
 # ----------------------------------------------------------------------------- tools
 
 
+#: CPU seconds (user + system) of each tool's whole process, per run: on a machine shared
+#: with other users the wall time depends on the load; the CPU time much less
+CPU: dict[str, list] = {"katimage": [], "ImageJ": [], "skimage": []}
+
+
+def _children_cpu() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def run_katimage(paths, out: Path):
     """Wall time of ``katimage measure`` on the files, and its detections per file."""
     exe = Path(sys.executable).with_name("katimage")
     cmd = [str(exe) if exe.exists() else "katimage", "measure", *map(str, paths), "--px-um", "1", "--csv", str(out)]
+    c0 = _children_cpu()
     t0 = time.perf_counter()
     cp = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    CPU["katimage"].append(_children_cpu() - c0)
     if cp.returncode != 0 or not out.is_file():
         raise RuntimeError(f"katimage measure failed (exit {cp.returncode}): {cp.stderr.strip()[-400:]}")
     from katimage.table import read_csv
@@ -184,9 +200,11 @@ def run_imagej(paths, outdir: Path, stack: bool = False):
     macro = outdir / "bench.ijm"
     macro.write_text(IJ_MACRO)
     arg = "|".join([str(outdir), "1" if stack else "0", *map(str, paths)])
+    c0 = _children_cpu()
     t0 = time.perf_counter()
     cp = subprocess.run([*cmd, str(macro), arg], capture_output=True, text=True, timeout=3600)
     wall = time.perf_counter() - t0
+    CPU["ImageJ"].append(_children_cpu() - c0)  # java and Xvfb, waited for by xvfb-run
     ms = [ln for ln in (cp.stdout + cp.stderr).splitlines() if ln.startswith("IJ_MS")]
     if not ms:
         return None, f"ImageJ failed (exit {cp.returncode}): {(cp.stdout + cp.stderr).strip()[-400:]}"
@@ -239,10 +257,12 @@ def _skimage_child(out: str, files: list[str]) -> None:
 
 
 def run_skimage(paths, out: Path):
+    c0 = _children_cpu()
     t0 = time.perf_counter()
     cp = subprocess.run([sys.executable, __file__, "--skimage-child", str(out), *map(str, paths)],
                         capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    CPU["skimage"].append(_children_cpu() - c0)
     if cp.returncode != 0:
         raise RuntimeError(f"scikit-image chain failed: {cp.stderr.strip()[-400:]}")
     res = json.loads(out.read_text())
@@ -380,6 +400,8 @@ def main(argv=None) -> int:
             if scene == ACCEPTANCE:
                 acc_field = paths[0]
             reps = (3 if scene == ACCEPTANCE else 1) if args.quick else full
+            for v in CPU.values():
+                v.clear()
             tk, ti, tim, ts = [], [], [], []
             dk = di = ds = None
             ij_note = ""
@@ -410,6 +432,9 @@ def main(argv=None) -> int:
             print(f"  (scene {time.perf_counter() - t_sc:.0f} s, load {os.getloadavg()[0]:.1f}; katimage runs "
                   f"{', '.join(f'{x:.2f}' for x in tk)}; ImageJ {', '.join(f'{x:.2f}' for x in ti)}; "
                   f"skimage {', '.join(f'{x:.2f}' for x in ts)})", flush=True)
+            ck, ci, cs = (_med(CPU[t]) for t in ("katimage", "ImageJ", "skimage"))
+            print(f"  (CPU s, user + system, median: katimage {ck:.2f}, ImageJ {f(ci, '.2f')}, skimage {f(cs, '.2f')}; "
+                  f"ImageJ / katimage {f(ci / ck, '.2f')}, skimage / katimage {f(cs / ck, '.2f')})", flush=True)
         # -- B: cost against particle count (in-process, katimage default pipeline)
         print(f"\n## katimage in-process time against particle count (one {args.size}^2 field, random, 35 % in pairs, "
               f"8 px; counts per 16.8 MP)\n")
@@ -447,6 +472,8 @@ def main(argv=None) -> int:
             else:
                 reps = 1 if args.quick else full
                 tk, ti, tim = [], [], []
+                for v in CPU.values():
+                    v.clear()
                 for r in range(reps):
                     t, dk = run_katimage([ISO_STACK], tmp / f"iso_{r}.csv")
                     tk.append(t)
@@ -473,6 +500,9 @@ def main(argv=None) -> int:
                           f"{np.median(d_i) if d_i.size else float('nan'):.3f} |")
                 else:
                     print(f"ImageJ: {why}")
+                if CPU["katimage"] and CPU["ImageJ"]:
+                    print(f"\nCPU s (user + system), median: katimage {_med(CPU['katimage']):.2f}, ImageJ "
+                          f"{_med(CPU['ImageJ']):.2f}: ImageJ / katimage {_med(CPU['ImageJ']) / _med(CPU['katimage']):.2f}")
                 print(f"\nkatimage per frame: stack process {k / 100:.3f} s/frame (start-up included), one frame in-process "
                       f"{t1:.3f} s: ratio {k / 100 / t1:.2f}")
     return 0
