@@ -782,8 +782,9 @@ def check_measurable(mg: Micrograph, *, min_side_px: int = 1, what: str = "image
 def _page_stack(path: Path):
     """(TiffFile, pages) when ``path`` is a TIFF of 2-D grey pages of one shape (frames), else None.
 
-    Only plain grey pages qualify (no palette, no samples axis, one series): every other
-    TIFF goes through :func:`read_micrographs`, which converts it.
+    Only grey pages qualify (plain or palette, no samples axis, one series): every other
+    TIFF goes through :func:`read_micrographs`, which converts it. A palette page is
+    converted as :func:`read_micrographs` converts it (:func:`_tiff_frames`).
     """
     import tifffile
 
@@ -797,8 +798,7 @@ def _page_stack(path: Path):
         pages = list(series.pages)
         ok = (len(tif.series) == 1 and len(series.shape) == 3 and series.axes[0] not in "ZS"
               and series.axes[1:] == "YX" and len(pages) == series.shape[0]
-              and all(p is not None and p.shape == series.shape[1:]
-                      and p.photometric != tifffile.PHOTOMETRIC.PALETTE for p in pages))
+              and all(p is not None and p.shape == series.shape[1:] for p in pages))
     except Exception:
         ok = False
     if not ok:
@@ -825,6 +825,8 @@ def iter_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
     if stack is None:
         yield from read_micrographs(path, px_um=px_um, magnification_table=magnification_table)
         return
+    import tifffile
+
     tif, pages = stack
     with tif:
         px, source, notes = _calibration(path, px_um, magnification_table=magnification_table)
@@ -837,6 +839,9 @@ def iter_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
                 raise ImageReadError(f"{path}: frame {i} is not readable ({type(exc).__name__}: "
                                      f"{' '.join(str(exc).split())})") from None
             frame_notes = list(notes) + [f"tifffile: {m}" for m in log]
+            key = getattr(page, "keyframe", None) or page  # a TiffFrame shares its key page's tags
+            if key.photometric == tifffile.PHOTOMETRIC.PALETTE:  # as read_micrographs converts it
+                frame = _tiff_frames(path, frame, "YX", key.colormap, frame_notes)[0]
             frame = _frame(path, i, frame, frame_notes)
             yield Micrograph(frame, px, str(path), i, len(pages), source, frame_notes)
 

@@ -86,3 +86,24 @@ def test_atomic_write_leaves_nothing_on_error(tmp_path):
             fh.write("half")
             raise RuntimeError("boom")
     assert not target.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_palette_stack_is_streamed_page_by_page_with_the_budget_per_frame(tmp_path, monkeypatch):
+    # the ISO TR 19672 stacks are palette TIFFs: they must be read frame by frame, not refused
+    # by the whole-file pixel budget, and converted as read_micrographs converts them
+    from katimage.imageio import iter_micrographs
+
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (3, 40, 50), dtype=np.uint8)
+    levels = np.arange(256, dtype=np.uint16)[::-1] * 257  # a grey palette (inverted)
+    path = tmp_path / "stack.tif"
+    tifffile.imwrite(path, frames, photometric="palette", colormap=np.stack([levels] * 3))
+    whole = read_micrographs(path, px_um=1.0)
+    monkeypatch.setenv("KATIMAGE_MAX_PIXELS", str(2 * 40 * 50))  # one frame fits, the stack does not
+    with pytest.raises(ImageReadError, match="pixel budget"):
+        read_micrographs(path, px_um=1.0)
+    got = list(iter_micrographs(path, px_um=1.0))
+    assert len(got) == 3
+    for g, w, f in zip(got, whole, frames):
+        assert np.array_equal(g.data, w.data) and g.warnings == w.warnings
+        assert np.array_equal(g.data, 255 - f)  # the palette's grey levels, not the indices
