@@ -332,13 +332,16 @@ def peak_mem(tool: str, field: Path) -> dict:
     return json.loads(cp.stdout.strip().splitlines()[-1])
 
 
-def inprocess_time(img, repeats: int) -> float:
-    times = []
+def inprocess_time(img, repeats: int, *, cpu: bool = False):
+    """Median wall time of the default pipeline on ``img``; with ``cpu``, ``(wall, process CPU)``."""
+    times, cpus = [], []
     for _ in range(repeats):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         _katimage_run(img)
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        cpus.append(time.process_time() - c0)
+    return (statistics.median(times), statistics.median(cpus)) if cpu else statistics.median(times)
 
 
 # ----------------------------------------------------------------------------- main
@@ -438,10 +441,10 @@ def main(argv=None) -> int:
         # -- B: cost against particle count (in-process, katimage default pipeline)
         print(f"\n## katimage in-process time against particle count (one {args.size}^2 field, random, 35 % in pairs, "
               f"8 px; counts per 16.8 MP)\n")
-        print("| particles / field | time s | us / particle | slope from previous, us / particle |")
-        print("|---|---|---|---|")
+        print("| particles / field | time s | us / particle | slope from previous, us / particle | CPU s | CPU slope, us / particle |")
+        print("|---|---|---|---|---|---|")
         prev = None
-        slopes = {}
+        slopes, cpu_slopes = {}, {}
         for n in COUNTS:
             n_field = max(1, int(round(n * (args.size / 4096.0) ** 2)))  # n per 16.8 MP
             paths, _, count = scene_files("count", args.size, 1, tmp / "count", args.cache, n=n_field)
@@ -449,15 +452,19 @@ def main(argv=None) -> int:
 
             img = tifffile.imread(paths[0])
             _katimage_run(img[:256, :256])
-            t = inprocess_time(img, 1 if args.quick else full)
-            slope = "" if prev is None else f"{1e6 * (t - prev[1]) / (count - prev[0]):.1f}"
+            t, c = inprocess_time(img, 1 if args.quick else full, cpu=True)
+            slope = cslope = ""
             if prev is not None:
                 slopes[n] = (t - prev[1]) / (count - prev[0])
-            print(f"| {count} | {t:.3f} | {1e6 * t / count:.1f} | {slope} |", flush=True)
-            prev = (count, t)
-        if 10_000 in slopes and 100_000 in slopes:
-            print(f"\nslope 1e4->1e5 / slope 1e3->1e4 = {slopes[100_000] / slopes[10_000]:.2f} (linear within 1.5x: "
-                  f"{'yes' if 1 / 1.5 <= slopes[100_000] / slopes[10_000] <= 1.5 else 'no'})")
+                cpu_slopes[n] = (c - prev[2]) / (count - prev[0])
+                slope, cslope = f"{1e6 * slopes[n]:.1f}", f"{1e6 * cpu_slopes[n]:.1f}"
+            print(f"| {count} | {t:.3f} | {1e6 * t / count:.1f} | {slope} | {c:.3f} | {cslope} |", flush=True)
+            prev = (count, t, c)
+        for what, sl in (("wall", slopes), ("CPU", cpu_slopes)):
+            if 10_000 in sl and 100_000 in sl:
+                r = sl[100_000] / sl[10_000]
+                print(f"\n{what}: slope 1e4->1e5 / slope 1e3->1e4 = {r:.2f} (linear within 1.5x: "
+                      f"{'yes' if 1 / 1.5 <= r <= 1.5 else 'no'})")
         # -- C: peak memory of one image
         if acc_field is not None:
             print(f"\n## Peak memory of one image ({ACCEPTANCE}, {args.size}^2 uint8), in units of the image's bytes\n")
