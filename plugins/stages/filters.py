@@ -367,6 +367,10 @@ class FlatField(FilterStage):
             return image, info
         p99 = float(np.percentile(small, 99))
         divide = (polarity == "dark" or level_bg >= 0.25 * p99) and fit.min() > 0
+        if divide:  # one mode for the whole frame: the full-resolution surface stays positive to its edges
+            yc = np.r_[np.arange(0, H, 8), H - 1] * (2.0 / max(H - 1, 1)) - 1.0
+            xc = np.r_[np.arange(0, W, 8), W - 1] * (2.0 / max(W - 1, 1)) - 1.0
+            divide = bool(_poly_surface(coef, yc, xc, self.order).min() > 0)
         info["background_mode"] = "divide" if divide else "subtract"
         out = np.empty(img.shape, image.dtype if np.issubdtype(image.dtype, np.integer) or image.dtype.kind == "f"
                        else np.float32)
@@ -375,7 +379,7 @@ class FlatField(FilterStage):
             r1 = min(H, r0 + _STRIP_ROWS)
             surf = _poly_surface(coef, _unit(r1 - r0, H, 1.0, r0), xs, self.order)
             band = img[r0:r1].astype(np.float32)
-            if divide and surf.min() > 0:
+            if divide:
                 np.multiply(band, level_bg / surf, out=band)
             else:
                 np.subtract(band, surf - level_bg, out=band)
