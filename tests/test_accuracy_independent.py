@@ -73,7 +73,6 @@ def realistic(ppd: int):
 MISSES = {
     "ecd10": "median 4.47 %, p95 14.9 % (bias +1.0 %) misses 0.5 % / 2 %",
     "ecd20": "median 3.07 %, p95 18.4 % (bias +0.8 %) misses 0.3 % / 1 %",
-    "empty": "132 resolved particles (1225 rows) on an empty field (30 % gradient, 25 % vignetting) misses 0",
 }
 
 

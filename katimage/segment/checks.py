@@ -89,6 +89,7 @@ near-empty by design; it is reported only together with a threshold inside the n
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -139,15 +140,25 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     if not use.any():
         return float("nan")
     img = cv2.GaussianBlur(np.asarray(image, np.float32), (0, 0), 1.0)
-    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-    grad = np.hypot(gx, gy)
-    lab32 = labels.astype(np.float32)  # exact for labels < 2**24
+    n_lab = int(labels.max())
+    lab_cv = labels.astype(np.uint16 if n_lab < 2**16 else np.float32)  # exact (float32: labels < 2**24)
     k = np.ones((5, 5), np.uint8)
-    grown = cv2.dilate(lab32, k)
-    ring = (grown > 0) & ~(cv2.erode(lab32, k) > 0)  # 2 px either side of the outlines
-    per = np.zeros(int(labels.max()) + 1)
-    np.maximum.at(per, grown[ring].astype(np.int64), grad[ring])
+    grown = cv2.dilate(lab_cv, k)
+    ring = cv2.erode(lab_cv, k) == 0
+    del lab_cv
+    ring &= grown > 0  # 2 px either side of the outlines
+    ys, xs = np.nonzero(ring)
+    lab_ring = grown[ys, xs].astype(np.int64)
+    del grown, ring
+    g_ring = _sobel_magnitude_at(img, ys, xs)
+    del img, ys, xs
+    # the largest gradient of each label: sort by label, reduce each run
+    order = np.argsort(lab_ring, kind="stable")
+    lab_ring, g_ring = lab_ring[order], g_ring[order]
+    per = np.zeros(n_lab + 1)
+    if lab_ring.size:
+        starts = np.flatnonzero(np.r_[True, lab_ring[1:] != lab_ring[:-1]])
+        per[lab_ring[starts]] = np.maximum.reduceat(g_ring, starts)
     ids = np.asarray(table["label"], np.int64)[use]
     gmax = per[ids]
     contrast = np.abs(np.asarray(table["fg_grey"], float) - np.asarray(table["bg_grey"], float))[use]
@@ -158,6 +169,22 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     sd_tot = contrast[ok] / (np.sqrt(2 * np.pi) * gmax[ok])
     sd = np.sqrt(np.clip(sd_tot**2 - 1.2**2, 0.0, None))  # 1.2 px: the 1 px smoothing and the Sobel, measured on drawn discs
     return float(np.median(sd / d_px[ok]))
+
+
+def _sobel_magnitude_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """|gradient| of 3 x 3 Sobel kernels / 8 at the pixels ``(ys, xs)`` of a float32 image.
+
+    The values of ``cv2.Sobel`` (reflected borders, ``BORDER_REFLECT_101``) at those pixels
+    only: no full-image gradient images.
+    """
+    h, w = img.shape
+    ym = np.where(ys > 0, ys - 1, min(1, h - 1))
+    yp = np.where(ys < h - 1, ys + 1, max(h - 2, 0))
+    xm = np.where(xs > 0, xs - 1, min(1, w - 1))
+    xp = np.where(xs < w - 1, xs + 1, max(w - 2, 0))
+    gx = (img[ym, xp] + 2 * img[ys, xp] + img[yp, xp]) - (img[ym, xm] + 2 * img[ys, xm] + img[yp, xm])
+    gy = (img[yp, xm] + 2 * img[yp, xs] + img[yp, xp]) - (img[ym, xm] + 2 * img[ym, xs] + img[ym, xp])
+    return np.hypot(gx, gy) * np.float32(0.125)
 
 
 def _background_connected(labels: np.ndarray) -> float:
@@ -192,6 +219,15 @@ def _noise_gain(pipeline, px_um: float) -> float:
     filters = tuple(pipeline.filters) if pipeline is not None else ()
     if not filters:
         return 1.0
+    try:
+        return _noise_gain_of(filters, float(px_um))
+    except TypeError:  # a third-party filter that is not hashable
+        return _noise_gain_of.__wrapped__(filters, float(px_um))
+
+
+@functools.lru_cache(maxsize=32)
+def _noise_gain_of(filters: tuple, px_um: float) -> float:
+    """:func:`_noise_gain` of a tuple of (frozen, hashable) filter stages, once per process."""
     patch = np.random.default_rng(12345).normal(0.0, 1.0, (128, 128))
     out = patch
     for stage in filters:
@@ -200,7 +236,7 @@ def _noise_gain(pipeline, px_um: float) -> float:
     return float(np.std(core))
 
 
-def image_figures(res, pipeline=None) -> dict:
+def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noise_sd: float | None = None) -> dict:
     """The measured figures the image checks decide on.
 
     Parameters
@@ -209,6 +245,11 @@ def image_figures(res, pipeline=None) -> dict:
     pipeline : Pipeline, optional
         The pipeline that produced ``res`` (for ``min_px_per_d`` and, when ``res.filtered``
         was not kept, to filter the image again for the noise floor of the threshold).
+    filtered : (M, N) ndarray, optional
+        The image after the pipeline's filters, when the caller still holds it
+        (:meth:`Pipeline.run <katimage.segment.pipeline.Pipeline.run>`): not filtered again.
+    noise_sd : float, optional
+        :func:`~katimage.segment.noise.pixel_noise_sd` of ``res.image``, when already measured.
 
     Returns
     -------
@@ -238,7 +279,7 @@ def image_figures(res, pipeline=None) -> dict:
     fig["background_connected"] = _background_connected(labels)
     nf, nt = _fragments(labels) if n else (0, 0)
     fig["n_fragments"], fig["fragment_share"] = nf, (nf / nt if nt else float("nan"))
-    noise = pixel_noise_sd(res.image)
+    noise = float(noise_sd) if noise_sd is not None else pixel_noise_sd(res.image)
     fig["noise_sd"] = noise
     if n and "fg_grey" in t and "bg_grey" in t:
         use = resolved if resolved.any() else np.ones(n, bool)
@@ -248,7 +289,7 @@ def image_figures(res, pipeline=None) -> dict:
         fig["contrast_noise"] = float("nan")
     fig["threshold_k"] = float("nan")
     if n and noise > 0:
-        filt = np.asarray(_filtered(res, pipeline), dtype=np.float64)
+        filt = np.asarray(filtered if filtered is not None else _filtered(res, pipeline))
         c, _, nb = background_stats(filt, fg)
         noise_f = noise * _noise_gain(pipeline, res.px_um)
         fig["noise_sd_filtered"] = noise_f
@@ -351,12 +392,14 @@ def image_findings(fig: dict) -> list[Finding]:
     return out
 
 
-def check_segmentation(res, pipeline=None) -> list[Finding]:
+def check_segmentation(res, pipeline=None, *, filtered: np.ndarray | None = None,
+                       noise_sd: float | None = None) -> list[Finding]:
     """The image findings of ``res`` (:func:`image_figures` then :func:`image_findings`).
 
     The figures are stored in ``res.info["checks"]`` so that reports can show them.
+    ``filtered`` and ``noise_sd``: as in :func:`image_figures`.
     """
-    fig = image_figures(res, pipeline)
+    fig = image_figures(res, pipeline, filtered=filtered, noise_sd=noise_sd)
     if isinstance(res.info, dict):
         res.info["checks"] = fig
     return image_findings(fig)

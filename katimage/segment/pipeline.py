@@ -31,9 +31,12 @@ The default pipeline (:func:`default_pipeline`) is the one above, chosen for the
 micrographs (bright-field, about 10 px per diameter, sparse to touching spheres) and for
 real micrographs drawn by others (dense SEM powder):
 
-- ``flatfield``: detects an uneven background (a robust polynomial through the
-  background pixels; relief above 2 x the pixel noise and 5 % of the contrast) and
-  corrects it; a no-op on a flat background. On the independent truth fields of
+- ``flatfield``: detects an uneven background (a robust cubic through the background
+  pixels of a block-mean copy: a linear gradient times a radial vignetting is cubic;
+  relief above 2 x the pixel noise and 5 % of the contrast) and corrects it; a no-op on
+  a flat background. A field without particles gives none (the fit also starts from
+  "no particles", so the surface is not extrapolated over the half of the frame that
+  Otsu's split of a gradient calls particles). On the independent truth fields of
   ``tests/_truth_fields.py`` (10 px/d, gradient 0.3, vignetting 0.25, highlight, halo,
   texture, PSF 0.1-0.25 d, 35 % touching; seeds 0-3, 768 x 768) it raises the mean
   recall from 0.87 to 0.91 and the precision from 0.90 to 0.99 with Otsu (0.90 / 0.99
@@ -315,9 +318,14 @@ class Pipeline:
         px_um = positive("px_um", px_um, fix="give the pixel size [um/px] (--px-um)")
         filtered = image
         info: dict = {}
-        for stage in self.filters:
+        raw_noise = None  # the pixel noise of ``image``, when the first filter measured it
+        for i, stage in enumerate(self.filters):
             if _owns(stage, "apply_with_info", "apply"):
                 filtered, stage_info = stage.apply_with_info(filtered, px_um)
+                stage_info = dict(stage_info)
+                noise = stage_info.pop("noise_sd", None)
+                if i == 0:
+                    raw_noise = noise
                 info.update(stage_info)
             else:
                 filtered = stage.apply(filtered, px_um)
@@ -327,8 +335,11 @@ class Pipeline:
         else:  # a third-party stage that overrides level/mask only
             level = self.threshold.level(filtered)
             mask, polarity = self.threshold.mask(filtered, level)
+        # the checks need the filtered image (the noise floor of the threshold): kept, not
+        # filtered again; for an 8-bit image it is one byte a pixel
+        for_checks = filtered
         if not keep_intermediates:
-            filtered = None  # free it before the label image exists
+            filtered = None
         partition = self.split.apply(mask, self.label.connectivity) if self.split is not None else None
         if _with_apply(self.label, "apply_with_slices"):
             labels, slices = self.label.apply_with_slices(mask, partition)
@@ -354,7 +365,7 @@ class Pipeline:
         )
         from katimage.segment.checks import check_segmentation
 
-        res.findings = check_segmentation(res, self)  # image verdicts (katimage.segment.checks)
+        res.findings = check_segmentation(res, self, filtered=for_checks, noise_sd=raw_noise)  # image verdicts
         return res
 
 
