@@ -99,6 +99,7 @@ def test_overlay_world_extent_equals_the_image_from_file_and_typed(make_napari_v
     np.testing.assert_array_equal(out.data, before)
 
     # the RICM overlay too: same scale and translate as its image
+    from katimage.napari._ricm import OUTLINE_SEGMENTS
     from katimage.napari._sample_data import ricm_contact
 
     [(data, kwargs, _)] = ricm_contact()
@@ -107,11 +108,11 @@ def test_overlay_world_extent_equals_the_image_from_file_and_typed(make_napari_v
     ricm = RicmWidget(viewer)
     ricm.source.layer_box.value = ricm_image
     _run(qtbot, ricm, "measure")
-    shapes = ricm.shapes
-    np.testing.assert_allclose(shapes.scale, ricm_image.scale)
-    np.testing.assert_allclose(shapes.translate, ricm_image.translate)
+    edges = ricm.edges
+    np.testing.assert_allclose(edges.scale, ricm_image.scale)
+    np.testing.assert_allclose(edges.translate, ricm_image.translate)
     truth = ricm_image.metadata["truth"]
-    centre_world = shapes.data_to_world(shapes.data[0].mean(0))
+    centre_world = edges.data_to_world(edges.data[:OUTLINE_SEGMENTS, 0].mean(0))
     np.testing.assert_allclose(centre_world, ricm_image.data_to_world(
         (float(truth["y_um"][0]) / 0.1 - 0.5, float(truth["x_um"][0]) / 0.1 - 0.5)), atol=0.02)
 
@@ -187,12 +188,15 @@ def test_3000px_run_keeps_the_event_loop_responsive_and_cancel_works(make_napari
 
     Two figures per run: the largest wall-clock gap between 10 ms QTimer ticks, and the
     largest main-thread CPU time between two ticks (the work done without returning to the
-    event loop). The CPU figure must stay under 0.2 s plus napari's own costs, measured
-    just before in the same way: a refresh of the image layer (re-slice and repaint of the
-    same 3000^2 canvas), one of napari's progress bars, and for the first run the fixed
-    cost of ``add_labels`` (on a 2 x 2 layer). The wall figure is held to the same bound
-    unless the machine is overloaded (load average above 1.5 per core), where wall-clock
-    gaps measure the other processes; it is printed either way.
+    event loop). The CPU figure must stay under 0.2 s plus the largest of napari's own
+    costs in one event-loop turn, measured in the same way in the same test: a refresh of
+    the image layer (re-slice and repaint of the same 3000^2 canvas) and one of napari's
+    progress bars, before the runs; for the first run, which creates the layer, also
+    napari's ``add_labels`` of an empty layer of the same size, scale and units, measured
+    after the runs (so that it warms nothing up for the first run). The re-run, into the
+    same layer, gets no allowance for adding a layer. The wall figure is held to the same
+    bounds unless the machine is overloaded (load average above 1.5 per core), where
+    wall-clock gaps measure the other processes; it is printed either way.
     """
     import os
 
@@ -213,8 +217,6 @@ def test_3000px_run_keeps_the_event_loop_responsive_and_cancel_works(make_napari
 
     base = [_largest_gap(qtbot, image.refresh, lambda: True), _largest_gap(qtbot, napari_progress_bar, lambda: True)]
     base_wall, base_cpu = max(b[0] for b in base), max(b[1] for b in base)
-    add = _largest_gap(qtbot, lambda: viewer.layers.remove(viewer.add_labels(np.zeros((2, 2), np.uint8))),
-                       lambda: True)
 
     def start():
         worker = seg.run()
@@ -229,20 +231,25 @@ def test_3000px_run_keeps_the_event_loop_responsive_and_cancel_works(make_napari
     stages[-1] = {**stages[-1], "min_px_per_d": 12.0}
     seg.set_pipeline({"stages": stages})
     rerun = _largest_gap(qtbot, start, lambda: not seg.busy)
+    probe = []
+    add = _largest_gap(qtbot, lambda: probe.append(viewer.add_labels(np.zeros(img.shape, np.uint16), name="probe",
+                                                                     scale=(0.5, 0.5), units=("um", "um"))),
+                       lambda: True)
+    viewer.layers.remove(probe[0])
     load = os.getloadavg()[0] / (os.cpu_count() or 1)
     print(f"\n3000^2 px, {n} particles, load {load:.1f}/core: largest event-loop gap wall / main-thread CPU "
           f"{first[0] * 1000:.0f} / {first[1] * 1000:.0f} ms (first run, {first[2]:.1f} s), "
           f"{rerun[0] * 1000:.0f} / {rerun[1] * 1000:.0f} ms (re-run, {rerun[2]:.1f} s); napari alone: image "
-          f"refresh or progress bar {base_wall * 1000:.0f} / {base_cpu * 1000:.0f} ms, add_labels "
+          f"refresh or progress bar {base_wall * 1000:.0f} / {base_cpu * 1000:.0f} ms, add_labels (3000^2, empty) "
           f"{add[0] * 1000:.0f} / {add[1] * 1000:.0f} ms")
     assert n > 1500 and viewer.layers["big particles"] is layer
     assert layer.metadata["pipeline"]["stages"][-1]["min_px_per_d"] == 12.0
     assert seg.run_button.enabled and not seg.runner.cancel_button.enabled
     assert rerun[1] < 0.2 + base_cpu, (rerun, base_cpu)
-    assert first[1] < 0.2 + base_cpu + add[1], (first, base_cpu, add)
+    assert first[1] < 0.2 + max(base_cpu, add[1]), (first, base_cpu, add)
     if load <= 1.5:
         assert rerun[0] < 0.2 + base_wall, (rerun, base_wall)
-        assert first[0] < 0.2 + base_wall + add[0], (first, base_wall, add)
+        assert first[0] < 0.2 + max(base_wall, add[0]), (first, base_wall, add)
 
     # cancel: the widget is free at once and the run's result is never applied
     shown = layer.metadata["pipeline"]
@@ -258,16 +265,15 @@ def test_3000px_run_keeps_the_event_loop_responsive_and_cancel_works(make_napari
     assert image.name == "big"
 
 
-@pytest.mark.xfail(strict=False, reason="issue 18 not met for RICM: applying a fit_R result holds the main thread "
-                   "for about 0.45-0.5 s (measured on a quiet machine: RICM 513 / 485 ms wall / CPU, d_C 239 / 207 ms); "
-                   "it passes only on some runs")
 def test_ricm_fit_R_and_dc_from_folders_keep_the_event_loop_responsive(make_napari_viewer, tmp_path, qtbot):
     """RICM with fit_R and d_C from folders of images (the other two freezes of the issue)
-    run in workers: the main thread never works more than 0.2 s without returning to the
-    event loop (main-thread CPU between 10 ms QTimer ticks; the wall figure is printed),
-    beyond what napari and matplotlib cost by themselves, measured in the same test: a
-    napari progress bar, napari's first ``add_shapes`` (one ellipse) and a redraw of the
-    widget's figure."""
+    run in workers, their figures drawn there too: the main thread never works more than
+    0.2 s without returning to the event loop (main-thread CPU between 10 ms QTimer ticks;
+    the wall figure is printed, and held to the same bound on a machine that is not
+    overloaded), beyond what a napari progress bar costs by itself, measured in the same
+    test. The RICM run is the first overlay of the viewer: its layer is created then."""
+    import os
+
     from katimage.napari._dc_widget import DcWidget
     from katimage.napari._ricm_widget import RicmWidget
     from katimage.napari._sample_data import kat_field_tiff, ricm_contact
@@ -282,13 +288,12 @@ def test_ricm_fit_R_and_dc_from_folders_keep_the_event_loop_responsive(make_napa
     def napari_progress_bar():
         _napari_progress_bar(qtbot)
 
-    napari_cost = max(_largest_gap(qtbot, napari_progress_bar, lambda: True)[1], _largest_gap(
-        qtbot, lambda: viewer.add_shapes([np.array([[0, 0], [0, 5], [5, 5], [5, 0]], float)], shape_type="ellipse",
-                                         visible=False, name="probe"), lambda: True)[1])
+    napari_wall, napari_cpu, _ = _largest_gap(qtbot, napari_progress_bar, lambda: True)
     ricm.method_form["fit_R"].value = True
     ricm_gap = _largest_gap(qtbot, ricm.measure, lambda: not ricm.busy)
     assert ricm.table is not None and len(ricm.table) == 1, ricm.status.value
-    ricm_fig = _largest_gap(qtbot, ricm.plot.canvas.draw, lambda: True)[1]
+    assert ricm.plot.figure is not None and ricm.plot.figure.axes  # the profile is shown
+    assert not ricm.plot.picture.pixmap().isNull()
 
     for sub, seeds, max_um in (("before", (11, 12), None), ("after", (21, 22), 24.0)):
         (tmp_path / sub).mkdir()
@@ -302,13 +307,17 @@ def test_ricm_fit_R_and_dc_from_folders_keep_the_event_loop_responsive(make_napa
     dc.estimator_box.value = "removal_50"
     dc_gap = _largest_gap(qtbot, dc.compute, lambda: not dc.busy)
     assert dc.result is not None and dc.result.n_before > 100, dc.result_box.value
-    dc_fig = _largest_gap(qtbot, dc.plot.canvas.draw, lambda: True)[1]
-    print(f"\nlargest event-loop gap wall / main-thread CPU: RICM fit_R {ricm_gap[0] * 1000:.0f} / "
-          f"{ricm_gap[1] * 1000:.0f} ms ({ricm_gap[2]:.1f} s), d_C from folders {dc_gap[0] * 1000:.0f} / "
-          f"{dc_gap[1] * 1000:.0f} ms ({dc_gap[2]:.1f} s); napari alone {napari_cost * 1000:.0f} ms, figure "
-          f"redraws {ricm_fig * 1000:.0f} / {dc_fig * 1000:.0f} ms (CPU)")
-    assert ricm_gap[1] < 0.2 + napari_cost + ricm_fig, (ricm_gap, napari_cost, ricm_fig)
-    assert dc_gap[1] < 0.2 + napari_cost + dc_fig, (dc_gap, napari_cost, dc_fig)
+    assert len(dc.plot.figure.axes) == 2 and not dc.plot.picture.pixmap().isNull()
+    load = os.getloadavg()[0] / (os.cpu_count() or 1)
+    print(f"\nload {load:.1f}/core: largest event-loop gap wall / main-thread CPU: RICM fit_R "
+          f"{ricm_gap[0] * 1000:.0f} / {ricm_gap[1] * 1000:.0f} ms ({ricm_gap[2]:.1f} s), d_C from folders "
+          f"{dc_gap[0] * 1000:.0f} / {dc_gap[1] * 1000:.0f} ms ({dc_gap[2]:.1f} s); napari progress bar alone "
+          f"{napari_wall * 1000:.0f} / {napari_cpu * 1000:.0f} ms")
+    assert ricm_gap[1] < 0.2 + napari_cpu, (ricm_gap, napari_cpu)
+    assert dc_gap[1] < 0.2 + napari_cpu, (dc_gap, napari_cpu)
+    if load <= 1.5:
+        assert ricm_gap[0] < 0.2 + napari_wall, (ricm_gap, napari_wall)
+        assert dc_gap[0] < 0.2 + napari_wall, (dc_gap, napari_wall)
 
 
 # -- 4: the window fits the screen -----------------------------------------------------
@@ -347,6 +356,36 @@ def test_window_width_never_exceeds_the_screen(make_napari_viewer, field_tif, qt
         assert label.native.wordWrap()
 
 
+def test_docks_fit_a_1920x1080_screen(make_napari_viewer, field_tif, qtbot):
+    """Each dock scrolls inside a scroll area: on a 1920 x 1080 screen the window with all
+    three docks (after a run, with the stage forms open) fits, in width and height, and a
+    dock's content taller than its share of the screen is reachable by scrolling."""
+    from katimage.napari._dc_widget import DcWidget
+    from katimage.napari._ricm_widget import RicmWidget
+    from katimage.napari._segment_widget import SegmentationWidget
+
+    viewer = make_napari_viewer(show=True)
+    win = viewer.window._qt_window
+    _open(viewer, field_tif)
+    docks = [SegmentationWidget(viewer), RicmWidget(viewer), DcWidget(viewer)]
+    for w in docks:
+        viewer.window.add_dock_widget(w, name=type(w).__name__)
+    _run(qtbot, docks[0])
+    win.resize(1920, 1080)
+    qtbot.wait(300)
+    content = [w.body.native.minimumSizeHint().height() for w in docks]
+    needed = [w.native.minimumSizeHint().height() for w in docks]
+    print(f"\ndock contents {content} px tall; docks need {needed} px; window "
+          f"{win.frameGeometry().width()} x {win.frameGeometry().height()} px")
+    assert max(content) > 1080 / 3  # the contents do not fit stacked without scrolling ...
+    assert sum(needed) < 1080 - 200  # ... the docks do, with their title bars
+    assert win.frameGeometry().width() <= 1920 and win.frameGeometry().height() <= 1080
+    for w in docks:
+        assert w.scroll_area.widget() is w.body.native
+        if w.body.native.height() > w.scroll_area.viewport().height():
+            assert w.scroll_area.verticalScrollBar().maximum() > 0
+
+
 # -- 5: RICM summary without flagged contacts --------------------------------------------
 def test_ricm_summary_excludes_flagged_contacts_and_says_why(make_napari_viewer, qtbot, notes):
     from katimage.napari._ricm_widget import RicmWidget
@@ -372,7 +411,12 @@ def test_ricm_summary_excludes_flagged_contacts_and_says_why(make_napari_viewer,
         assert f"Gamma = {both:.4g} +-" not in text
     assert "n = 1" in text and "1 flagged (1 window cut by the image border)" in text, text
     assert any(sev == "warning" and "flagged" in msg for sev, msg in notes)
-    assert ricm.shapes.edge_color.shape[0] == 2
+    from katimage.napari._ricm import OUTLINE_SEGMENTS
+
+    colours = ricm.edges.edge_color  # one polygon per contact: green accepted, red flagged
+    assert colours.shape[0] == 2 * OUTLINE_SEGMENTS
+    np.testing.assert_allclose(colours[0], (0, 1, 0, 1))
+    np.testing.assert_allclose(colours[-1], (1, 0, 0, 1))
     # accepted by hand, the flagged contact counts, and the summary says so
     ricm.set_accepted(1, True)
     assert "2 accepted, 1 of them flagged and accepted by hand" in ricm.status.value
@@ -460,7 +504,7 @@ def test_errors_reach_napari_notifications_and_clear_stale_results(make_napari_v
     assert ricm.a0_max_um.value == -1.0
     assert ricm.measure() is None
     assert ricm.table is None and len(viewer.layers["synthetic RICM contact contacts"].data) == 0
-    assert not ricm.plot.figure.axes and ricm.results.data.to_list() == []
+    assert ricm.plot.figure is None and ricm.results.data.to_list() == []
     assert "a0_max_um = -1" in ricm.status.value
     assert any(sev == "error" and "a0_max_um = -1" in msg for sev, msg in notes)
 
@@ -479,6 +523,54 @@ def test_errors_reach_napari_notifications_and_clear_stale_results(make_napari_v
     tifffile.imwrite(z, np.zeros((4, 5, 6), np.uint8), imagej=True, metadata={"axes": "ZYX"})
     assert get_reader(str(z)) is None
     assert any(sev == "warning" and "z-stack" in msg and "z.tif" in msg for sev, msg in notes), notes
+
+
+def test_failed_segmentation_hides_and_marks_the_stale_result(make_napari_viewer, field_tif, qtbot, notes,
+                                                              monkeypatch):
+    """A run that fails (refused at once, or inside the worker) leaves no result that could
+    be taken for the current settings': the image's particles layer is hidden and marked
+    stale, the status and a notification say so, the d_C dock refuses it, and the next
+    good run replaces it."""
+    from katimage.errors import InputError, KatimageError
+    from katimage.napari._dc import layers_table
+    from katimage.napari._segment_widget import SegmentationWidget
+    from katimage.segment import Pipeline
+
+    viewer = make_napari_viewer(show=True)
+    _open(viewer, field_tif)
+    seg = SegmentationWidget(viewer)
+    viewer.window.add_dock_widget(seg)
+    good = _run(qtbot, seg)
+    n = len(good.metadata["particle_table"])
+    assert good.visible and n > 20
+
+    # refused at once: an out-of-range parameter
+    box = next(row.form for row in seg.stages_box if row.form.plugin_name == "gaussian")["sigma_px"]
+    box.value = 500.0
+    assert seg.run() is None
+    assert not good.visible and "sigma_px" in good.metadata["stale"]
+    assert "'field particles' is hidden and marked stale" in seg.status.value
+    assert any(sev == "error" and "marked stale" in msg for sev, msg in notes)
+    with pytest.raises(InputError, match="stale"):
+        layers_table([good], where="before")
+    box.value = 1.0
+
+    # a good run replaces it
+    again = _run(qtbot, seg)
+    assert again is good and good.visible and "stale" not in good.metadata
+
+    # failing inside the worker
+    def fails(self, *args, **kwargs):
+        raise KatimageError("simulated failure of a stage")
+
+    monkeypatch.setattr(Pipeline, "run", fails)
+    notes.clear()
+    assert seg.run() is not None
+    _wait(qtbot, seg)
+    assert not good.visible and "simulated failure" in good.metadata["stale"]
+    assert seg.status.value.startswith("error: field.tif: simulated failure") and "marked stale" in seg.status.value
+    assert any(sev == "error" and "simulated failure" in msg for sev, msg in notes)
+    assert seg.legend.value == "" and seg.last_layer is None
 
 
 # -- 9: the smaller points -------------------------------------------------------------

@@ -259,14 +259,17 @@ def test_ricm_widget_measures_a_synthetic_contact(make_napari_viewer, tmp_path, 
     for name in ("a0_um", "a0_err_um", "gamma_J_m2", "y_um", "x_um"):
         np.testing.assert_allclose(table[name], api[name], rtol=1e-12, err_msg=name)
 
-    # overlay: one ellipse, centred on the contact, radius a0, in the image's um scale
-    shapes = viewer.layers["synthetic RICM contact contacts"]
-    assert shapes.shape_type == ["ellipse"]
-    np.testing.assert_allclose(shapes.scale, (0.1, 0.1))
-    corners = shapes.data[0]
-    centre_um = (corners.mean(0) + 0.5) * 0.1
+    # overlay: one closed polygon, centred on the contact, its vertices at radius a0, in the image's um scale
+    from katimage.napari._ricm import OUTLINE_SEGMENTS
+
+    edges = viewer.layers["synthetic RICM contact contacts"]
+    assert edges.data.shape == (OUTLINE_SEGMENTS, 2, 2)
+    np.testing.assert_allclose(edges.scale, (0.1, 0.1))
+    start, step = edges.data[:, 0], edges.data[:, 1]
+    np.testing.assert_allclose(start + step, np.roll(start, -1, axis=0), atol=1e-4)  # closed, segment to segment
+    centre_um = (start.mean(0) + 0.5) * 0.1
     np.testing.assert_allclose(centre_um, (truth["y_um"][0], truth["x_um"][0]), atol=0.02)
-    np.testing.assert_allclose(np.ptp(corners, axis=0) / 2 * 0.1, (a0, a0), rtol=1e-6)  # napari stores float32
+    np.testing.assert_allclose(np.hypot(*(start - start.mean(0)).T) * 0.1, a0, rtol=1e-5)  # napari stores float32
     # radial profile plotted with a0 marked
     ax = widget.plot.figure.axes[0]
     assert any(abs(line.get_xdata()[0] - a0) < 1e-12 for line in ax.lines if len(line.get_xdata()) == 2)
@@ -341,9 +344,13 @@ def test_dc_widget_gives_the_numbers_of_katimage_dc(make_napari_viewer, tmp_path
 
 
 def _figure_fits(box):
-    """Every title inside the figure, and no legend over the curves of its axes."""
+    """Every title inside the figure, no legend over the curves of its axes, and the picture
+    as wide as its box (drawn for the dock's width, never wider)."""
     fig = box.figure
-    box.canvas.draw()
+    fig.canvas.draw()
+    pix = box.picture.pixmap()
+    assert (pix.width(), pix.height()) == (round(fig.bbox.width), round(fig.bbox.height))
+    assert pix.width() <= max(box.picture.width(), 200), (pix.width(), box.picture.width())
     renderer = fig.canvas.get_renderer()
     W, H = fig.bbox.width, fig.bbox.height
     for ax in fig.axes:

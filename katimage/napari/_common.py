@@ -5,6 +5,7 @@ embedded matplotlib figure."""
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator
 
@@ -15,7 +16,7 @@ from katimage.errors import CalibrationError, ConfigError, KatimageError
 from katimage.napari._segmentation import image_name, layer_px_um
 
 __all__ = ["BoundedFloat", "FigureBox", "ImageSource", "MaterialsBox", "Runner", "Source", "notify",
-           "wrapping_label"]
+           "render_figure", "scrolled", "wrapping_label"]
 
 #: Relative difference above which a typed pixel size disagrees with the file's.
 PX_UM_RTOL = 1e-6
@@ -43,6 +44,30 @@ def wrapping_label(value: str = "") -> widgets.Label:
     label.native.setTextInteractionFlags(label.native.textInteractionFlags()
                                          | _qt_flag("TextSelectableByMouse"))
     return label
+
+
+def scrolled(outer: widgets.Container, items: list) -> widgets.Container:
+    """Put ``items`` in a body container inside a vertical scroll area of ``outer`` (a dock
+    widget): the dock is never taller than the screen, whatever its contents; returns the body."""
+    from qtpy.QtCore import Qt
+    from qtpy.QtWidgets import QFrame, QScrollArea
+
+    body = widgets.Container(widgets=items)
+    outer.append(body)
+    layout = outer.native.layout()
+    layout.removeWidget(body.native)
+    area = QScrollArea()
+    area.setWidgetResizable(True)
+    area.setFrameShape(QFrame.Shape.NoFrame)
+    area.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAsNeeded)
+    area.setVerticalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAsNeeded)
+    area.setWidget(body.native)
+    area.setMinimumWidth(body.native.minimumSizeHint().width() + area.verticalScrollBar().sizeHint().width() + 4)
+    area.setMinimumHeight(120)
+    layout.addWidget(area)
+    outer.margins = (0, 0, 0, 0)
+    outer.scroll_area = area
+    return body
 
 
 def _qt_flag(name: str):
@@ -350,26 +375,142 @@ class MaterialsBox(widgets.Container):
         return ContactPair(material(self.particle.value), material(self.substrate.value))
 
 
+#: One matplotlib render at a time (Agg is not meant for concurrent use across threads).
+_RENDER_LOCK = threading.Lock()
+
+
+def render_figure(draw: Callable[[Any], None], width_px: int, height_px: int, dpi: float = 90.0):
+    """Draw a figure with matplotlib's Agg renderer, off the main thread if called there.
+
+    Parameters
+    ----------
+    draw : callable
+        ``draw(figure)`` adds the axes and artists to a fresh ``matplotlib.figure.Figure``.
+    width_px, height_px : int
+        Size of the picture [px].
+    dpi : float
+
+    Returns
+    -------
+    figure : matplotlib.figure.Figure
+        The drawn figure (its axes can be inspected).
+    rgba : (height_px, width_px, 4) uint8 ndarray
+        The picture.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    with _RENDER_LOCK:
+        fig = Figure(figsize=(max(width_px, 50) / dpi, max(height_px, 50) / dpi), dpi=dpi, layout="constrained")
+        FigureCanvasAgg(fig)
+        draw(fig)
+        fig.canvas.draw()
+        rgba = np.array(fig.canvas.buffer_rgba(), dtype=np.uint8, copy=True)
+    return fig, rgba
+
+
 class FigureBox(widgets.Container):
-    """A matplotlib figure inside a magicgui container (Qt canvas) that follows the dock
-    width (it never widens the window) and keeps a fixed height."""
+    """A matplotlib figure in a dock, drawn off the main thread.
+
+    The figure is rendered by matplotlib's Agg backend in a worker (:func:`render_figure`)
+    and shown as a picture, so a redraw never holds the event loop. The picture follows
+    the dock width (it never widens the window; a resize re-renders it, debounced) and
+    keeps a fixed height.
+
+    Attributes
+    ----------
+    figure : matplotlib.figure.Figure or None
+        The figure shown (None when empty).
+    """
 
     def __init__(self, height_in: float = 3.0, **kwargs: Any) -> None:
-        from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg
-        from matplotlib.figure import Figure
-        from qtpy.QtWidgets import QSizePolicy
+        from qtpy.QtCore import QTimer
+        from qtpy.QtWidgets import QLabel, QSizePolicy
+
+        box = self
+
+        class _Picture(QLabel):
+            def resizeEvent(self, event) -> None:  # noqa: N802 (Qt's name)
+                super().resizeEvent(event)
+                box._resized()
 
         super().__init__(labels=False, **kwargs)
-        self.figure = Figure(figsize=(4.0, height_in), dpi=90, layout="constrained")
-        self.canvas = FigureCanvasQTAgg(self.figure)
-        self.canvas.setMinimumHeight(int(height_in * 90))
-        self.canvas.setMinimumWidth(200)
-        self.canvas.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
-        self.native.layout().addWidget(self.canvas)
+        self.dpi = 90.0
+        self.height_px = int(height_in * self.dpi)
+        self.figure = None
+        self.picture = _Picture()
+        self.picture.setMinimumHeight(self.height_px)
+        self.picture.setMinimumWidth(200)
+        self.picture.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        self.native.layout().addWidget(self.picture)
+        self._draw_fn = None
+        self._token = 0
+        self._worker = None
+        self._timer = QTimer(self.picture)  # dies with the picture: no re-render of a closed dock
+        self._timer.setSingleShot(True)
+        self._timer.setInterval(250)
+        self._timer.timeout.connect(self._rerender)
+
+    @property
+    def busy(self) -> bool:
+        """True while a render runs."""
+        return self._worker is not None
+
+    def width_px(self) -> int:
+        """Width of the picture to render [px] (the box's width, main thread)."""
+        return max(int(self.picture.width()), 200)
+
+    def render(self, draw: Callable[[Any], None], width_px: int | None = None):
+        """Render ``draw`` now, in the calling thread (a worker); returns what :meth:`show` takes."""
+        fig, rgba = render_figure(draw, width_px or 400, self.height_px, self.dpi)
+        return draw, fig, rgba
+
+    def show(self, rendered) -> None:
+        """Show a picture made by :meth:`render` (main thread; a few ms)."""
+        from qtpy.QtGui import QImage, QPixmap
+
+        self._draw_fn, self.figure, rgba = rendered
+        h, w = rgba.shape[:2]
+        image = QImage(rgba.data, w, h, 4 * w, QImage.Format.Format_RGBA8888).copy()
+        self.picture.setPixmap(QPixmap.fromImage(image))
+
+    def draw_async(self, draw: Callable[[Any], None]):
+        """Render ``draw`` in a worker and show it when done (stale renders are dropped)."""
+        from napari.qt.threading import thread_worker
+
+        self._token += 1
+        token, width = self._token, self.width_px()
+        worker = thread_worker(lambda: self.render(draw, width), ignore_errors=True)()
+
+        def done(rendered) -> None:
+            if token == self._token:
+                self._worker = None
+                self.show(rendered)
+
+        def failed(exc) -> None:
+            if token == self._token:
+                self._worker = None
+                notify("error", f"katimage figure: {exc}")
+
+        worker.returned.connect(done)
+        worker.errored.connect(failed)
+        self._worker = worker
+        worker.start()
+        return worker
 
     def clear(self) -> None:
-        self.figure.clear()
-        self.canvas.draw_idle()
+        self._token += 1
+        self._worker = None
+        self._draw_fn = None
+        self.figure = None
+        self.picture.clear()
 
-    def draw(self) -> None:
-        self.canvas.draw_idle()
+    def _resized(self) -> None:
+        pix = self.picture.pixmap()
+        if self._draw_fn is not None and pix is not None and not pix.isNull() \
+                and abs(pix.width() - self.width_px()) > 8:
+            self._timer.start()
+
+    def _rerender(self) -> None:
+        if self._draw_fn is not None:
+            self.draw_async(self._draw_fn)

@@ -28,13 +28,17 @@ def layers_table(layers: Iterable, *, where: str = "set") -> Table:
     Raises
     ------
     InputError
-        No layer, a layer without a particle table, or a preview of a tile (not a whole field).
+        No layer, a layer without a particle table, a stale layer (its last run failed), or a
+        preview of a tile (not a whole field).
     """
     tables = []
     for layer in layers:
         meta = layer.metadata
         if "particle_table" not in meta:
             raise InputError(f"{where}: layer {layer.name!r} has no particle table (segment it with the katimage widget)")
+        if meta.get("stale"):
+            raise InputError(f"{where}: layer {layer.name!r} is stale (its last run failed: {meta['stale']}); "
+                             f"run the segmentation again")
         if meta.get("preview"):
             raise InputError(f"{where}: layer {layer.name!r} is a preview of a tile; press 'run on the whole image'")
         tables.append(meta["particle_table"])

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 from magicgui import widgets
 
 from katimage.errors import KatimageError
-from katimage.napari._common import BoundedFloat, FigureBox, MaterialsBox, Runner, notify, wrapping_label
+from katimage.napari._common import BoundedFloat, FigureBox, MaterialsBox, Runner, notify, scrolled, wrapping_label
 from katimage.napari._dc import folder_table, layers_table, result_text
 from katimage.napari._forms import PluginForm
 
@@ -39,7 +39,8 @@ class _SetBox(widgets.Container):
 
     def _particle_layers(self, *_: Any) -> list:
         return [layer for layer in self.viewer.layers
-                if "particle_table" in layer.metadata and not layer.metadata.get("preview")]
+                if "particle_table" in layer.metadata and not layer.metadata.get("preview")
+                and not layer.metadata.get("stale")]
 
     def table(self, pipeline=None):
         if self.kind.value == "layers":
@@ -79,7 +80,8 @@ class DcWidget(widgets.Container):
         self.result_box = wrapping_label()
         self.runner = Runner(self.compute_button, self.result_box)
         self.plot = FigureBox(7.0)
-        super().__init__(widgets=[
+        super().__init__(labels=False)
+        self.body = scrolled(self, [
             self.before, self.after, self.pipeline_file, self.velocity, self.sigma_velocity, self.materials,
             self.estimator_box, self.form_holder, self.confidence, self.seed,
             widgets.Container(widgets=[self.compute_button, self.runner.cancel_button], layout="horizontal",
@@ -121,6 +123,8 @@ class DcWidget(widgets.Container):
             self._failed(exc)
             return None
 
+        width = self.plot.width_px()
+
         def work():
             tables = []
             for s in sets:
@@ -128,7 +132,8 @@ class DcWidget(widgets.Container):
                 tables.append(s if not isinstance(s, _SetBox) else s.table(pipe))
             yield "detecting d_C"
             data = make_data(*tables)
-            return data, detect(data, **kwargs)
+            res = detect(data, **kwargs)
+            return res, self.plot.render(lambda fig: _draw_curves(fig, data, res), width)
 
         return self.runner.start(work, desc="d_C and Gamma", total=3, done=self._show, failed=self._failed)
 
@@ -139,31 +144,34 @@ class DcWidget(widgets.Container):
         notify("error", f"katimage d_C: {exc}")
 
     def _show(self, out) -> None:
-        from katimage.dc.plot import draw_psd, draw_retention
-
-        data, res = out
+        res, picture = out
         self.result = res
         text = result_text(res)
         self.result_box.value = text
+        self.plot.show(picture)
         if res.status != "ok" or res.warnings:
             notify("warning", f"katimage d_C: {text}")
-        fig = self.plot.figure
-        fig.clear()
-        ax1, ax2 = fig.subplots(2, 1)
-        draw_psd(ax1, data, res)
-        draw_retention(ax2, data, res)
-        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-        for ax in (ax1, ax2):  # legends under the axes, not over the curves; a title that fits
-            if ax.get_legend() is not None:
-                ax.get_legend().remove()
-                ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3, frameon=False,
-                          borderaxespad=0.0, handlelength=1.5, columnspacing=1.0)
-            if ax.get_xscale() == "log":  # plain 10, 20, 50 um labels that do not overlap
-                ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-                ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-                ax.xaxis.set_minor_formatter(NullFormatter())
-            title = ax.get_title()
-            if len(title) > 40:
-                ax.set_title(title.replace(", ", "\n", 1), fontsize=8)
-        self.plot.draw()
+
+def _draw_curves(fig, data, res) -> None:
+    """The batch's PSD and retention panels (:mod:`katimage.dc.plot`), laid out for a dock:
+    legends under the axes, not over the curves, and titles that fit (drawn in a worker)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    from katimage.dc.plot import draw_psd, draw_retention
+
+    ax1, ax2 = fig.subplots(2, 1)
+    draw_psd(ax1, data, res)
+    draw_retention(ax2, data, res)
+    for ax in (ax1, ax2):
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+            ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3, frameon=False,
+                      borderaxespad=0.0, handlelength=1.5, columnspacing=1.0)
+        if ax.get_xscale() == "log":  # plain 10, 20, 50 um labels that do not overlap
+            ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.xaxis.set_minor_formatter(NullFormatter())
+        title = ax.get_title()
+        if len(title) > 40:
+            ax.set_title(title.replace(", ", "\n", 1), fontsize=8)

@@ -1,4 +1,4 @@
-"""Logic of the RICM widget, without Qt: contact ellipses for a Shapes layer, picking a
+"""Logic of the RICM widget, without Qt: contact edges for a Vectors layer, picking a
 contact, accept/reject, and the summary of the accepted contacts.
 
 Contacts are measured by :func:`katimage.ricm.measure.measure_contacts` -- the function
@@ -7,36 +7,41 @@ behind ``katimage contact`` -- so the widget's a0, R and Gamma (Eq. 14) are the 
 
 from __future__ import annotations
 
-import re
-from collections import Counter
-
 import numpy as np
 
 from katimage.table import Table
 
-__all__ = ["accepted_default", "contact_ellipses", "nearest_contact", "reason_counts", "summary_text",
-           "with_accepted"]
+__all__ = ["OUTLINE_SEGMENTS", "accepted_default", "contact_outlines", "nearest_contact", "summary_text", "with_accepted"]
 
 
-def contact_ellipses(table: Table, px_um: float) -> list[np.ndarray]:
-    """napari ellipses (4 corners of the bounding box, data coordinates in px) of the
-    contact edges, for a Shapes layer with ``scale = (px_um, px_um)``.
+#: Straight segments of a drawn contact edge (a 64-gon: within 0.12 % of the circle).
+OUTLINE_SEGMENTS = 64
+
+
+def contact_outlines(table: Table, px_um: float, n_segments: int = OUTLINE_SEGMENTS) -> np.ndarray:
+    """The contact edges as napari vectors (a closed polygon of ``n_segments`` straight
+    segments per contact, data coordinates in px) for a Vectors layer with
+    ``scale = (px_um, px_um)``.
 
     The table's centres follow the ImageJ convention ``y_um = (row + 0.5) px_um``, napari
     draws pixel ``row`` centred on data coordinate ``row``: the centre is
-    ``y_um / px_um - 0.5``. The radius is ``a0_um / px_um`` (a contact without a0 gets
-    a one-pixel marker).
+    ``y_um / px_um - 0.5``. The radius is ``a0_um / px_um`` (a contact without a0 gets a
+    one-pixel marker). The vertices lie on the circle.
 
     Returns
     -------
-    list of (4, 2) ndarray
-        ``[[y0, x0], [y0, x1], [y1, x1], [y1, x0]]`` per contact.
+    (n_contacts, n_segments, 2, 2) ndarray
+        ``[start, step]`` of each segment, each ``(row, col)``.
     """
-    out = []
-    for y, x, a0 in zip(table["y_um"], table["x_um"], table["a0_um"]):
-        cy, cx = float(y) / px_um - 0.5, float(x) / px_um - 0.5
-        r = max(float(a0) / px_um, 1.0)
-        out.append(np.array([[cy - r, cx - r], [cy - r, cx + r], [cy + r, cx + r], [cy + r, cx - r]]))
+    y = np.asarray(table["y_um"], float) / px_um - 0.5
+    x = np.asarray(table["x_um"], float) / px_um - 0.5
+    r = np.maximum(np.asarray(table["a0_um"], float) / px_um, 1.0)
+    t = 2 * np.pi * np.arange(n_segments + 1) / n_segments
+    vy = y[:, None] + r[:, None] * np.sin(t)[None]
+    vx = x[:, None] + r[:, None] * np.cos(t)[None]
+    out = np.empty((len(y), n_segments, 2, 2))
+    out[:, :, 0, 0], out[:, :, 0, 1] = vy[:, :-1], vx[:, :-1]
+    out[:, :, 1, 0], out[:, :, 1, 1] = np.diff(vy, axis=1), np.diff(vx, axis=1)
     return out
 
 
@@ -44,23 +49,6 @@ def accepted_default(table: Table) -> np.ndarray:
     """Contacts accepted before any hand edit: status ``ok`` only (a flagged contact can be
     accepted by hand, a not resolvable one cannot)."""
     return np.asarray(table["status"]).astype(str) == "ok"
-
-
-def reason_counts(table: Table, prefix: str = "flagged") -> dict[str, int]:
-    """``{reason: number of contacts}`` from the ``status`` column (``"flagged: a; b"``).
-
-    Figures in parentheses are dropped, so "window cut by the image border (83% inside)"
-    and "(71% inside)" count as one reason. Ordered by count, then name.
-    """
-    counts: Counter = Counter()
-    head = prefix + ":"
-    for status in np.asarray(table["status"]).astype(str):
-        if status.startswith(head):
-            for reason in status[len(head):].split(";"):
-                reason = re.sub(r"\s*\([^)]*\)", "", reason).strip()
-                if reason:
-                    counts[reason] += 1
-    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def with_accepted(table: Table, accepted: np.ndarray) -> Table:
@@ -76,36 +64,48 @@ def nearest_contact(table: Table, y_um: float, x_um: float) -> int | None:
     return int(np.argmin(d))
 
 
-def _reasons(counts: dict[str, int]) -> str:
-    return ", ".join(f"{n} {r}" for r, n in counts.items())
+def _reasons(codes: dict[str, int]) -> str:
+    """``{reason code: count}`` (``katimage.ricm.measure.summarize``) in words."""
+    from katimage.ricm.measure import REASON_CODES
+
+    words = dict(REASON_CODES)
+    return ", ".join(f"{n} {words.get(code, code)}" for code, n in sorted(codes.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def summary_text(table: Table, accepted: np.ndarray) -> str:
     """Gamma (Eq. 14) over the accepted contacts only (mean, sd, median, n, 95 % interval),
     and how many contacts were flagged or not resolvable, and why.
 
-    Flagged and not resolvable counts come from the table's ``status`` column; with no
-    accepted contact the summary is a verdict, not a number.
+    The verdict is the batch's (:func:`katimage.ricm.measure.summarize` of the whole
+    table, flagged contacts excluded): when it refuses (no contact, or an image that
+    does not look like RICM), no Gamma is given, whatever was accepted. Otherwise Gamma
+    is over the accepted contacts: the ``ok`` ones, minus those rejected by hand, plus
+    the flagged ones accepted by hand (said so). With no accepted contact the summary is
+    a verdict, not a number.
     """
     from katimage.ricm.measure import summarize
 
     acc = np.asarray(accepted, dtype=bool)
-    status = np.asarray(table["status"]).astype(str)
-    flagged = np.char.startswith(status, "flagged")
-    unres = np.char.startswith(status, "not resolvable")
-    parts = [f"{len(table)} contacts: {int(np.sum(status == 'ok'))} ok"]
-    if flagged.any():
-        parts.append(f"{int(flagged.sum())} flagged ({_reasons(reason_counts(table, 'flagged'))})")
-    if unres.any():
-        parts.append(f"{int(unres.sum())} not resolvable ({_reasons(reason_counts(table, 'not resolvable'))})")
+    whole = summarize(table)
+    parts = [f"{whole['n_total']} contacts: {whole['n_ok']} ok"]
+    if whole["n_flagged"]:
+        parts.append(f"{whole['n_flagged']} flagged ({_reasons(whole['flag_reasons'])})")
+    if whole["n_not_resolvable"]:
+        parts.append(f"{whole['n_not_resolvable']} not resolvable ({_reasons(whole['not_resolvable_reasons'])})")
     head = ", ".join(parts)
+    refusal = [f["message"] for f in whole["findings"]
+               if f["severity"] == "refused" and f["code"] != "no_accepted_contacts"]
+    if refusal:
+        return f"{head}.\nNo Gamma reported: {'; '.join(refusal)}."
     if not acc.any():
-        why = "flagged contacts are excluded; accept one by hand only if its profile convinces you" if flagged.any() \
-            else "no contact could be measured"
+        why = "flagged contacts are excluded; accept one by hand only if its profile convinces you" \
+            if whole["n_flagged"] else "no contact could be measured"
         return f"{head}.\nNo accepted contact: no Gamma reported ({why})."
-    by_hand = int(np.sum(acc & flagged))
+    status = np.asarray(table["status"]).astype(str)
+    by_hand = int(np.sum(acc & (status != "ok")))
     hand = f", {by_hand} of them flagged and accepted by hand" if by_hand else ""
-    s = summarize(table.filter(acc), include_flagged=True)
+    # the accepted contacts, and only they: a flagged one is in the set only when accepted by hand
+    s = summarize(table.filter(acc), include_flagged=by_hand > 0)
     return (f"{head}.\n{int(acc.sum())} accepted{hand}: Gamma = {s['mean']:.4g} +- {s['sd']:.3g} J/m2 "
             f"(median {s['median']:.4g} J/m2, n = {s['n']}, 95 % CI of the mean [{s['ci_low']:.4g}, "
             f"{s['ci_high']:.4g}] J/m2); flagged contacts are excluded unless accepted by hand")

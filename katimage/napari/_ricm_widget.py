@@ -1,6 +1,6 @@
 """RICM dock widget: detect the contacts of the current image, a0 by an edge method
 (default ``jkr_fit``), R and Gamma by Eq. 14 per contact; the fitted contact edges as a
-Shapes layer of ellipses, the radial profile of the chosen contact, accept/reject by hand
+Vectors layer (a polygon per contact), the radial profile of the chosen contact, accept/reject by hand
 and CSV export (the ``katimage contact`` table plus the ``accepted`` column)."""
 
 from __future__ import annotations
@@ -12,9 +12,25 @@ import numpy as np
 from magicgui import widgets
 
 from katimage.errors import KatimageError
-from katimage.napari._common import BoundedFloat, FigureBox, ImageSource, MaterialsBox, Runner, notify, wrapping_label
+from katimage.napari._common import (
+    BoundedFloat,
+    FigureBox,
+    ImageSource,
+    MaterialsBox,
+    Runner,
+    notify,
+    scrolled,
+    wrapping_label,
+)
 from katimage.napari._forms import PluginForm
-from katimage.napari._ricm import accepted_default, contact_ellipses, nearest_contact, summary_text, with_accepted
+from katimage.napari._ricm import (
+    OUTLINE_SEGMENTS,
+    accepted_default,
+    contact_outlines,
+    nearest_contact,
+    summary_text,
+    with_accepted,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     import napari
@@ -28,6 +44,36 @@ TABLE_ROWS = 6  # rows of the contact table visible without scrolling
 
 def _short(text: str, n: int = 60) -> str:
     return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def _profile_drawer(table, i: int, image: np.ndarray, px_um: float, optics, a0_max_um: float, R_default: float):
+    """``draw(figure)`` of contact ``i``'s radial profile with a0 (and r1) marked; the
+    profile is computed when the figure is drawn (in a worker)."""
+    row = next(table.filter([i]).rows())
+
+    def draw(fig) -> None:
+        from katimage.ricm.measure import window_radius_um
+        from katimage.ricm.optics import first_ring_radius_um
+        from katimage.ricm.profile import radial_profile
+
+        R = row["R_um"] or R_default
+        centre = (row["y_um"] / px_um - 0.5, row["x_um"] / px_um - 0.5)
+        prof = radial_profile(image, centre, px_um, window_radius_um(R, a0_max_um))
+        ax = fig.add_subplot()
+        ax.errorbar(prof.r_um, prof.mean, yerr=prof.sem, fmt=".", ms=3, lw=0.6, color="0.2", label="radial profile")
+        if row["a0_um"] > 0:
+            ax.axvspan(row["a0_um"] - row["a0_err_um"], row["a0_um"] + row["a0_err_um"], color="tab:green", alpha=0.25)
+            ax.axvline(row["a0_um"], color="tab:green", label=f"a0 = {row['a0_um']:.3f} um ({row['method']})")
+        if R:
+            ax.axvline(float(first_ring_radius_um(R, optics)), color="tab:orange", ls="--",
+                       label="r1 (first bright ring, rigid sphere)")
+        ax.set_xlabel("r [um]")
+        ax.set_ylabel("intensity")
+        g = f", Gamma = {row['gamma_J_m2']:.3g} J/m2" if row["gamma_J_m2"] > 0 else ""
+        ax.set_title(f"contact {row['contact']}: R = {R:.3g} um{g}\n{_short(row['status'])}", fontsize=8)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2, frameon=False)
+
+    return draw
 
 
 class RicmWidget(widgets.Container):
@@ -76,7 +122,8 @@ class RicmWidget(widgets.Container):
         self.runner = Runner(self.measure_button, self.status)
         self.plot = FigureBox(3.6)
         self.method_holder = widgets.Container(widgets=[self.method_form], labels=False)
-        super().__init__(widgets=[
+        super().__init__(labels=False)
+        self.body = scrolled(self, [
             self.source, self.R_um, self.materials, self.wavelength_um, self.n_substrate, self.n_medium,
             self.n_sphere, self.ina, self.a0_max_um, self.method_box, self.method_holder,
             widgets.Container(widgets=[self.measure_button, self.runner.cancel_button], layout="horizontal",
@@ -89,7 +136,7 @@ class RicmWidget(widgets.Container):
         self.px_um_used = None
         self._image = None
         self._layer = None
-        self.shapes = None
+        self.edges = None
         self.method_box.changed.connect(self._new_method)
         self.measure_button.clicked.connect(self.measure)
         self.contact.changed.connect(lambda i: self.select(int(i)))
@@ -126,21 +173,42 @@ class RicmWidget(widgets.Container):
             self._failed(exc)
             return None
         image = src.plane(src.frame)
+        width = self.plot.width_px()
+        R_default = self.R_um.value or 25.0
 
         def work():
             yield "detecting and measuring"
             table = measure_contacts(image, src.px_um, **kwargs)
             yield "drawing"
-            return table
+            return self._prepare(src, image, table, kwargs["optics"], kwargs["a0_max_um"], R_default, width)
 
         return self.runner.start(work, desc=f"RICM contacts of {src.label}", total=2,
-                                 done=lambda table: self._show(src, image, table), failed=self._failed)
+                                 done=lambda ready: self._show(src, image, ready), failed=self._failed)
+
+    def _prepare(self, src, image, table, optics, a0_max_um, R_default, width):
+        """Everything the result needs, made in the worker: the default acceptance, the
+        contact ellipses, the summary and the profile plot of the first contact. The main
+        thread then only assigns them (a few ms)."""
+        import pandas  # noqa: F401  (napari's layers import it: not on the main thread)
+
+        accepted = accepted_default(table)
+        vectors = contact_outlines(table, src.px_um).reshape(-1, 2, 2)
+        if src.frame is not None:  # on the measured frame of a stack only
+            frame = np.zeros((len(vectors), 2, 1))
+            frame[:, 0, 0] = src.frame
+            vectors = np.concatenate([frame, vectors], axis=2)
+        summary = summary_text(table, accepted)
+        plot = None
+        if len(table):
+            draw = _profile_drawer(table, 0, image, src.px_um, optics, a0_max_um, R_default)
+            plot = self.plot.render(draw, width)
+        return table, accepted, vectors, summary, plot
 
     def _clear(self) -> None:
         """Remove the previous result (table, overlay, plot): nothing stale stays on screen."""
-        if self.shapes is not None and self.shapes in self.viewer.layers:
-            self.shapes.data = []  # emptied, not removed: the layer keeps its place and settings
-            self.shapes.metadata = {**self.shapes.metadata, "contact_table": None}
+        if self.edges is not None and self.edges in self.viewer.layers:
+            self.edges.data = np.zeros((0, 2, self.edges.ndim))  # emptied, not removed: it keeps its place
+            self.edges.metadata = {**self.edges.metadata, "contact_table": None}
         self.table = None
         self.accepted = np.zeros(0, bool)
         self.results.value = {c: [] for c in _SHOWN}
@@ -153,89 +221,83 @@ class RicmWidget(widgets.Container):
         self.status.value = f"error: {exc}"
         notify("error", f"katimage RICM: {exc}")
 
-    def _show(self, src, image, table) -> None:
+    def _show(self, src, image, ready) -> None:
+        table, accepted, vectors, summary, plot = ready
         self._clear()
         self.table, self.px_um_used, self._image, self._layer = table, src.px_um, image, src.layer
         self._frame, self._name = src.frame, src.name(src.frame)
-        self.accepted = accepted_default(table)
-        self._draw_shapes()
-        self._fill_table()
+        self.accepted = accepted
+        self._draw_edges(vectors)
+        self._fill_table(summary)
         self.contact.max = max(len(table) - 1, 0)
-        self.select(0)
+        if plot is not None:
+            with self.contact.changed.blocked(), self.accept.changed.blocked():
+                self.contact.value = 0
+                self.accept.value = bool(self.accepted[0])
+            self.plot.show(plot)
         if not self.accepted.all():
             notify("warning", f"katimage RICM, {self.status.value}")
         return table
 
-    def _draw_shapes(self) -> None:
-        """Draw the contact edges in the layer '<image> contacts', on the image's scale,
-        translate and frame (the layer is updated in place when it exists)."""
+    def _edge_colours(self) -> np.ndarray:
+        from napari.utils.colormaps.standardize_color import transform_color
+
+        return np.repeat(transform_color([_EDGE[bool(a)] for a in self.accepted] or ["red"]),
+                         OUTLINE_SEGMENTS, axis=0)[: len(self.accepted) * OUTLINE_SEGMENTS]
+
+    def _draw_edges(self, vectors: np.ndarray) -> None:
+        """Draw the contact edges (a polygon per contact, green accepted / red not) in the
+        Vectors layer '<image> contacts', on the image's scale, translate and frame (the
+        layer is updated in place when it exists). A Vectors layer draws no text: napari
+        then builds no font atlas on the main thread, as a Shapes layer does."""
         layer = self._layer
         name = f"{layer.name} contacts"
-        ellipses = contact_ellipses(self.table, self.px_um_used)
-        if self._frame is not None:  # on the measured frame of a stack only
-            ellipses = [np.column_stack([np.full(len(e), float(self._frame)), e]) for e in ellipses]
-        colours = [_EDGE[bool(a)] for a in self.accepted]
         width = max(2.0, min(layer.data.shape[-2:]) / 250)  # [px of the image]: visible at any zoom-out
         meta = {"contact_table": self.table, "source_layer": layer.name}
-        shapes = self.viewer.layers[name] if name in self.viewer.layers else None
-        if shapes is not None and shapes.ndim != layer.ndim:
-            self.viewer.layers.remove(shapes)
-            shapes = None
-        if shapes is None:
-            shapes = self.viewer.add_shapes(ndim=layer.ndim, name=name, scale=tuple(layer.scale),
+        edges = self.viewer.layers[name] if name in self.viewer.layers else None
+        if edges is not None and (edges.ndim != layer.ndim or "contact_table" not in edges.metadata
+                                  or not hasattr(edges, "vector_style")):
+            self.viewer.layers.remove(edges)
+            edges = None
+        colours = self._edge_colours()
+        if edges is None:
+            edges = self.viewer.add_vectors(vectors, ndim=layer.ndim, name=name, scale=tuple(layer.scale),
                                             translate=tuple(layer.translate), units=tuple(layer.units),
-                                            face_color="transparent", metadata=meta)
-            shapes.mouse_drag_callbacks.append(self._clicked)
+                                            edge_width=width, edge_color=colours if len(vectors) else "red",
+                                            vector_style="line", length=1.0, metadata=meta)
+            edges.mouse_drag_callbacks.append(self._clicked)
         else:
-            shapes.data = []
-            shapes.scale, shapes.translate, shapes.units = tuple(layer.scale), tuple(layer.translate), tuple(layer.units)
-            shapes.metadata = meta
-        if ellipses:
-            shapes.add_ellipses(ellipses, edge_width=width, edge_color=colours, face_color="transparent")
-        self.shapes = shapes
+            edges.scale, edges.translate, edges.units = tuple(layer.scale), tuple(layer.translate), tuple(layer.units)
+            edges.edge_width = width
+            edges.metadata = meta
+            edges.data = vectors
+            if len(vectors):
+                edges.edge_color = colours
+        self.edges = edges
 
-    def _fill_table(self) -> None:
+    def _fill_table(self, summary: str | None = None) -> None:
         t = self.table
         cols = {c: [f"{v:.4g}" if isinstance(v, float) else v for v in t[c].tolist()] for c in _SHOWN}
         cols = {"contact": cols.pop("contact"), "accepted": self.accepted.tolist(), **cols}
         self.results.value = cols
-        self.status.value = f"{self._name}: {summary_text(self.table, self.accepted)}"
+        summary = summary_text(self.table, self.accepted) if summary is None else summary
+        self.status.value = f"{self._name}: {summary}"
 
-    def select(self, i: int) -> None:
-        """Show contact ``i``: its radial profile with a0 (and r1) marked."""
+    def select(self, i: int):
+        """Show contact ``i``: its radial profile with a0 (and r1) marked, drawn in a
+        worker (returned; None when there is no such contact)."""
         if self.table is None or not len(self.table) or not 0 <= i < len(self.table):
-            return
+            return None
         with self.contact.changed.blocked(), self.accept.changed.blocked():
             self.contact.value = i
             self.accept.value = bool(self.accepted[i])
-        self._plot_profile(i)
-
-    def _plot_profile(self, i: int) -> None:
-        from katimage.ricm.measure import window_radius_um
-        from katimage.ricm.optics import first_ring_radius_um
-        from katimage.ricm.profile import radial_profile
-
-        row = next(self.table.filter([i]).rows())
-        px = self.px_um_used
-        R = row["R_um"] or (self.R_um.value or 25.0)
-        centre = (row["y_um"] / px - 0.5, row["x_um"] / px - 0.5)
-        prof = radial_profile(self._image, centre, px, window_radius_um(R, self.a0_max_um.value))
-        fig = self.plot.figure
-        fig.clear()
-        ax = fig.add_subplot()
-        ax.errorbar(prof.r_um, prof.mean, yerr=prof.sem, fmt=".", ms=3, lw=0.6, color="0.2", label="radial profile")
-        if row["a0_um"] > 0:
-            ax.axvspan(row["a0_um"] - row["a0_err_um"], row["a0_um"] + row["a0_err_um"], color="tab:green", alpha=0.25)
-            ax.axvline(row["a0_um"], color="tab:green", label=f"a0 = {row['a0_um']:.3f} um ({row['method']})")
-        if R:
-            ax.axvline(float(first_ring_radius_um(R, self.optics())), color="tab:orange", ls="--",
-                       label="r1 (first bright ring, rigid sphere)")
-        ax.set_xlabel("r [um]")
-        ax.set_ylabel("intensity")
-        g = f", Gamma = {row['gamma_J_m2']:.3g} J/m2" if row["gamma_J_m2"] > 0 else ""
-        ax.set_title(f"contact {row['contact']}: R = {R:.3g} um{g}\n{_short(row['status'])}", fontsize=8)
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2, frameon=False)
-        self.plot.draw()
+        try:
+            optics = self.optics()
+        except KatimageError as exc:
+            self.status.value = f"error: {exc}"
+            return None
+        return self.plot.draw_async(_profile_drawer(self.table, i, self._image, self.px_um_used, optics,
+                                                    self.a0_max_um.value, self.R_um.value or 25.0))
 
     def set_accepted(self, i: int, accepted: bool) -> None:
         """Accept or reject contact ``i`` by hand (a contact without a0 cannot be accepted)."""
@@ -247,7 +309,7 @@ class RicmWidget(widgets.Container):
                 self.accept.value = False
             return
         self.accepted[i] = accepted
-        self.shapes.edge_color = [_EDGE[bool(a)] for a in self.accepted]
+        self.edges.edge_color = self._edge_colours()
         self._fill_table()
 
     def accepted_table(self):

@@ -18,7 +18,7 @@ import numpy as np
 from magicgui import widgets
 
 from katimage.errors import KatimageError
-from katimage.napari._common import ImageSource, Runner, notify, wrapping_label
+from katimage.napari._common import ImageSource, Runner, notify, scrolled, wrapping_label
 from katimage.napari._forms import PluginForm
 from katimage.napari._segmentation import (
     add_position,
@@ -51,7 +51,18 @@ def _layer_pieces(labels: np.ndarray, table, index):
         labels = labels.astype(np.uint16)
     colormap = DirectLabelColormap(color_dict=flag_colour_dict(table, index=index))
     colormap.map(np.zeros(1, labels.dtype))  # napari caches the value -> colour map of this dtype: build it here
+    _warm_vispy_lines()
     return labels, features_of(table, index), colormap
+
+
+def _warm_vispy_lines() -> None:
+    """Fill vispy's cache of line dash patterns (pure numpy), which the first Labels layer
+    of a session builds on the main thread (its polygon overlay's lines): about 0.3 s."""
+    try:
+        from vispy.visuals.line.dash_atlas import DashAtlas
+    except ImportError:  # pragma: no cover (another vispy layout: napari builds it then)
+        return
+    DashAtlas()
 
 
 class _StageRow(widgets.Container):
@@ -143,7 +154,8 @@ class SegmentationWidget(widgets.Container):
         self.row.native.setMinimumHeight(int(self.row.native.fontMetrics().lineSpacing() * ROW_LINES) + 12)
         run_row = widgets.Container(widgets=[self.run_button, self.runner.cancel_button], layout="horizontal",
                                     labels=False)
-        super().__init__(widgets=[
+        super().__init__(labels=False)
+        self.body = scrolled(self, [
             self.source, self.stages_box, add_row, self.pipeline_file, file_row,
             widgets.Container(widgets=[self.live, self.outline], layout="horizontal", labels=False),
             run_row, self.status, self.legend, self.row,
@@ -247,13 +259,37 @@ class SegmentationWidget(widgets.Container):
         if self.live.value:
             self._timer.start()
 
-    def _error(self, exc: Exception, image: str = "") -> None:
-        """An error: status line and napari notification; the legend and the row box are cleared."""
+    def _error(self, exc: Exception, image: str = "", stale: str | None = None) -> None:
+        """An error: status line and napari notification; the legend and the row box are
+        cleared, and the result layer ``stale`` (of the image that failed) is marked stale
+        and hidden: what stays on screen is never taken for the result of these settings."""
         where = f"{image}: " if image and image not in str(exc) else ""
-        self.status.value = f"error: {where}{exc}"
-        notify("error", f"katimage segmentation: {where}{exc}")
+        hidden = self._mark_stale(stale, f"{where}{exc}")
+        tail = (f"\nthe previous result '{hidden}' is hidden and marked stale (it is not the result of these "
+                f"settings); a successful run replaces it") if hidden else ""
+        self.status.value = f"error: {where}{exc}{tail}"
+        notify("error", f"katimage segmentation: {where}{exc}{tail}")
         self.legend.value = ""
         self.row.value = ""
+
+    def _mark_stale(self, name: str | None, why: str) -> str | None:
+        """Hide the result layer ``name`` and mark it stale (``metadata["stale"]``, which the
+        d_C dock refuses); its name, or None when there is no such layer."""
+        if not name or name not in self.viewer.layers:
+            return None
+        layer = self.viewer.layers[name]
+        if "particle_table" not in layer.metadata:
+            return None
+        layer.metadata = {**layer.metadata, "stale": why}
+        layer.visible = False
+        if self.last_layer is layer:
+            self.last_layer = None
+        return name
+
+    def _chosen_result(self, suffix: str) -> str | None:
+        """Name of the result layer of the chosen image (``'<image> particles'`` or ``preview``)."""
+        layer = self.source.layer_box.value
+        return None if layer is None else f"{layer.name} {suffix}"
 
     def _resolve(self):
         pipe = self.pipeline()
@@ -264,7 +300,7 @@ class SegmentationWidget(widgets.Container):
         try:
             pipe, src = self._resolve()
         except KatimageError as exc:
-            self._error(exc)
+            self._error(exc, stale=self._chosen_result("particles"))
             return None
         frames = [None] if src.frame is None else list(range(src.n_frames))
         names = [src.name(f) for f in frames]
@@ -283,7 +319,7 @@ class SegmentationWidget(widgets.Container):
         self._kind = "run"
         return self.runner.start(work, desc=f"segmenting {src.name(None)}", total=len(frames) + 1,
                                  done=lambda got: self._show_run(src, *got, pipe),
-                                 failed=lambda exc: self._error(exc, src.name(None)))
+                                 failed=lambda exc: self._error(exc, src.name(None), f"{src.layer.name} particles"))
 
     def preview(self, *_: Any):
         """Segment the frame in view of the chosen image, or its tile in view when it is
@@ -294,7 +330,7 @@ class SegmentationWidget(widgets.Container):
         try:
             pipe, src = self._resolve()
         except KatimageError as exc:
-            self._error(exc)
+            self._error(exc, stale=self._chosen_result("preview"))
             return None
         image = src.plane(src.frame)
         camera = self.viewer.scene.camera if hasattr(self.viewer, "scene") else self.viewer.camera  # napari >= 0.9
@@ -313,7 +349,7 @@ class SegmentationWidget(widgets.Container):
         self._kind = "preview"
         return self.runner.start(work, desc=f"preview of {name}", total=0, progress=False,
                                  done=lambda got: self._show_preview(src, *got, window, image.shape),
-                                 failed=lambda exc: self._error(exc, name))
+                                 failed=lambda exc: self._error(exc, name, f"{src.layer.name} preview"))
 
     def _verdicts(self, verdicts) -> str:
         """Status text of the verdicts, each finding also as a napari notification."""
@@ -344,6 +380,7 @@ class SegmentationWidget(widgets.Container):
                 out.metadata = meta
                 out.scale, out.translate, out.units = kwargs["scale"], kwargs["translate"], kwargs["units"]
                 out.data = data
+            out.visible = True  # a stale (hidden) result is replaced
             out.refresh()
         else:
             out = self.viewer.add_labels(data, name=name, features=features, metadata=meta, colormap=colormap,
