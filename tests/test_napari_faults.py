@@ -425,6 +425,21 @@ def test_ricm_summary_excludes_flagged_contacts_and_says_why(make_napari_viewer,
     ricm.set_accepted(1, False)
     assert "no Gamma reported" in ricm.status.value and "Gamma =" not in ricm.status.value
 
+    # a particle micrograph is no RICM image: the batch's verdict stands, whatever is accepted
+    from katimage.napari._sample_data import kat_field
+
+    [(field, field_kwargs, _)] = kat_field()
+    particles = viewer.add_image(field, **field_kwargs)
+    ricm.source.layer_box.value = particles
+    _run(qtbot, ricm, "measure")
+    assert len(ricm.table) > 10, ricm.status.value
+    text = ricm.status.value
+    assert "does not look like an RICM contact image" in text and "Gamma =" not in text, text
+    assert f"{len(ricm.table)} contacts:" in text and "flagged (" in text
+    flagged = [i for i, st in enumerate(ricm.table["status"]) if st.startswith("flagged")]
+    ricm.set_accepted(flagged[0], True)
+    assert "Gamma =" not in ricm.status.value and "No Gamma reported" in ricm.status.value
+
 
 # -- 6: stacks per frame ---------------------------------------------------------------
 def test_stack_gives_one_label_plane_per_frame(make_napari_viewer, tmp_path, qtbot):

@@ -348,9 +348,9 @@ def _figure_fits(box):
     as wide as its box (drawn for the dock's width, never wider)."""
     fig = box.figure
     fig.canvas.draw()
-    pix = box.picture.pixmap()
-    assert (pix.width(), pix.height()) == (round(fig.bbox.width), round(fig.bbox.height))
-    assert pix.width() <= max(box.picture.width(), 200), (pix.width(), box.picture.width())
+    assert (box._pixmap.width(), box._pixmap.height()) == (round(fig.bbox.width), round(fig.bbox.height))
+    shown = box.picture.pixmap()
+    assert shown.width() <= box.width_px(), (shown.width(), box.width_px())  # never cut at the right
     renderer = fig.canvas.get_renderer()
     W, H = fig.bbox.width, fig.bbox.height
     for ax in fig.axes:

@@ -2,10 +2,10 @@
 
 Run from the repository root with a display (Xvfb is enough)::
 
-    xvfb-run -a -s "-screen 0 1600x1600x24" /work/venv-napari/bin/python docs/napari/make_screenshots.py
+    xvfb-run -a -s "-screen 0 1920x1080x24" python docs/napari/make_screenshots.py
 
 Each shot is the whole napari window (canvas and dock) grabbed by Qt, after the widget's
-worker has delivered its result. Scenes: the built-in synthetic KAT field and RICM
+worker has delivered its result, at 1920 x 1080 px (a full-HD screen: the docks scroll). Scenes: the built-in synthetic KAT field and RICM
 contact (``katimage.napari._sample_data``), before/after fields of the same scene with
 other seeds, and a 3-frame stack of it.
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 OUT = Path(__file__).resolve().parent
-SIZE = (1500, 1000)
+SIZE = (1920, 1080)
 
 
 def _settle(app, seconds: float = 0.5) -> None:
@@ -99,6 +99,14 @@ def main() -> int:
     _wait(app, seg)
     viewer.reset_view()
     _shot(app, viewer, "segmentation_stack.png")
+
+    # 2b. a failed run: the error in the status line and as a notification, the stale
+    #     result hidden (out-of-range sigma_px typed in the gaussian form)
+    box = next(row.form for row in seg.stages_box if row.form.plugin_name == "gaussian")["sigma_px"]
+    box.value = 500.0
+    seg.run()
+    _settle(app, 0.5)
+    _shot(app, viewer, "segmentation_error.png")
     viewer.close()
 
     # 3. d_C from two segmented before fields and two after fields
@@ -143,6 +151,20 @@ def main() -> int:
     ricm.measure()
     _settle(app, 0.5)
     _shot(app, viewer, "ricm_error.png")
+    viewer.close()
+
+    # 6. the three docks together on a 1920 x 1080 window, after a run: each scrolls
+    viewer = napari.Viewer()
+    viewer.window._qt_window.resize(*SIZE)
+    [image] = viewer.open(str(_field(tmp, "field", 7, count=60)), plugin="katimage")
+    seg = SegmentationWidget(viewer)
+    docks = [seg, RicmWidget(viewer), DcWidget(viewer)]
+    for w, name in zip(docks, ("Segmentation", "RICM contacts", "PSD and d_C")):
+        viewer.window.add_dock_widget(w, name=name)
+    seg.run()
+    _wait(app, seg)
+    viewer.reset_view()
+    _shot(app, viewer, "all_docks.png")
     viewer.close()
     return 0
 

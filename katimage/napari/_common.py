@@ -16,7 +16,7 @@ from katimage.errors import CalibrationError, ConfigError, KatimageError
 from katimage.napari._segmentation import image_name, layer_px_um
 
 __all__ = ["BoundedFloat", "FigureBox", "ImageSource", "MaterialsBox", "Runner", "Source", "notify",
-           "render_figure", "scrolled", "wrapping_label"]
+           "collapsible", "render_figure", "reveal", "scrolled", "wrapping_label"]
 
 #: Relative difference above which a typed pixel size disagrees with the file's.
 PX_UM_RTOL = 1e-6
@@ -48,8 +48,10 @@ def wrapping_label(value: str = "") -> widgets.Label:
 
 def scrolled(outer: widgets.Container, items: list) -> widgets.Container:
     """Put ``items`` in a body container inside a vertical scroll area of ``outer`` (a dock
-    widget): the dock is never taller than the screen, whatever its contents; returns the body."""
-    from qtpy.QtCore import Qt
+    widget): the dock is never taller than the screen, whatever its contents; returns the
+    body. The area stays as wide as the body needs (no horizontal scrolling), and
+    :func:`reveal` scrolls a result into view."""
+    from qtpy.QtCore import QEvent, QObject, Qt
     from qtpy.QtWidgets import QFrame, QScrollArea
 
     body = widgets.Container(widgets=items)
@@ -59,15 +61,64 @@ def scrolled(outer: widgets.Container, items: list) -> widgets.Container:
     area = QScrollArea()
     area.setWidgetResizable(True)
     area.setFrameShape(QFrame.Shape.NoFrame)
-    area.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAsNeeded)
+    area.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
     area.setVerticalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAsNeeded)
     area.setWidget(body.native)
-    area.setMinimumWidth(body.native.minimumSizeHint().width() + area.verticalScrollBar().sizeHint().width() + 4)
     area.setMinimumHeight(120)
+
+    def fit_width() -> None:
+        area.setMinimumWidth(body.native.minimumSizeHint().width() + area.verticalScrollBar().sizeHint().width() + 4)
+
+    class _FitWidth(QObject):  # the body's minimum width changes with its forms (stages, methods)
+        def eventFilter(self, obj, event) -> bool:  # noqa: N802 (Qt's name)
+            if event.type() == QEvent.Type.LayoutRequest:
+                fit_width()
+            return False
+
+    area._fit_width = _FitWidth(area)
+    body.native.installEventFilter(area._fit_width)
+    fit_width()
     layout.addWidget(area)
     outer.margins = (0, 0, 0, 0)
     outer.scroll_area = area
     return body
+
+
+def collapsible(inner: widgets.Widget, title: str, *, expanded: bool = False):
+    """Put ``inner`` (already in a container) into a collapsible section titled ``title``,
+    in its place; returns the section (superqt ``QCollapsible``: ``setText`` renames it)."""
+    from superqt import QCollapsible
+
+    w = inner.native
+    layout = w.parentWidget().layout()
+    index = layout.indexOf(w)
+    section = QCollapsible(title)
+    layout.insertWidget(index, section)
+    section.addWidget(w)
+    if expanded:
+        section.expand(animate=False)
+    else:
+        section.collapse(animate=False)
+    return section
+
+
+def reveal(outer: widgets.Container, *shown: widgets.Widget) -> None:
+    """Scroll ``outer``'s dock (see :func:`scrolled`) so that ``shown`` are in view; the
+    first one wins when they do not all fit."""
+    from qtpy.QtCore import QTimer
+
+    area = getattr(outer, "scroll_area", None)
+    if area is None:
+        return
+
+    def scroll() -> None:  # after the layout has taken the new text
+        try:
+            for w in reversed(shown):
+                area.ensureWidgetVisible(w.native, 0, 8)
+        except RuntimeError:  # the dock was closed meanwhile
+            pass
+
+    QTimer.singleShot(0, scroll)
 
 
 def _qt_flag(name: str):
@@ -444,6 +495,7 @@ class FigureBox(widgets.Container):
         self.picture.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
         self.native.layout().addWidget(self.picture)
         self._draw_fn = None
+        self._pixmap = None
         self._token = 0
         self._worker = None
         self._timer = QTimer(self.picture)  # dies with the picture: no re-render of a closed dock
@@ -472,7 +524,22 @@ class FigureBox(widgets.Container):
         self._draw_fn, self.figure, rgba = rendered
         h, w = rgba.shape[:2]
         image = QImage(rgba.data, w, h, 4 * w, QImage.Format.Format_RGBA8888).copy()
-        self.picture.setPixmap(QPixmap.fromImage(image))
+        self._pixmap = QPixmap.fromImage(image)
+        self._fit()
+
+    def _fit(self) -> None:
+        """Show the picture at the box's width: as drawn when it was drawn for this width,
+        else scaled to it (never cut) until the re-render for the new width arrives."""
+        from qtpy.QtCore import Qt
+
+        pix = getattr(self, "_pixmap", None)
+        if pix is None or pix.isNull():
+            return
+        width = self.width_px()
+        if abs(pix.width() - width) > 8:
+            pix = pix.scaledToWidth(width, Qt.TransformationMode.SmoothTransformation)
+            self._timer.start()
+        self.picture.setPixmap(pix)
 
     def draw_async(self, draw: Callable[[Any], None]):
         """Render ``draw`` in a worker and show it when done (stale renders are dropped)."""
@@ -485,7 +552,10 @@ class FigureBox(widgets.Container):
         def done(rendered) -> None:
             if token == self._token:
                 self._worker = None
-                self.show(rendered)
+                try:
+                    self.show(rendered)
+                except RuntimeError:  # the dock was closed meanwhile
+                    pass
 
         def failed(exc) -> None:
             if token == self._token:
@@ -502,15 +572,17 @@ class FigureBox(widgets.Container):
         self._token += 1
         self._worker = None
         self._draw_fn = None
+        self._pixmap = None
         self.figure = None
         self.picture.clear()
 
     def _resized(self) -> None:
-        pix = self.picture.pixmap()
-        if self._draw_fn is not None and pix is not None and not pix.isNull() \
-                and abs(pix.width() - self.width_px()) > 8:
-            self._timer.start()
+        shown = self.picture.pixmap()
+        if self._draw_fn is not None and shown is not None and not shown.isNull() \
+                and abs(shown.width() - self.width_px()) > 8:
+            self._fit()
 
     def _rerender(self) -> None:
-        if self._draw_fn is not None:
+        pix = getattr(self, "_pixmap", None)
+        if self._draw_fn is not None and pix is not None and abs(pix.width() - self.width_px()) > 8:
             self.draw_async(self._draw_fn)

@@ -10,7 +10,16 @@ from typing import TYPE_CHECKING, Any
 from magicgui import widgets
 
 from katimage.errors import KatimageError
-from katimage.napari._common import BoundedFloat, FigureBox, MaterialsBox, Runner, notify, scrolled, wrapping_label
+from katimage.napari._common import (
+    BoundedFloat,
+    FigureBox,
+    MaterialsBox,
+    Runner,
+    notify,
+    reveal,
+    scrolled,
+    wrapping_label,
+)
 from katimage.napari._dc import folder_table, layers_table, result_text
 from katimage.napari._forms import PluginForm
 
@@ -142,6 +151,7 @@ class DcWidget(widgets.Container):
         self.plot.clear()
         self.result_box.value = f"error: {exc}"
         notify("error", f"katimage d_C: {exc}")
+        reveal(self, self.result_box)
 
     def _show(self, out) -> None:
         res, picture = out
@@ -151,6 +161,7 @@ class DcWidget(widgets.Container):
         self.plot.show(picture)
         if res.status != "ok" or res.warnings:
             notify("warning", f"katimage d_C: {text}")
+        reveal(self, self.result_box, self.plot)
 
 
 def _draw_curves(fig, data, res) -> None:

@@ -87,7 +87,7 @@ def summary_text(table: Table, accepted: np.ndarray) -> str:
 
     acc = np.asarray(accepted, dtype=bool)
     whole = summarize(table)
-    parts = [f"{whole['n_total']} contacts: {whole['n_ok']} ok"]
+    parts = [f"{whole['n_total']} contact{'' if whole['n_total'] == 1 else 's'}: {whole['n_ok']} ok"]
     if whole["n_flagged"]:
         parts.append(f"{whole['n_flagged']} flagged ({_reasons(whole['flag_reasons'])})")
     if whole["n_not_resolvable"]:

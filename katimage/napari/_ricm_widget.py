@@ -18,7 +18,9 @@ from katimage.napari._common import (
     ImageSource,
     MaterialsBox,
     Runner,
+    collapsible,
     notify,
+    reveal,
     scrolled,
     wrapping_label,
 )
@@ -131,6 +133,7 @@ class RicmWidget(widgets.Container):
             self.status, self.results, widgets.Container(widgets=[self.contact, self.accept], layout="horizontal"),
             self.plot, widgets.Container(widgets=[self.csv, self.export_button], layout="horizontal"),
         ])
+        self.method_section = collapsible(self.method_holder, self._method_title())
         self.table = None
         self.accepted = np.zeros(0, bool)
         self.px_um_used = None
@@ -151,6 +154,10 @@ class RicmWidget(widgets.Container):
         self.method_holder.clear()
         self.method_form = PluginForm("edge_method", name)
         self.method_holder.append(self.method_form)
+        self.method_section.setText(self._method_title())
+
+    def _method_title(self) -> str:
+        return f"{self.method_form.plugin_name} parameters ({len(self.method_form.specs)}; click to show)"
 
     def optics(self):
         from katimage.ricm.optics import Optics
@@ -220,6 +227,7 @@ class RicmWidget(widgets.Container):
         self._clear()
         self.status.value = f"error: {exc}"
         notify("error", f"katimage RICM: {exc}")
+        reveal(self, self.status)
 
     def _show(self, src, image, ready) -> None:
         table, accepted, vectors, summary, plot = ready
@@ -237,6 +245,7 @@ class RicmWidget(widgets.Container):
             self.plot.show(plot)
         if not self.accepted.all():
             notify("warning", f"katimage RICM, {self.status.value}")
+        reveal(self, self.status, self.results, self.plot)
         return table
 
     def _edge_colours(self) -> np.ndarray:

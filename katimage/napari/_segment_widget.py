@@ -18,7 +18,7 @@ import numpy as np
 from magicgui import widgets
 
 from katimage.errors import KatimageError
-from katimage.napari._common import ImageSource, Runner, notify, scrolled, wrapping_label
+from katimage.napari._common import ImageSource, Runner, notify, reveal, scrolled, wrapping_label
 from katimage.napari._forms import PluginForm
 from katimage.napari._segmentation import (
     add_position,
@@ -271,6 +271,7 @@ class SegmentationWidget(widgets.Container):
         notify("error", f"katimage segmentation: {where}{exc}{tail}")
         self.legend.value = ""
         self.row.value = ""
+        reveal(self, self.status)
 
     def _mark_stale(self, name: str | None, why: str) -> str | None:
         """Hide the result layer ``name`` and mark it stale (``metadata["stale"]``, which the
@@ -408,6 +409,7 @@ class SegmentationWidget(widgets.Container):
         self.status.value = text + (f"\n{detail}" if detail else "")
         self.legend.value = legend_html(out.table)
         self.row.value = ""
+        reveal(self, self.status, self.legend, self.row)
 
     def _show_preview(self, src, res, pieces, window, shape) -> None:
         offset = np.zeros(src.layer.ndim)
@@ -432,6 +434,7 @@ class SegmentationWidget(widgets.Container):
                              f"{where} -> layer '{self.last_layer.name}' (run for the whole image)"
                              + (f"\n{detail}" if detail else ""))
         self.legend.value = legend_html(res.table)
+        reveal(self, self.status, self.legend)
 
     def _restyle(self, *_: Any) -> None:
         for layer in self.viewer.layers:
@@ -455,6 +458,7 @@ class SegmentationWidget(widgets.Container):
         self.row.value = f"{layer.name}\n{text}" if text else ""
         if label:
             layer.selected_label = int(label)
+            reveal(self, self.row)
         return text
 
     def _clicked(self, layer, event) -> None:
