@@ -153,6 +153,21 @@ def main() -> int:
     _shot(app, viewer, "ricm_error.png")
     viewer.close()
 
+    # 5b. RICM on a particle micrograph (no RICM image): every candidate flagged or not
+    #     resolvable, and the verdict instead of a Gamma
+    from katimage.napari._sample_data import kat_field
+
+    viewer = napari.Viewer()
+    viewer.window._qt_window.resize(*SIZE)
+    [(field, field_kwargs, _)] = kat_field()
+    viewer.add_image(field, **field_kwargs)
+    ricm = RicmWidget(viewer)
+    viewer.window.add_dock_widget(ricm, name="RICM contacts")
+    ricm.measure()
+    _wait(app, ricm)
+    _shot(app, viewer, "ricm_particles.png")
+    viewer.close()
+
     # 6. the three docks together on a 1920 x 1080 window, after a run: each scrolls
     viewer = napari.Viewer()
     viewer.window._qt_window.resize(*SIZE)

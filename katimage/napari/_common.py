@@ -364,7 +364,18 @@ class Runner:
         return worker
 
     def _current(self, token: int) -> bool:
-        return token == self._token and self.worker is not None
+        return token == self._token and self.worker is not None and self._alive()
+
+    def _alive(self) -> bool:
+        """False once the dock was closed (its Qt widgets deleted): a late result is dropped."""
+        try:
+            self.run_button.native.isEnabled()
+        except RuntimeError:
+            if self.worker is not None:
+                self.worker.quit()
+            self.worker = None
+            return False
+        return True
 
     def _step(self, token: int, desc: str, msg: Any) -> None:
         if self._current(token) and msg:
