@@ -34,14 +34,17 @@ def _settle(app, seconds: float = 0.5) -> None:
 def _wait(app, widget) -> None:
     from qtpy.QtCore import QThreadPool
 
-    while widget.busy:
+    plot = getattr(widget, "plot", None)
+    while widget.busy or (plot is not None and plot.busy):
         app.processEvents()
     QThreadPool.globalInstance().waitForDone()
     _settle(app)
 
 
-def _shot(app, viewer, name: str) -> Path:
+def _shot(app, viewer, name: str, widget=None) -> Path:
     _settle(app, 0.8)
+    if widget is not None:  # a figure re-drawn for the dock's final width
+        _wait(app, widget)
     path = OUT / name
     viewer.window._qt_window.grab().save(str(path), "PNG")
     size_kb = path.stat().st_size / 1024
@@ -130,7 +133,7 @@ def main() -> int:
     for lay in viewer.layers:
         lay.visible = lay.name in ("a0", "a0 particles")
     viewer.reset_view()
-    _shot(app, viewer, "dc.png")
+    _shot(app, viewer, "dc.png", dock)
     viewer.close()
 
     # 4. RICM: two contacts, the second one's window cut by the image border (flagged)
@@ -144,7 +147,7 @@ def main() -> int:
     ricm.measure()
     _wait(app, ricm)
     viewer.reset_view()
-    _shot(app, viewer, "ricm.png")
+    _shot(app, viewer, "ricm.png", ricm)
 
     # 5. an error (a0_max_um out of range): status line, napari notification, stale result cleared
     ricm.a0_max_um.value = -1.0

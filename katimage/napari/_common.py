@@ -521,7 +521,15 @@ class FigureBox(widgets.Container):
 
     def width_px(self) -> int:
         """Width of the picture to render [px] (the box's width, main thread)."""
-        return max(int(self.picture.width()), 200)
+        from qtpy.QtWidgets import QScrollArea
+
+        width = int(self.picture.width())
+        parent = self.picture.parentWidget()
+        while parent is not None and not isinstance(parent, QScrollArea):
+            parent = parent.parentWidget()
+        if parent is not None and parent.viewport().width() > 200:  # a dock not laid out yet: its viewport
+            width = min(width, parent.viewport().width() - 16)
+        return max(width, 200)
 
     def render(self, draw: Callable[[Any], None], width_px: int | None = None):
         """Render ``draw`` now, in the calling thread (a worker); returns what :meth:`show` takes."""
