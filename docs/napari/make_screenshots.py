@@ -2,10 +2,10 @@
 
 Run from the repository root with a display (Xvfb is enough)::
 
-    xvfb-run -a -s "-screen 0 1600x1600x24" /work/venv-napari/bin/python docs/napari/make_screenshots.py
+    xvfb-run -a -s "-screen 0 1920x1080x24" python docs/napari/make_screenshots.py
 
 Each shot is the whole napari window (canvas and dock) grabbed by Qt, after the widget's
-worker has delivered its result. Scenes: the built-in synthetic KAT field and RICM
+worker has delivered its result, at 1920 x 1080 px (a full-HD screen: the docks scroll). Scenes: the built-in synthetic KAT field and RICM
 contact (``katimage.napari._sample_data``), before/after fields of the same scene with
 other seeds, and a 3-frame stack of it.
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 OUT = Path(__file__).resolve().parent
-SIZE = (1500, 1000)
+SIZE = (1920, 1080)
 
 
 def _settle(app, seconds: float = 0.5) -> None:
@@ -34,14 +34,17 @@ def _settle(app, seconds: float = 0.5) -> None:
 def _wait(app, widget) -> None:
     from qtpy.QtCore import QThreadPool
 
-    while widget.busy:
+    plot = getattr(widget, "plot", None)
+    while widget.busy or (plot is not None and plot.busy):
         app.processEvents()
     QThreadPool.globalInstance().waitForDone()
     _settle(app)
 
 
-def _shot(app, viewer, name: str) -> Path:
+def _shot(app, viewer, name: str, widget=None) -> Path:
     _settle(app, 0.8)
+    if widget is not None:  # a figure re-drawn for the dock's final width
+        _wait(app, widget)
     path = OUT / name
     viewer.window._qt_window.grab().save(str(path), "PNG")
     size_kb = path.stat().st_size / 1024
@@ -99,6 +102,14 @@ def main() -> int:
     _wait(app, seg)
     viewer.reset_view()
     _shot(app, viewer, "segmentation_stack.png")
+
+    # 2b. a failed run: the error in the status line and as a notification, the stale
+    #     result hidden (out-of-range sigma_px typed in the gaussian form)
+    box = next(row.form for row in seg.stages_box if row.form.plugin_name == "gaussian")["sigma_px"]
+    box.value = 500.0
+    seg.run()
+    _settle(app, 0.5)
+    _shot(app, viewer, "segmentation_error.png")
     viewer.close()
 
     # 3. d_C from two segmented before fields and two after fields
@@ -122,7 +133,7 @@ def main() -> int:
     for lay in viewer.layers:
         lay.visible = lay.name in ("a0", "a0 particles")
     viewer.reset_view()
-    _shot(app, viewer, "dc.png")
+    _shot(app, viewer, "dc.png", dock)
     viewer.close()
 
     # 4. RICM: two contacts, the second one's window cut by the image border (flagged)
@@ -136,13 +147,42 @@ def main() -> int:
     ricm.measure()
     _wait(app, ricm)
     viewer.reset_view()
-    _shot(app, viewer, "ricm.png")
+    _shot(app, viewer, "ricm.png", ricm)
 
     # 5. an error (a0_max_um out of range): status line, napari notification, stale result cleared
     ricm.a0_max_um.value = -1.0
     ricm.measure()
     _settle(app, 0.5)
     _shot(app, viewer, "ricm_error.png")
+    viewer.close()
+
+    # 5b. RICM on a particle micrograph (no RICM image): every candidate flagged or not
+    #     resolvable, and the verdict instead of a Gamma
+    from katimage.napari._sample_data import kat_field
+
+    viewer = napari.Viewer()
+    viewer.window._qt_window.resize(*SIZE)
+    [(field, field_kwargs, _)] = kat_field()
+    viewer.add_image(field, **field_kwargs)
+    ricm = RicmWidget(viewer)
+    viewer.window.add_dock_widget(ricm, name="RICM contacts")
+    ricm.measure()
+    _wait(app, ricm)
+    _shot(app, viewer, "ricm_particles.png")
+    viewer.close()
+
+    # 6. the three docks together on a 1920 x 1080 window, after a run: each scrolls
+    viewer = napari.Viewer()
+    viewer.window._qt_window.resize(*SIZE)
+    [image] = viewer.open(str(_field(tmp, "field", 7, count=60)), plugin="katimage")
+    seg = SegmentationWidget(viewer)
+    docks = [seg, RicmWidget(viewer), DcWidget(viewer)]
+    for w, name in zip(docks, ("Segmentation", "RICM contacts", "PSD and d_C")):
+        viewer.window.add_dock_widget(w, name=name)
+    seg.run()
+    _wait(app, seg)
+    viewer.reset_view()
+    _shot(app, viewer, "all_docks.png")
     viewer.close()
     return 0
 
