@@ -79,3 +79,27 @@ def test_measure_imports_only_what_it_uses(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=tmp_path).stdout  # the installed package, not the source folder
     assert out.strip().splitlines()[-1] == "0 []"
+
+
+def test_measure_workers_give_the_same_bytes_and_keep_good_files(tmp_path, capsys):
+    """Files measured in a process pool: the same CSV and sidecar as serially, a bad file listed."""
+    rng = np.random.default_rng(2)
+    paths = []
+    for k in range(3):
+        y, x, d, shape = grid_disks(rng, 3 + k, 14.0, 40.0)
+        img, _ = render(y, x, d, shape, rng)
+        paths.append(tmp_path / f"f{k}.tif")
+        write_tiff(paths[-1], np.clip(img, 0, 255).astype(np.uint8), 0.5)
+    bad = tmp_path / "bad.tif"
+    bad.write_text("not a tiff")
+    files = [str(paths[0]), str(bad), *map(str, paths[1:])]
+    outs = {}
+    for n in (1, 2):
+        out = tmp_path / f"w{n}.csv"
+        assert main(["measure", *files, "--csv", str(out), "--workers", str(n)]) == 1
+        assert "bad.tif" in capsys.readouterr().err
+        outs[n] = (out.read_bytes(), (tmp_path / f"w{n}.images.csv").read_bytes())
+    assert outs[1] == outs[2]
+    t = read_csv(tmp_path / "w2.csv")
+    assert list(dict.fromkeys(t["image"])) == ["f0.tif", "f1.tif", "f2.tif"]  # file order kept
+    assert len(t) == 9 + 16 + 25

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 from katimage.cli._common import one_line, physical_float, print_json, whole_number
@@ -35,6 +36,9 @@ def add_parser(sub) -> None:
     p.add_argument("--include-unresolved", action="store_true", help="keep particles under min_px_per_d in the PSD")
     p.add_argument("--bootstrap", type=whole_number(0, 100000), default=0, metavar="N", help="bootstrap resamples for confidence intervals")
     p.add_argument("--json", action="store_true", help="print the PSD summary as one JSON object")
+    p.add_argument("--workers", type=whole_number(1, 1024), metavar="N",
+                   help="processes measuring files in parallel (default: number of cores, at most one per file; "
+                        "1: serial). Results do not depend on it")
     p.set_defaults(func=run)
 
 
@@ -64,45 +68,76 @@ def worst_status_of(statuses) -> str:
     return STATUS_ORDER[rank]
 
 
-def run(args) -> int:
+def measure_path(path, pipeline, px_um, magnification_table, roi) -> dict:
+    """Measure every frame of one file: the task that ``katimage measure`` runs per file.
+
+    Returns a picklable record: ``tables``, ``images`` (sidecar rows), ``verdicts`` and the
+    ``lines`` to print on stderr, or ``failed`` with the error line. A file's result does not
+    depend on the process it ran in.
+    """
     from katimage.errors import KatimageError
-    from katimage.imageio import check_writable, iter_micrographs
+    from katimage.imageio import iter_micrographs
+    from katimage.segment.roi import run_pipeline
+    from katimage.verdict import as_dict, worst_status
+
+    rec = {"tables": [], "images": [], "verdicts": [], "lines": [], "failed": False}
+    try:
+        for mg in iter_micrographs(path, px_um=px_um, magnification_table=magnification_table):
+            for note in mg.warnings:
+                rec["lines"].append(one_line(f"katimage measure: {mg.name}: {note}"))
+            res = run_pipeline(pipeline, mg.data, mg.px_um, name=mg.name, roi=roi, keep_intermediates=False)
+            t = res.table
+            rec["tables"].append(t)
+            h, w = res.labels.shape
+            rec["images"].append((mg.name, h, w, mg.px_um, len(t), "ok" if len(t) else "empty"))
+            for f in res.findings:
+                rec["lines"].append(f"katimage measure: {mg.name}: {f.line()}")
+            rec["verdicts"].append({"path": str(path), "name": mg.name, "status": worst_status(res.findings),
+                                    "warnings": [f.line() for f in res.findings],
+                                    "findings": [as_dict(f) for f in res.findings], "n_particles": len(t),
+                                    "px_um": mg.px_um, "calibration_source": mg.calibration_source,
+                                    "notes": list(mg.warnings), "roi": res.info.get("roi")})
+    except (KatimageError, MemoryError) as exc:
+        # a file that fails loses its own frames only; the other files' results stay
+        return {"tables": [], "images": [(str(path), 0, 0, 0.0, 0, "failed")],
+                "verdicts": [{"path": str(path), "name": str(path), "status": "failed", "error": str(exc),
+                              "warnings": [], "findings": [], "n_particles": 0}],
+                "lines": rec["lines"] + [one_line(f"katimage measure: {path}: failed: {exc}")], "failed": True}
+    return rec
+
+
+def run(args) -> int:
+    from katimage.imageio import check_writable
     from katimage.psd import psd
     from katimage.segment import Pipeline, default_pipeline
+    from katimage.segment.roi import parse_roi
     from katimage.table import Table
-
-    from katimage.segment.roi import parse_roi, run_pipeline
-    from katimage.verdict import as_dict, worst_status
 
     pipeline = Pipeline.from_toml(args.pipeline) if args.pipeline else default_pipeline()
     roi = parse_roi(args.roi, where="--roi") if args.roi else None
     for out in (args.csv, args.psd_csv):  # before any work: an output that cannot be written
         if out:
             check_writable(out)
-    tables, failed, images, verdicts = [], [], [], []
-    for path in args.images:
-        try:
-            for mg in iter_micrographs(path, px_um=args.px_um, magnification_table=args.magnification_table):
-                for note in mg.warnings:
-                    print(one_line(f"katimage measure: {mg.name}: {note}"), file=sys.stderr)
-                res = run_pipeline(pipeline, mg.data, mg.px_um, name=mg.name, roi=roi, keep_intermediates=False)
-                t = res.table
-                tables.append(t)
-                h, w = res.labels.shape
-                images.append((mg.name, h, w, mg.px_um, len(t), "ok" if len(t) else "empty"))
-                for f in res.findings:
-                    print(f"katimage measure: {mg.name}: {f.line()}", file=sys.stderr)
-                verdicts.append({"path": str(path), "name": mg.name, "status": worst_status(res.findings),
-                                 "warnings": [f.line() for f in res.findings],
-                                 "findings": [as_dict(f) for f in res.findings], "n_particles": len(t),
-                                 "px_um": mg.px_um, "calibration_source": mg.calibration_source,
-                                 "notes": list(mg.warnings), "roi": res.info.get("roi")})
-        except (KatimageError, MemoryError) as exc:
-            failed.append(path)
-            images.append((str(path), 0, 0, 0.0, 0, "failed"))
-            verdicts.append({"path": str(path), "name": str(path), "status": "failed", "error": str(exc),
-                             "warnings": [], "findings": [], "n_particles": 0})
-            print(one_line(f"katimage measure: {path}: failed: {exc}"), file=sys.stderr)
+    workers = min(getattr(args, "workers", None) or (os.cpu_count() or 1), len(args.images))
+    calls = [(path, pipeline, args.px_um, args.magnification_table, roi) for path in args.images]
+
+    def report(_i, rec):  # as each file finishes (files are independent)
+        for line in rec["lines"]:
+            print(line, file=sys.stderr)
+
+    if workers > 1:  # the batch's process pool (loaded only here: the serial path stays light)
+        from katimage.batch.executors import ProcessExecutor
+
+        records = ProcessExecutor(workers).map(measure_path, calls, on_done=report)
+    else:
+        records = []
+        for i, c in enumerate(calls):
+            records.append(measure_path(*c))
+            report(i, records[-1])
+    tables = [t for r in records for t in r["tables"]]
+    images = [row for r in records for row in r["images"]]
+    verdicts = [v for r in records for v in r["verdicts"]]
+    failed = [str(path) for path, r in zip(args.images, records) if r["failed"]]
     if not tables:
         if args.json:
             print_json({"csv": None, "n_images": 0, "failed": failed, "images": verdicts})
