@@ -286,19 +286,28 @@ def stage_reach_px(pipeline) -> int:
 
 
 def tile_invariant(pipeline):
-    """The pipeline without its image-global filter stages, and their names.
+    """The pipeline without its image-global decisions, and their names.
 
     A stage whose output depends on the whole frame (``image_global = True``: the flat-field
     polynomial) gives another result on every tile; run per tile it would make a particle's
-    size depend on where the tile seams fall. A mosaic runs without them; the threshold
+    size depend on where the tile seams fall. A mosaic runs without them. The edge-profile
+    diameter (``measure.diameter = "edge"``) fits the optics (blur, halo) to the whole frame,
+    so on tiles it is replaced by the grey-level integral (``"subpixel"``). The threshold
     level, the other frame-wide decision, is fixed once (:func:`_fixed_threshold`).
     """
+    import dataclasses
+
     from katimage.segment import Pipeline
 
     dropped = [s.name for s in pipeline.filters if getattr(s, "image_global", False)]
+    stages = [s for s in pipeline.stages if not getattr(s, "image_global", False)]
+    m = pipeline.measure
+    if getattr(m, "diameter", None) == "edge":
+        dropped.append("measure.diameter = 'edge' (optics fitted per frame; 'subpixel' used)")
+        stages = [dataclasses.replace(s, diameter="subpixel") if s is m else s for s in stages]
     if not dropped:
         return pipeline, []
-    return Pipeline([s for s in pipeline.stages if not getattr(s, "image_global", False)]), dropped
+    return Pipeline(stages), dropped
 
 
 def _fixed_threshold(pipeline, source, px_um, tile_px, sample_px):
