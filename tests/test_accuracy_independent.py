@@ -71,8 +71,8 @@ def realistic(ppd: int):
 
 #: Targets the default pipeline misses today, with the figure measured (re-measured at each commit).
 MISSES = {
-    "ecd10": "median 4.47 %, p95 14.9 % (bias +1.0 %) misses 0.5 % / 2 %",
-    "ecd20": "median 3.07 %, p95 18.4 % (bias +0.8 %) misses 0.3 % / 1 %",
+    "ecd10": "median 4.50 %, p95 14.6 % (bias +1.2 %) misses 0.5 % / 2 %",
+    "ecd20": "median 3.93 %, p95 15.9 % (bias +1.3 %) misses 0.3 % / 1 %",
 }
 
 
