@@ -24,7 +24,7 @@ from scipy import ndimage
 from katimage.registry import param, register
 from katimage.ricm.edge import ContactData, EdgeMethod
 from katimage.ricm.fit import PSF_GRID_UM, ForwardModel, fit_profile
-from katimage.ricm.optics import GAPS, first_ring_radius_um, gap_um, n_harmonics
+from katimage.ricm.optics import FRESNEL, GAPS, first_ring_radius_um, gap_um, n_harmonics
 from katimage.ricm.profile import refine_centre
 
 __all__ = ["FirstRing", "ThresholdArea", "JkrFit", "profile_levels"]
@@ -177,6 +177,8 @@ class JkrFit(EdgeMethod):
     reflectance: str = param("airy", choices=("airy", "two_beam"),
                              help="fringe series: airy (3 harmonics, dielectric or metal) or two_beam")
     gap: str = param("jkr", choices=GAPS, help="gap model: jkr (zero load, with neck), hertz, rigid")
+    fresnel: str = param("oblique", choices=FRESNEL,
+                         help="Fresnel coefficients over the illumination cone: oblique (s/p of each angle) or normal")
     psf_sigma_um: float | None = param(None, unit="um", min=0.0, max=5.0, allow_none=True,
                                        help="Gaussian PSF sigma of the optics; unset: estimated from the contact")
     psf_err_um: float = param(0.0, unit="um", min=0.0, help="standard uncertainty of a given psf_sigma_um (propagated)")
@@ -203,7 +205,8 @@ class JkrFit(EdgeMethod):
         psf = 0.0 if self.psf_sigma_um is None else self.psf_sigma_um
         return ForwardModel(data, harmonics=n_harmonics(self.reflectance), gap=self.gap, psf_sigma_um=psf,
                             dr_um=self.dr_um, sub_um=self.sub_um, bin_um=max(self.bin_um, data.px_um / 4),
-                            n_sectors=self.n_sectors, psf_max_um=self.psf_max_um if self.psf_sigma_um is None else None)
+                            n_sectors=self.n_sectors, psf_max_um=self.psf_max_um if self.psf_sigma_um is None else None,
+                            fresnel=self.fresnel)
 
     def _fit_once(self, data: ContactData, psf_grid=None, psf_sigma_um=None, psf_err_um=0.0):
         R_ref = data.R_um if data.R_um is not None else math.sqrt(self.R_min_um * self.R_max_um)
@@ -225,7 +228,11 @@ class JkrFit(EdgeMethod):
         """
         shift = (0.0, 0.0)
         if self.refine_centre:
-            c = refine_centre(data.image, data.centre_px, data.px_um, data.r_max_um, data.mask)
+            # the detector can be several pixels off at fine pixels (measured: up to 4 px =
+            # 0.4 um on large 316L contacts at 0.1 um/px): allow 0.4 r1, at least 3 px
+            R_ref = data.R_um if data.R_um is not None else math.sqrt(self.R_min_um * self.R_max_um)
+            reach = max(3.0, 0.4 * float(first_ring_radius_um(R_ref, data.optics)) / data.px_um)
+            c = refine_centre(data.image, data.centre_px, data.px_um, data.r_max_um, data.mask, max_shift_px=reach)
             shift = (c[0] - data.centre_px[0], c[1] - data.centre_px[1])
             data = dataclasses.replace(data, centre_px=c)
         grid = None if self.psf_sigma_um is not None else [g for g in PSF_GRID_UM if g <= self.psf_max_um + 1e-12]
@@ -283,6 +290,10 @@ class JkrFit(EdgeMethod):
             flags.append(f"poor fit (reduced chi2 = {f.chi2_red:.1f}: defocus, wrong optics or irregular contact)")
         if f.psf_estimated and f.psf_sigma_um > self.psf_flag_um:
             flags.append(f"wide PSF (sigma {f.psf_sigma_um:.2f} um > {self.psf_flag_um:g} um): defocus?")
+        elif f.psf_estimated and (f.psf_at_bound and f.psf_sigma_um > 0.05 or f.psf_err_um > 0.2 * max(f.psf_sigma_um, 0.05)):
+            # the profile is flat or has no minimum inside the nodes: the contact does not fix the PSF
+            flags.append(f"PSF not identified by this contact (sigma {f.psf_sigma_um:.2f} +/- {f.psf_err_um:.2f} um): "
+                         "give --psf-sigma-um or --psf-from")
         if ns >= 3 and np.std(f.a0_sectors_um) > 0.05 * f.a0_um:
             flags.append(f"anisotropic contact (sector sd {np.std(f.a0_sectors_um) / f.a0_um:.0%} of a0)")
         if err > 0.05 * f.a0_um:

@@ -19,7 +19,7 @@ from _ricm_truth import random_contact, reflectance_table, render_contact
 from katimage.physics import ContactPair, material
 from katimage.registry import create
 from katimage.ricm.measure import measure_contact, measure_contacts, summarize
-from katimage.ricm.optics import Optics, reflectance
+from katimage.ricm.optics import FRESNEL, Optics, fringe_basis, reflectance
 
 GLASS = Optics()
 STEEL = Optics(n_sphere="316L", n_substrate=1.54)
@@ -49,6 +49,24 @@ def test_truth_renderer_is_physical():
     assert img[c[0], c[1]] < 0.2 * img.max()  # dark contact
 
 
+def test_oblique_fresnel_basis_matches_the_independent_cone_average():
+    # katimage's fringe basis with the s/p coefficients of each angle against the truth
+    # renderer's own quadrature (written separately): the normal-incidence basis leaves a
+    # residual the oblique one removes (glass 8e-4 -> 1.4e-5 of the peak; 316L 3.8e-4 -> 2.3e-4)
+    h = np.linspace(0, 1.5, 1501)
+    for optics, n2, gain in ((GLASS, 1.51 + 0j, 10.0), (Optics(n_sphere=2.55 + 3.45j, n_substrate=1.54), 2.55 + 3.45j, 1.3)):
+        truth = reflectance_table(h, n0=optics.n_substrate, n1=1.0, n2=n2, wavelength_um=0.546, ina=0.5)
+        rms = {}
+        for fresnel in FRESNEL:
+            B = fringe_basis(h, optics, 3, fresnel)
+            c, *_ = np.linalg.lstsq(B, truth, rcond=None)
+            rms[fresnel] = float(np.sqrt(np.mean((B @ c - truth) ** 2)) / truth.max())
+        assert rms["oblique"] * gain < rms["normal"], rms
+    # no aperture: both bases are the same (the envelope is 1)
+    flat = Optics(ina=0.0)
+    assert np.allclose(fringe_basis(h, flat, 3, "oblique"), fringe_basis(h, flat, 3, "normal"), atol=1e-9)
+
+
 @pytest.mark.parametrize("a0,R,psf,off", [(2.0, 20.0, 0.2, (0.31, -0.12)), (3.6, 25.0, 0.35, (-0.2, 0.4)),
                                           (5.5, 32.0, 0.45, (0.05, 0.27))])
 def test_glass_fine_pixels_psf_estimated(a0, R, psf, off):
@@ -58,6 +76,10 @@ def test_glass_fine_pixels_psf_estimated(a0, R, psf, off):
     assert abs(t["a0_um"][0] / a0 - 1) < 0.01
     assert abs(t["psf_sigma_um"][0] / psf - 1) < 0.2
     assert abs(t["y_um"][0] - (truth["y_px"] + 0.5) * 0.1) < 0.02  # detector + refinement: 0.2 px
+    # the estimates agree with the truth within their own uncertainties (the PSF's minimum
+    # is found off the nodes; before, it sat up to 5 standard errors away)
+    assert abs(t["psf_sigma_um"][0] - psf) < 3 * t["psf_err_um"][0] + 1e-3
+    assert abs(t["a0_um"][0] - a0) < 3 * t["a0_err_um"][0]
 
 
 def test_steel_fine_pixels_psf_estimated():
@@ -66,6 +88,17 @@ def test_steel_fine_pixels_psf_estimated():
     assert t["status"][0] == "ok", t["status"][0]
     assert abs(t["a0_um"][0] / 3.2 - 1) < 0.03
     assert abs(t["psf_sigma_um"][0] / 0.3 - 1) < 0.2
+
+
+def test_centre_found_from_a_detection_several_pixels_off():
+    # large 316L contact at 0.1 um/px: the detector can be 4 px off (measured); the
+    # refinement reaches 0.4 r1 and brings it back, and a0 follows
+    img, truth = render_contact(0.1, 5.5, 15.5, 0.3, sphere="316L", n_substrate=1.54, centre_frac=(0.2, -0.3), seed=31)
+    c = (truth["y_px"] + 1.6, truth["x_px"] + 4.0)
+    m = create("edge_method", {"use": "jkr_fit", "psf_sigma_um": 0.3, "n_sectors": 1})
+    res, _, _ = measure_contact(img, c, 0.1, R_um=15.5, optics=STEEL, method=m)
+    assert res.extras["centre_shift_px"] == pytest.approx(math.hypot(1.6, 4.0), abs=0.2)
+    assert abs(res.a0_um / 5.5 - 1) < 0.005
 
 
 def test_paper_optics_psf_estimated():

@@ -94,11 +94,14 @@ class ForwardModel:
         Fine radial step, pixel sub-sample pitch, radial bin width [um].
     n_sectors : int
         Angular sectors kept separately (sector bootstrap); 1 = none.
+    fresnel : {"normal", "oblique"}
+        Fresnel coefficients of the aperture average (:func:`katimage.ricm.optics.fringe_basis`).
     """
 
     def __init__(self, data: ContactData, *, harmonics: int, gap: str, psf_sigma_um: float,
-                 dr_um: float, sub_um: float, bin_um: float, n_sectors: int, psf_max_um: float | None = None):
-        self.data, self.harmonics, self.gap = data, harmonics, gap
+                 dr_um: float, sub_um: float, bin_um: float, n_sectors: int, psf_max_um: float | None = None,
+                 fresnel: str = "normal"):
+        self.data, self.harmonics, self.gap, self.fresnel = data, harmonics, gap, fresnel
         self.optics = data.optics
         img = np.asarray(data.image, dtype=np.float64)
         yy, xx = np.mgrid[0 : img.shape[0], 0 : img.shape[1]]
@@ -148,10 +151,12 @@ class ForwardModel:
         self.prior = self.coef_prior()
 
     def operators(self, psf_sigma_um: float):
-        """(blur, op_bins) of one PSF sigma (cached on the model)."""
+        """(blur, op_bins) of one PSF sigma (cached on the model; the blur kernel of a node of
+        :data:`PSF_GRID_UM` or of a given PSF also for the session)."""
         key = round(float(psf_sigma_um), 9)
         if key not in self._ops:
-            blur = gaussian_blur_operator(self.n_r, self.dr_um, key)
+            node = any(abs(key - g) < 1e-9 for g in PSF_GRID_UM) or not self._ops
+            blur = gaussian_blur_operator(self.n_r, self.dr_um, key, cache=node)
             op_bins = np.ascontiguousarray((self.P_bins @ blur).toarray())
             op_bins_coarse = np.ascontiguousarray((self.H_coarse.T @ op_bins.T).T)
             self._ops[key] = (blur, op_bins, op_bins_coarse)
@@ -195,7 +200,7 @@ class ForwardModel:
         """(n_a, n_r, p) basis on the fine grid for an array of a0 (one R)."""
         a0 = np.atleast_1d(np.asarray(a0_um, dtype=np.float64))
         h = gap_um(self.r_um[None, :], a0[:, None], R_um, self.gap)
-        return fringe_basis(h, self.optics, self.harmonics)
+        return fringe_basis(h, self.optics, self.harmonics, self.fresnel)
 
     def design(self, a0_um, R_um, op) -> np.ndarray:
         """(n_a, n_rows, p) design matrices of ``op`` (bins or one sector's groups)."""
@@ -274,7 +279,7 @@ def _grid_chi2(model: ForwardModel, grid: np.ndarray, R_grid: np.ndarray, coarse
         if coarse:
             a0 = np.asarray(grid, float)
             h = gap_um(model.r_coarse_um[None, :], a0[:, None], R, model.gap)
-            F = fringe_basis(h, model.optics, model.harmonics)
+            F = fringe_basis(h, model.optics, model.harmonics, model.fresnel)
             n_a, n_r, p = F.shape
             A = (model.op_bins_coarse @ F.transpose(1, 0, 2).reshape(n_r, n_a * p)).reshape(-1, n_a, p)
             A = A.transpose(1, 0, 2)
@@ -416,30 +421,78 @@ def _estimate_psf(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float
     kb = min(max(k, 1), len(nodes) - 2)
     for j in (kb - 1, kb, kb + 1):
         at(j, res[min(res, key=lambda i: abs(i - j))])
-    idx = (kb - 1, kb, kb + 1)
-    x3 = nodes[list(idx)]
     scale = _noise_var(model)
-    y3 = np.array([res[j].chi2 for j in idx]) / scale
-    c2, c1 = _parabola(x3, y3)
+    # the profile off the nodes: (psf, refined minimum) of every PSF evaluated
+    pts = {float(nodes[j]): res[j] for j in res}
+
+    def at_psf(p):
+        p = float(p)
+        if p not in pts:
+            near = sorted(pts, key=lambda q: abs(q - p))[:3]
+            a_guess = float(pts[near[0]].x[0])
+            if len(near) == 3:  # follow the fringe: a0 interpolated along the profile
+                a_guess = _lagrange(np.array(near), [float(pts[q].x[0]) for q in near], p)[0]
+            model.set_psf(p)
+            seed = pts[near[0]]
+            R = float(seed.x[1]) if fit_R else R_fixed
+            pts[p] = _local_fit(model, a_guess, R, fit_R, step_um, 0.15 * r1_um, (grid[0], grid[-1]))
+        return pts[p].chi2 / scale
+
+    def parabola_of(xs):
+        xs = np.array(sorted(xs))
+        return xs, (*_parabola(xs, [at_psf(x) for x in xs]),)
+
+    lo_b, hi_b = float(nodes[kb - 1]), float(nodes[kb + 1])
+    xs, (c2, c1) = parabola_of(nodes[[kb - 1, kb, kb + 1]])
     at_bound = False
     if c2 > 0:
+        # iterated parabola on a stencil about the current estimate: the node spacing
+        # (0.05-0.14 um) is too coarse for a parabola through the nodes to find the minimum
+        # of a profile that is not a parabola over that range (measured bias up to 2 % of
+        # sigma, several standard errors, at 0.1 um/px)
         psf = float(-c1 / (2 * c2))
-        psf_err = float(1 / math.sqrt(c2))
-        if psf < x3[0] or psf > x3[2]:
+        if psf < lo_b or psf > hi_b:
             at_bound = True
-            psf = float(np.clip(psf, x3[0], x3[2]))
+            psf = float(np.clip(psf, lo_b, hi_b))
+        err = 1 / math.sqrt(c2)
+        for _ in range(6):
+            if at_bound:
+                break
+            d = float(np.clip(err, 3e-3, 3e-2))  # +-1 sd, 3 to 30 nm
+            psf = max(psf, d)
+            xs, (c2, c1) = parabola_of([psf - d, psf, psf + d])
+            if c2 > 0:
+                v = float(-c1 / (2 * c2))
+                err = 1 / math.sqrt(c2)
+                if abs(v - psf) <= 0.5 * d:
+                    psf = v
+                    break
+                psf = float(np.clip(v, psf - 2 * d, psf + 2 * d))
+            else:  # not convex here: move to the lowest point of the stencil
+                psf = float(xs[int(np.argmin([at_psf(x) for x in xs]))])
+            if psf < lo_b or psf > hi_b:
+                at_bound = True
+                psf = float(np.clip(psf, lo_b, hi_b))
+        if c2 > 0:
+            psf_err = float(1 / math.sqrt(c2))
+        else:
+            psf_err, at_bound = float(nodes[-1]), True
     else:
         psf, psf_err, at_bound = float(nodes[k]), float(nodes[-1]), True
+        xs = nodes[[kb - 1, kb, kb + 1]]
     psf = max(psf, 0.0)
-    a3 = [float(res[j].x[0]) for j in idx]
+    x3 = np.asarray(xs, float)
+    y3 = np.array([at_psf(x) for x in x3])
+    a3 = [float(pts[float(x)].x[0]) for x in x3]
     _, da0 = _lagrange(x3, a3, psf)
     y_min = _lagrange(x3, y3, psf)[0]
     dR = 0.0
     if fit_R:
-        _, dR = _lagrange(x3, [float(res[j].x[1]) for j in idx], psf)
-    prof = np.array([(nodes[j], res[j].chi2 / scale) for j in sorted(res)])
-    seed = res[kb]
-    return psf, psf_err, da0, dR, prof, at_bound, seed, y_min, chi2_0, kb
+        _, dR = _lagrange(x3, [float(pts[float(x)].x[1]) for x in x3], psf)
+    prof = np.array([(q, pts[q].chi2 / scale) for q in sorted(pts)])
+    seed = pts[min(pts, key=lambda q: abs(q - psf))]
+    seed_psf = min(pts, key=lambda q: abs(q - psf))
+    return psf, psf_err, da0, dR, prof, at_bound, seed, y_min, chi2_0, seed_psf
 
 
 def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_um: float, a0_hi_um: float,
@@ -477,13 +530,16 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     psf_prof = np.zeros((0, 2))
     psf_bound = False
     if psf_est:
-        psf, psf_err, da0_dpsf, _, psf_prof, psf_bound, seed, _, chi2, seed_k = _estimate_psf(
+        psf, psf_err, da0_dpsf, _, psf_prof, psf_bound, seed, _, chi2, seed_psf = _estimate_psf(
             model, grid, R_grid, fit_R, step_um, r1_ref, psf_grid_um)
-        # final fit at the estimated PSF itself, on the fringe followed along the nodes
+        # final fit at the estimated PSF itself, on the fringe followed along the profile
         model.set_psf(psf)
-        a_start = float(seed.x[0]) + da0_dpsf * (psf - float(psf_grid_um[seed_k]))
-        cell = _local_fit(model, a_start, float(seed.x[1]) if fit_R else model._R_fixed, fit_R, step_um,
-                          0.1 * r1_ref, (grid[0], grid[-1]))
+        if abs(seed_psf - psf) < 1e-12:
+            cell = seed
+        else:
+            a_start = float(seed.x[0]) + da0_dpsf * (psf - seed_psf)
+            cell = _local_fit(model, a_start, float(seed.x[1]) if fit_R else model._R_fixed, fit_R, step_um,
+                              0.1 * r1_ref, (grid[0], grid[-1]))
         # the other fringes are searched at this PSF (at a wrong PSF they fit nearly as well)
         chi2 = _grid_chi2(model, grid, R_grid, coarse=True)
     else:

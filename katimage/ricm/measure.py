@@ -332,6 +332,7 @@ REASON_CODES = (
     ("model_only", "only the model fit is reliable"),
     ("r_mismatch", "disagrees with the given"),
     ("wide_psf", "wide PSF"),
+    ("psf_unidentified", "PSF not identified"),
     ("patch_not_found", "contact patch"),
 )
 

@@ -27,7 +27,15 @@ each harmonic ``m`` of the (periodic in ``2 k h``) reflectance into::
     sinc(m y) cos(m psi + phi_m),  y = 2 k h sin^2(alpha/2),  psi = 2 k h (1 - sin^2(alpha/2))
 
 so fringes fade with h and their period stretches by ``1 / (1 - sin^2(alpha/2))``
-(air, INA 0.5: +7 %). The angular dependence of the Fresnel coefficients is neglected.
+(air, INA 0.5: +7 %). With ``fresnel="normal"`` the angular dependence of the Fresnel
+coefficients is neglected; ``fresnel="oblique"`` keeps it: each harmonic's amplitude
+``c_m(u)`` (the Fourier coefficient of the unpolarised Airy reflectance with the s- and
+p-coefficients of the angle ``theta``, ``u = cos theta``) weights the cone average, which
+turns the real fade ``sinc(m y)`` into a complex envelope::
+
+    E_m(h) = sum_u w(u) c_m(u) exp(2 i m k h (u - u_mid)) / sum_u w(u) c_m(u),  u_mid = 1 - sin^2(alpha/2)
+
+(``E_m = sinc(m y)`` when ``c_m`` does not depend on the angle), tabulated in h.
 
 Gap outside the contact, JKR at zero load (``m = r / a0 > 1``)::
 
@@ -73,8 +81,13 @@ __all__ = [
     "gap_um",
     "reflectance",
     "fringe_basis",
+    "fringe_envelope",
+    "FRESNEL",
     "n_harmonics",
 ]
+
+#: Fresnel coefficients of the aperture average: at normal incidence, or of each angle (s and p).
+FRESNEL = ("normal", "oblique")
 
 #: Refractive indices at 546 nm (assumptions; a metal's is rough and should be fitted).
 REFRACTIVE_INDEX: dict[str, complex] = {
@@ -288,7 +301,95 @@ def reflectance(h_um, optics: Optics, model: str = "airy", n_angles: int = 64) -
     return (np.abs(R) ** 2) @ w
 
 
-def fringe_basis(h_um, optics: Optics, harmonics: int = 1) -> np.ndarray:
+
+def _oblique_fresnel(n_i, n_j, cos_i, cos_j):
+    """s- and p-polarised amplitude reflection coefficients of the interface i -> j."""
+    rs = (n_i * cos_i - n_j * cos_j) / (n_i * cos_i + n_j * cos_j)
+    rp = (n_j * cos_i - n_i * cos_j) / (n_j * cos_i + n_i * cos_j)
+    return rs, rp
+
+
+def _cos_refracted(n_i, sin_i, n_j):
+    """cos of the refraction angle in medium ``n_j`` (the branch with Im >= 0 for a metal)."""
+    s = n_i * sin_i / n_j
+    c = np.sqrt(1 - s * s + 0j)
+    return np.where(c.imag < 0, -c, c)
+
+
+#: (optics, harmonics) -> (h step, envelope table (n_h, harmonics) complex): grown on demand.
+_ENVELOPES: dict = {}
+_ENV_STEP_UM = 0.002
+_ENV_ANGLES = 48
+_ENV_PHASES = 64
+
+
+def _harmonic_amplitudes(optics: Optics, harmonics: int):
+    """Gauss-Legendre nodes ``u = cos theta`` of the cone, their weights, and ``c_m(u)`` (n_u, harmonics).
+
+    ``c_m(u)``: m-th Fourier coefficient, in the round-trip phase, of the unpolarised Airy
+    reflectance with the oblique s/p Fresnel coefficients of the angle theta (in the gap).
+    """
+    if optics.ina == 0:
+        u, w = np.ones(1), np.ones(1)
+    else:
+        cos_a = 1 - 2 * optics.sin2_half_alpha
+        x, w = np.polynomial.legendre.leggauss(_ENV_ANGLES)
+        u = cos_a + (x + 1) * (1 - cos_a) / 2
+        w = w / w.sum()
+    n0, n1, n2 = optics.n_substrate, optics.n_medium, complex(optics.n_sphere)
+    sin1 = np.sqrt(np.maximum(1 - u * u, 0.0))
+    cos0, cos2 = _cos_refracted(n1, sin1, n0), _cos_refracted(n1, sin1, n2)
+    phi = 2 * np.pi * np.arange(_ENV_PHASES) / _ENV_PHASES
+    e = np.exp(1j * phi)[None, :]
+    c = np.zeros((len(u), harmonics), complex)
+    for pol in (0, 1):
+        r01 = _oblique_fresnel(n0, n1, cos0, u)[pol][:, None]
+        r12 = _oblique_fresnel(n1, n2, u, cos2)[pol][:, None]
+        I = np.abs((r01 + r12 * e) / (1 + r01 * r12 * e)) ** 2
+        F = np.fft.fft(I, axis=1) / _ENV_PHASES
+        c += 0.5 * F[:, 1 : harmonics + 1]
+    return u, w, c
+
+
+def fringe_envelope(h_um, optics: Optics, harmonics: int) -> np.ndarray:
+    """Complex envelopes ``E_m(h)`` of the oblique-Fresnel cone average (module notes).
+
+    Parameters
+    ----------
+    h_um : array_like
+        Gap [um], >= 0.
+    optics : Optics
+    harmonics : int
+
+    Returns
+    -------
+    ndarray, shape (..., harmonics), complex
+        ``E_m(h)``; 1 at h = 0. Linear interpolation in a table of 2 nm steps (the
+        envelope varies on the scale of a fringe period over the aperture's spread).
+    """
+    h = np.asarray(h_um, dtype=np.float64)
+    h_max = float(h.max()) if h.size else 0.0
+    key = (optics, int(harmonics))
+    tab = _ENVELOPES.get(key)
+    if tab is None or (len(tab) - 2) * _ENV_STEP_UM < h_max:
+        n = int(math.ceil(max(h_max, 4.0) * 1.5 / _ENV_STEP_UM)) + 2
+        u, w, c = _harmonic_amplitudes(optics, harmonics)
+        hh = np.arange(n) * _ENV_STEP_UM
+        u_mid = 1 - optics.sin2_half_alpha
+        m = np.arange(1, harmonics + 1)
+        wc = w[:, None] * c  # (n_u, harmonics)
+        norm = wc.sum(axis=0)
+        tab = np.empty((n, harmonics), complex)
+        for k0 in range(0, n, 4096):  # chunks: (chunk, n_u, harmonics)
+            ph = np.exp(2j * optics.k_per_um * hh[k0 : k0 + 4096, None, None] * (u - u_mid)[None, :, None] * m)
+            tab[k0 : k0 + 4096] = (ph * wc[None]).sum(axis=1) / norm
+        _ENVELOPES[key] = tab
+    x = h / _ENV_STEP_UM
+    i = np.minimum(x.astype(np.int64), len(tab) - 2)
+    t = (x - i)[..., None]
+    return tab[i] * (1 - t) + tab[i + 1] * t
+
+def fringe_basis(h_um, optics: Optics, harmonics: int = 1, fresnel: str = "normal") -> np.ndarray:
     """The fringe terms of the aperture-averaged reflectance, as linear basis functions.
 
     Any reflectance periodic in the round-trip phase (two-beam: one harmonic; Airy: a
@@ -304,12 +405,19 @@ def fringe_basis(h_um, optics: Optics, harmonics: int = 1) -> np.ndarray:
     optics : Optics
     harmonics : int
         Number of harmonics m = 1..harmonics.
+    fresnel : {"normal", "oblique"}
+        Cone average with the normal-incidence Fresnel coefficients (the real fade
+        ``sinc(m y)``) or with the oblique s/p ones (the complex envelope
+        :func:`fringe_envelope`).
 
     Returns
     -------
     ndarray, shape (..., 1 + 2 harmonics)
-        Columns: 1, then sinc(m y) cos(m psi), sinc(m y) sin(m psi) for each m.
+        Columns: 1, then Re and Im of ``E_m(h) exp(i m psi)`` for each m (normal:
+        ``sinc(m y) cos(m psi)``, ``sinc(m y) sin(m psi)``).
     """
+    if fresnel not in FRESNEL:
+        raise ConfigError(f"fresnel {fresnel!r}: choose one of {', '.join(FRESNEL)}")
     h = np.asarray(h_um, dtype=np.float64)
     k, s2 = optics.k_per_um, optics.sin2_half_alpha
     y = 2 * k * h * s2
@@ -318,6 +426,17 @@ def fringe_basis(h_um, optics: Optics, harmonics: int = 1) -> np.ndarray:
     out = np.empty(h.shape + (1 + 2 * n_h,))
     out[..., 0] = 1.0
     if n_h < 1:
+        return out
+    if fresnel == "oblique":
+        env = fringe_envelope(h, optics, n_h)
+        c1, s1 = np.cos(psi), np.sin(psi)
+        cm, sm = c1, s1
+        for m in range(1, n_h + 1):
+            if m > 1:
+                cm, sm = cm * c1 - sm * s1, sm * c1 + cm * s1
+            er, ei = env[..., m - 1].real, env[..., m - 1].imag
+            out[..., 2 * m - 1] = er * cm - ei * sm
+            out[..., 2 * m] = er * sm + ei * cm
         return out
     # cos/sin of m psi and sin(m y) by the angle-addition recurrences (4 trig calls in all)
     c1, s1 = np.cos(psi), np.sin(psi)

@@ -144,7 +144,7 @@ def refine_centre(image, centre_px, px_um: float, r_max_um: float, mask=None, bi
     step = 0.3
     res = minimize(lambda c: _profile_misfit(v, py, px, c, px_um, bin_um, n_bins), c0, method="Nelder-Mead",
                    options={"initial_simplex": [c0, c0 + [step, 0], c0 + [0, step]], "xatol": 0.02, "fatol": 1e-12,
-                            "maxiter": 60})
+                            "maxiter": 120})
     c = res.x
     if not np.all(np.isfinite(c)) or np.hypot(*(c - c0)) > max_shift_px:
         return float(c0[0]), float(c0[1])

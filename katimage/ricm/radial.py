@@ -110,7 +110,7 @@ def binned_pixel_operator(dy_px, dx_px, bin_index, n_bins: int, px_um: float, dr
     return op / np.where(tot > 0, tot, 1.0)
 
 
-def gaussian_blur_operator(n_r: int, dr_um: float, sigma_um: float):
+def gaussian_blur_operator(n_r: int, dr_um: float, sigma_um: float, cache: bool = True):
     """Sparse (n_r, n_r) operator of a 2-D Gaussian blur acting on a radial function.
 
     ``(f * G)(r) = int f(r') (r'/s^2) exp(-(r - r')^2 / (2 s^2)) i0e(r r'/s^2) dr'``
@@ -122,17 +122,24 @@ def gaussian_blur_operator(n_r: int, dr_um: float, sigma_um: float):
     The kernel entries do not depend on ``n_r``: the unnormalised kernel is computed once
     for a grid at least as long (cached per ``dr_um, sigma_um``) and cut to ``n_r``; the
     row normalisation after the cut makes the result identical to a fresh computation.
+    ``cache=False`` (a sigma used once, e.g. off the PSF nodes of the estimate) computes it
+    without touching the caches.
     """
     if sigma_um <= 0:
         return sparse.identity(n_r, format="csr")
+    if not cache:
+        return _blur_operator.__wrapped__(int(n_r), float(dr_um), float(sigma_um), _blur_kernel.__wrapped__)
     return _blur_operator(int(n_r), float(dr_um), float(sigma_um))
 
 
 @functools.lru_cache(maxsize=16)
-def _blur_operator(n_r: int, dr_um: float, sigma_um: float):
+def _blur_operator(n_r: int, dr_um: float, sigma_um: float, kernel=None):
     """Row-normalised cut of the cached kernel (cached too: contacts of one image share n_r)."""
-    n_big = 1 << max(int(n_r) - 1, 1).bit_length()
-    K = _blur_kernel(n_big, float(dr_um), float(sigma_um))[:n_r, :n_r]
+    if kernel is not None:  # uncached use: just the band the grid needs
+        K = kernel(int(n_r), float(dr_um), float(sigma_um))
+    else:
+        n_big = 1 << max(int(n_r) - 1, 1).bit_length()
+        K = _blur_kernel(n_big, float(dr_um), float(sigma_um))[:n_r, :n_r]
     s = np.asarray(K.sum(axis=1)).ravel()
     return (sparse.diags(1.0 / s) @ K).tocsr()
 
