@@ -18,9 +18,10 @@ first, then a refinement inside the best grid cell.
 The PSF is estimated from the contact when it is not given (the fringes' contrast falls
 with their order and the first fringes' shape sets the width): profile likelihood over
 the PSF sigma on fixed nodes (:data:`PSF_GRID_UM`, blur kernels cached per session), the
-fringe order followed from node to node, a parabola through the best three nodes for the
-estimate and its standard error, then the final fit at the estimate. The a0 uncertainty
-adds |da0/dpsf| sigma_psf in quadrature.
+fringe order followed from node to node, a parabola through the best three nodes for a
+start, then an iterated parabola on a stencil of +-1 standard error about the estimate
+(off the nodes) for the minimum, its standard error and the slope da0/dpsf, and the final
+fit at the estimate. The a0 uncertainty adds |da0/dpsf| sigma_psf in quadrature.
 """
 
 from __future__ import annotations
@@ -382,14 +383,17 @@ def _estimate_psf(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float
                   psf_grid_um: Sequence[float]):
     """Profile likelihood over the PSF sigma.
 
-    Returns ``(psf, psf_err, da0/dpsf, dR/dpsf, profile (node, chi2/noise) rows, at_bound,
-    the refined minimum at the best node, the profile's minimum, the coarse a0 x R chi^2
-    grid, the best node's index)``.
+    Returns ``(psf, psf_err, da0/dpsf, dR/dpsf, profile (psf, chi2/noise) rows, at_bound,
+    the refined minimum at the PSF evaluated nearest to the estimate, the profile's
+    minimum, the coarse a0 x R chi^2 grid, that PSF)``.
 
     The profiled chi^2(psf) = min over a0 (and R) is evaluated on fixed nodes (their blur
     kernels are cached for the session), walking downhill from the best of two global
-    grid searches (PSF 0.15 and 0.4 um); a parabola through the best node and its neighbours gives the estimate,
-    and its curvature the standard error (delta chi^2 = 1, scaled by the reduced chi^2).
+    grid searches (PSF 0.15 and 0.4 um); a parabola through the best node and its
+    neighbours gives a start, refined by parabolas on a stencil psf +- d (d = 1 standard
+    error, 3 to 30 nm) until the vertex lies within d/2 of the stencil's centre. The
+    stencil's curvature gives the standard error (delta chi^2 = 1; scaled by the reduced
+    chi^2 in :func:`fit_profile`) and its a0 values the slope da0/dpsf.
     """
     nodes = np.asarray(psf_grid_um, float)
     coarse = sorted({int(np.argmin(np.abs(nodes - c))) for c in (0.15, 0.4)})
