@@ -20,7 +20,7 @@ with their order and the first fringes' shape sets the width): profile likelihoo
 the PSF sigma on fixed nodes (:data:`PSF_GRID_UM`, blur kernels cached per session), the
 fringe order followed from node to node, a parabola through the best three nodes for a
 start, then an iterated parabola on a stencil of +-1 standard error about the estimate
-(off the nodes) for the minimum, its standard error and the slope da0/dpsf, and the final
+(off the nodes; usually one stencil) for the minimum, its standard error and the slope da0/dpsf, and the final
 fit at the estimate. The a0 uncertainty adds |da0/dpsf| sigma_psf in quadrature.
 """
 
@@ -391,7 +391,7 @@ def _estimate_psf(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float
     kernels are cached for the session), walking downhill from the best of two global
     grid searches (PSF 0.15 and 0.4 um); a parabola through the best node and its
     neighbours gives a start, refined by parabolas on a stencil psf +- d (d = 1 standard
-    error, 3 to 30 nm) until the vertex lies within d/2 of the stencil's centre. The
+    error, 3 to 30 nm) until the vertex lies inside the stencil. The
     stencil's curvature gives the standard error (delta chi^2 = 1; scaled by the reduced
     chi^2 in :func:`fit_profile`) and its a0 values the slope da0/dpsf.
     """
@@ -468,10 +468,10 @@ def _estimate_psf(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float
             if c2 > 0:
                 v = float(-c1 / (2 * c2))
                 err = 1 / math.sqrt(c2)
-                if abs(v - psf) <= 0.5 * d:
+                if abs(v - psf) <= d:  # inside the stencil: the parabola there is the profile's
                     psf = v
                     break
-                psf = float(np.clip(v, psf - 2 * d, psf + 2 * d))
+                psf = float(np.clip(v, psf - 3 * d, psf + 3 * d))
             else:  # not convex here: move to the lowest point of the stencil
                 psf = float(xs[int(np.argmin([at_psf(x) for x in xs]))])
             if psf < lo_b or psf > hi_b:
@@ -534,13 +534,20 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     psf_prof = np.zeros((0, 2))
     psf_bound = False
     if psf_est:
-        psf, psf_err, da0_dpsf, _, psf_prof, psf_bound, seed, _, chi2, seed_psf = _estimate_psf(
+        psf, psf_err, da0_dpsf, dR_dpsf, psf_prof, psf_bound, seed, _, chi2, seed_psf = _estimate_psf(
             model, grid, R_grid, fit_R, step_um, r1_ref, psf_grid_um)
-        # final fit at the estimated PSF itself, on the fringe followed along the profile
-        model.set_psf(psf)
-        if abs(seed_psf - psf) < 1e-12:
-            cell = seed
-        else:
+        if abs(seed_psf - psf) <= psf_err and not psf_bound:
+            # the minimum lies inside the stencil: a0 (and R) along the profile to it; the model
+            # stays at the stencil point nearest to it (within 1 sd of the PSF: the residual
+            # diagnostics do not change) -- one blur kernel fewer per contact
+            model.set_psf(seed_psf)
+            x = np.array(seed.x, float)
+            x[0] += da0_dpsf * (psf - seed_psf)
+            if fit_R:
+                x[1] += dR_dpsf * (psf - seed_psf)
+            cell = _Cell(x, seed.chi2, seed.hess)
+        else:  # final fit at the estimated PSF itself, on the fringe followed along the profile
+            model.set_psf(psf)
             a_start = float(seed.x[0]) + da0_dpsf * (psf - seed_psf)
             cell = _local_fit(model, a_start, float(seed.x[1]) if fit_R else model._R_fixed, fit_R, step_um,
                               0.1 * r1_ref, (grid[0], grid[-1]))

@@ -156,5 +156,15 @@ def _blur_kernel(n_r: int, dr_um: float, sigma_um: float):
     ok = (j >= 0) & (j < n_r)
     i, j = i[ok], j[ok]
     ri, rp = r[i], r[j]
-    v = (rp / s2) * np.exp(-((ri - rp) ** 2) / (2 * s2)) * i0e(ri * rp / s2)
-    return sparse.csr_matrix((v, (i, j)), shape=(n_r, n_r))
+    x = ri * rp / s2
+    # i0e(x) by its asymptotic series where x > 25 (relative error < 1e-6; a third of the cost)
+    big = x > 25.0
+    b = np.empty_like(x)
+    b[~big] = i0e(x[~big])
+    xb = x[big]
+    q = 1.0 / (8.0 * xb)
+    b[big] = (1.0 + q * (1.0 + 4.5 * q * (1.0 + 25.0 / 3.0 * q))) / np.sqrt(2 * np.pi * xb)
+    v = (rp / s2) * np.exp(-((ri - rp) ** 2) / (2 * s2)) * b
+    # entries are in row order with sorted columns: CSR directly (no COO sort)
+    indptr = np.concatenate(([0], np.cumsum(np.bincount(i, minlength=n_r))))
+    return sparse.csr_matrix((v, j, indptr), shape=(n_r, n_r))
