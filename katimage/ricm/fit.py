@@ -575,7 +575,13 @@ def fit_profile(model: ForwardModel, *, R_um: float | None, fit_R: bool, a0_lo_u
     sigma2 = max(sigma2, 1e-300)
     p = coef.size + cell.x.size + int(psf_est)
     chi2_red = float((res * res).sum() / sigma2 / max(model.n_bins_used - p, 1))
-    if psf_est:  # like the a0 covariance, the PSF's error is inflated by a poor fit
+    if psf_est:
+        # the PSF profile is in units of the model-free pixel scatter about the radial group
+        # means, which also holds the pattern's variation across a bin (large at coarse
+        # pixels: bins px/4 wide); the noise is sigma2, the scatter about the model (their
+        # ratio measured 0.2 to 1, median 0.75-0.8: the PSF's +-1 sd covered 72-78 % of the truth)
+        psf_err *= math.sqrt(sigma2 / _noise_var(model))
+        # like the a0 covariance, the PSF's error is inflated by a poor fit
         psf_err *= math.sqrt(max(1.0, chi2_red))
     try:
         cov = np.linalg.inv(0.5 * cell.hess) * sigma2 * max(1.0, chi2_red)
