@@ -388,22 +388,18 @@ def _estimate_psf(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float
     minimum, the coarse a0 x R chi^2 grid, that PSF)``.
 
     The profiled chi^2(psf) = min over a0 (and R) is evaluated on fixed nodes (their blur
-    kernels are cached for the session), walking downhill from the best of two global
-    grid searches (PSF 0.15 and 0.4 um); a parabola through the best node and its
+    kernels are cached for the session), walking downhill from one global grid search at
+    PSF 0.15 um (a second one at 0.4 um cost a fifth of the time and changed two a0 of
+    40 unseen contacts, both away from the truth); a parabola through the best node and its
     neighbours gives a start, refined by parabolas on a stencil psf +- d (d = 1 standard
     error, 3 to 30 nm) until the vertex lies inside the stencil. The
     stencil's curvature gives the standard error (delta chi^2 = 1; scaled by the reduced
     chi^2 in :func:`fit_profile`) and its a0 values the slope da0/dpsf.
     """
     nodes = np.asarray(psf_grid_um, float)
-    coarse = sorted({int(np.argmin(np.abs(nodes - c))) for c in (0.15, 0.4)})
-    best = None
-    for k in coarse:
-        model.set_psf(nodes[k])
-        lsq, chi2 = _global_fit(model, grid, R_grid, fit_R, step_um)
-        if best is None or lsq.chi2 < best[1]:
-            best = (k, lsq.chi2, lsq, chi2)
-    k0, _, lsq0, chi2_0 = best
+    k0 = int(np.argmin(np.abs(nodes - 0.15)))
+    model.set_psf(nodes[k0])
+    lsq0, chi2_0 = _global_fit(model, grid, R_grid, fit_R, step_um)
     R_fixed = None if fit_R else float(R_grid[0])
     res = {k0: lsq0}
 
