@@ -66,16 +66,16 @@ MC_TOLERANCE = 0.05
 #: realistic"): px per diameter -> (bias %, median |error| %). Scenes drawn by code that shares
 #: nothing with katimage (tests/_truth_fields.py): highlight, limb shading, texture, halo,
 #: gradient and vignetting, PSF 0.10-0.25 d, 35 % touching pairs, dust, shot and read noise.
-#: On flat discs the same pipeline does ten times better (0.25 / 0.61 % at 10 px/d); the
+#: On flat discs the same pipeline does five times better (0.25 / 0.36 % at 10 px/d); the
 #: realistic rows are used because the user's images are not flat discs. Regenerate both
 #: together (``python benchmarks/accuracy_vs_time.py --quick``).
 SIZING_ACCURACY = {
-    5.0: (6.53, 7.35),
-    7.0: (2.85, 4.67),
-    10.0: (-0.17, 4.43),
-    15.0: (0.59, 4.87),
-    20.0: (-1.83, 3.57),
-    40.0: (0.36, 5.26),
+    5.0: (-0.17, 6.94),
+    7.0: (2.51, 2.61),
+    10.0: (0.96, 1.80),
+    15.0: (1.20, 1.43),
+    20.0: (0.01, 1.11),
+    40.0: (0.35, 1.96),
 }
 
 

@@ -342,7 +342,11 @@ def _global_fit(model: ForwardModel, grid, R_grid, fit_R: bool, step_um: float):
 def _local_fit(model: ForwardModel, a0_um: float, R_um: float, fit_R: bool, step_um: float, half_um: float,
                a_range: tuple[float, float]):
     """Continuation in the PSF: the chi^2 minimum in a0 nearest to ``a0_um`` (same fringe), refined."""
+    # the guess may be extrapolated along the PSF profile beyond the search range: start inside it
+    a0_um = float(np.clip(a0_um, a_range[0], a_range[1]))
     loc = np.arange(max(a0_um - half_um, a_range[0]), min(a0_um + half_um, a_range[1]) + 0.5 * step_um, step_um)
+    if loc.size < 3:  # a range narrower than three steps: the steps about the guess
+        loc = a0_um + step_um * np.array([-1.0, 0.0, 1.0])
     chi2 = _grid_chi2(model, loc, np.array([R_um]))[0]
     mins = _local_minima(chi2)
     ka = int(mins[np.argmin(np.abs(loc[mins] - a0_um))]) if len(mins) else int(np.argmin(chi2))
