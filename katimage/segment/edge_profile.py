@@ -20,8 +20,8 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   (``w >= sigma / 2``: a narrower ring, once blurred, is an edge shift); it also takes
   up part of a rim darker than the interior (limb shading);
 - ``a``, ``b``: the particle's own contrast and background (linear, solved exactly for
-  each trial ``R``), so gradients and neighbours' levels never enter; ``R``: a grid
-  search and a parabola through the three best trials.
+  each trial ``R``), so gradients and neighbours' levels never enter; ``R``: a 7-point
+  grid search over ``r0 +- span``, then Gauss-Newton steps (:func:`_fit_block`).
 
 ``sigma``, ``eta`` and ``w`` belong to the optics and are shared by the whole image. They
 are estimated from the image itself: on up to 150 median-sized, isolated particles,
