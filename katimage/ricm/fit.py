@@ -32,7 +32,7 @@ from typing import Sequence
 
 import numpy as np
 from scipy import sparse
-from scipy.optimize import least_squares, minimize_scalar
+from scipy.optimize import least_squares
 
 from katimage.ricm.edge import ContactData
 from katimage.ricm.optics import first_ring_radius_um, fringe_basis, gap_um
