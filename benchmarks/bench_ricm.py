@@ -11,12 +11,13 @@ Methods: ``first_ring``, ``threshold_area``, ``jkr_fit`` told the true PSF, ``jk
 the PSF estimated from the contact. Per case and method: median, 95th percentile and
 median signed |a0 error|, contacts given a number, "not resolvable" among the resolvable
 ones (true a0 / r1 >= 0.5), time per contact; for the estimated PSF: |PSF error| where
-a0 / r1 >= 1 and the coverage of the a0 intervals (+-1, 1.645, 1.96 sigma).
+a0 / r1 >= 1, the coverage of the contact table's 90 % interval (``a0_p05_um`` ..
+``a0_p95_um``) and of a0 +- k a0_err_um (k = 1, 1.645, 1.96).
 
 ``--baseline REF`` times today's ``jkr_fit`` at git ``REF`` (PSF given) on the same
 contacts, in a subprocess, for the cost ratio.
 
-Run: ``python benchmarks/bench_ricm.py [--n 25] [--quick] [--baseline b01f439]``.
+Run: ``python benchmarks/bench_ricm.py [--n 25] [--quick] [--baseline GITREF]``.
 """
 
 from __future__ import annotations
@@ -89,6 +90,8 @@ def run_case(case: dict, n: int, seed: int, methods=METHODS) -> dict:
             a0 = float(t["a0_um"][0]) if len(t) else 0.0
             rows[m].append(dict(a0_true=truth["a0_um"], ratio=truth["a0_um"] / r1, status=st, a0=a0,
                                 err_um=float(t["a0_err_um"][0]) if len(t) else 0.0, t=dt,
+                                lo=float(t["a0_p05_um"][0]) if len(t) else 0.0,
+                                hi=float(t["a0_p95_um"][0]) if len(t) else 0.0,
                                 psf_true=truth["psf_sigma_um"],
                                 psf=float(t["psf_sigma_um"][0]) if len(t) else 0.0))
     return rows
@@ -113,6 +116,8 @@ def stats(rows: list[dict]) -> dict:
     z = np.array([abs(r["a0"] - r["a0_true"]) / r["err_um"] for r in got if r["err_um"] > 0])
     if len(z):
         out["coverage"] = {k: float(np.mean(z <= k)) for k in (1.0, 1.645, 1.96)}
+        # the table's own interval (a0_p05_um .. a0_p95_um)
+        out["interval_coverage"] = float(np.mean([r["lo"] <= r["a0_true"] <= r["hi"] for r in got if r["err_um"] > 0]))
     return out
 
 
@@ -189,8 +194,12 @@ def main(argv=None) -> int:
                   f"{s['t_median_s']:.2f} s/contact{extra}", flush=True)
     tot = stats(all_est) if all_est else {"given": 0, "n": 0}
     report["all, PSF estimated"] = tot
-    print(f"all cases, jkr_fit PSF estimated: {tot['given']}/{tot['n']} given; a0 interval coverage "
-          + ", ".join(f"+-{k} sd {100 * v:.0f} %" for k, v in tot.get("coverage", {}).items()))
+    from katimage.ricm.measure import A0_INTERVAL_LEVEL
+
+    print(f"all cases, jkr_fit PSF estimated: {tot['given']}/{tot['n']} given; the table's "
+          f"{100 * A0_INTERVAL_LEVEL:.0f} % interval (a0_p05_um..a0_p95_um) covers "
+          f"{100 * tot.get('interval_coverage', math.nan):.0f} %; a0 +- k a0_err_um covers "
+          + ", ".join(f"k = {k}: {100 * v:.0f} %" for k, v in tot.get("coverage", {}).items()))
     if args.baseline:
         rng_items = []
         for k, (name, case) in enumerate(CASES.items()):

@@ -165,6 +165,26 @@ def outer_fringe_evidence(model: ForwardModel, f) -> float:
     return (chi[0][0] - chi[1][0]) / max(var, 1e-300)
 
 
+def err_sector_excess(err_sec: float, err_cov: float, n_sectors: int, alpha: float = 0.05) -> float:
+    """The sector bootstrap's a0 error where it shows more scatter than the fit's covariance, else 0.
+
+    The sectors' spread (``err_sec``, the sd of the sector a0 over sqrt(n)) and the
+    covariance (``err_cov``) estimate the same noise when the contact is round and the
+    model right; the spread exceeds it when the contact is anisotropic or the centre off.
+    Taking the larger of two noisy estimates of one quantity biases the uncertainty up
+    (on 98 independent contacts the a0 interval covered the truth more often than its
+    level). The spread is used only where it is significantly larger: its variance ratio
+    ``(err_sec / err_cov)^2`` above the ``1 - alpha`` quantile of F(n - 1, inf) =
+    chi^2(n - 1) / (n - 1) (2.01 for 8 sectors).
+    """
+    from scipy.special import chdtri
+
+    if n_sectors < 3 or err_cov <= 0:
+        return err_sec
+    f_crit = float(chdtri(n_sectors - 1, alpha)) / (n_sectors - 1)
+    return err_sec if err_sec * err_sec > f_crit * err_cov * err_cov else 0.0
+
+
 @register
 @dataclass(frozen=True)
 class JkrFit(EdgeMethod):
@@ -258,9 +278,9 @@ class JkrFit(EdgeMethod):
         ns = len(f.a0_sectors_um)
         err_sec = float(np.std(f.a0_sectors_um, ddof=1) / math.sqrt(ns)) if ns >= 3 else 0.0
         err_psf = f.a0_err_psf_um
-        err = math.sqrt(max(err_cov, err_sec) ** 2 + err_psf**2 + f.a0_zone_err_um**2)
+        err = math.sqrt(max(err_cov, err_sector_excess(err_sec, err_cov, ns)) ** 2 + err_psf**2 + f.a0_zone_err_um**2)
         extras = {"chi2_red": f.chi2_red, "a0_err_cov_um": err_cov, "a0_err_sector_um": err_sec,
-                  "a0_err_psf_um": err_psf, "a0_err_model_um": f.a0_zone_err_um, "psf_sigma_um": f.psf_sigma_um, "psf_err_um": f.psf_err_um,
+                  "a0_err_psf_um": err_psf, "da0_dpsf": f.da0_dpsf, "a0_err_model_um": f.a0_zone_err_um, "psf_sigma_um": f.psf_sigma_um, "psf_err_um": f.psf_err_um,
                   "psf_estimated": f.psf_estimated, "delta_chi2_other_fringe": min(f.delta_chi2_other_fringe, 1e9),
                   "fringe_snr": f.fringe_snr, "centre_shift_px": float(np.hypot(*f.centre_shift_px)),
                   "R_um": f.R_um}

@@ -11,7 +11,6 @@ from _ricm_checks import assert_dark_zone_radius
 
 from katimage.physics import ContactPair, material
 from katimage.registry import available, create
-from katimage.ricm.edge import ContactData
 from katimage.ricm.measure import measure_contact, measure_contacts, summarize, window_radius_um
 from katimage.ricm.optics import Optics, first_ring_radius_um, fringe_basis, gap_um, reflectance
 from katimage.synth.ricm import RicmScene, render

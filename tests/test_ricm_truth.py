@@ -224,3 +224,31 @@ def test_cli_psf_from_reference_image_and_honest_summary(tmp_path, capsys):
                  "--substrate", "borosilicate", "--csv", str(tmp_path / "f.csv"), "--psf-sigma-um", "0.3"]) == 0
     text = capsys.readouterr().out
     assert "Gamma (Eq. 14" not in text and "refused" in text
+
+
+@pytest.mark.slow
+def test_table_interval_covers_unseen_contacts_at_its_level():
+    """The contact table's 90 % interval (a0_p05_um .. a0_p95_um) on 16 independent contacts.
+
+    bench_ricm.py measures the coverage on 100 contacts (README); here it must not fall far
+    below its level: with a true coverage of 0.9, 12 or more of 16 happen in 98 % of runs.
+    """
+    from katimage.ricm.measure import A0_INTERVAL_LEVEL
+
+    rng = np.random.default_rng(404)
+    cases = [(0.1, (1.5, 6.0), (15.0, 35.0), "glass"), (0.1, (1.5, 6.0), (15.0, 35.0), "316L"),
+             (0.6, (1.5, 6.0), (15.0, 35.0), "glass"), (0.93, (3.0, 4.0), (20.0, 26.0), "glass")]
+    inside = []
+    for px, a0, R, sphere in cases:
+        for _ in range(4):
+            img, truth = random_contact(rng, px_um=px, a0_um=a0, R_um=R, psf_um=(0.15, 0.5), sphere=sphere)
+            t = _measure(img, truth, STEEL if sphere == "316L" else GLASS)
+            if t["status"][0].startswith("not resolvable"):
+                continue
+            lo, hi, a, s = (float(t[k][0]) for k in ("a0_p05_um", "a0_p95_um", "a0_um", "a0_err_um"))
+            k = hi - a
+            assert lo <= a <= hi and k == pytest.approx(a - lo, rel=1e-9) and k == pytest.approx(1.645 * s, rel=1e-3)
+            inside.append(lo <= truth["a0_um"] <= hi)
+    assert A0_INTERVAL_LEVEL == 0.90
+    assert len(inside) >= 15, f"only {len(inside)} of 16 contacts resolved"
+    assert sum(inside) >= 12, f"the 90 % interval covered {sum(inside)} of {len(inside)} unseen contacts"

@@ -7,10 +7,8 @@ Scenes are drawn here with numpy (discs on a background), sharing nothing with k
 
 from __future__ import annotations
 
-import errno
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np

@@ -10,7 +10,6 @@ match of the same particles (when the after fields are the before fields).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 

@@ -54,7 +54,7 @@ def _profile_drawer(table, i: int, image: np.ndarray, px_um: float, optics, a0_m
     row = next(table.filter([i]).rows())
 
     def draw(fig) -> None:
-        from katimage.ricm.measure import window_radius_um
+        from katimage.ricm.measure import A0_INTERVAL_LEVEL, window_radius_um
         from katimage.ricm.optics import first_ring_radius_um
         from katimage.ricm.profile import radial_profile
 
@@ -64,7 +64,7 @@ def _profile_drawer(table, i: int, image: np.ndarray, px_um: float, optics, a0_m
         ax = fig.add_subplot()
         ax.errorbar(prof.r_um, prof.mean, yerr=prof.sem, fmt=".", ms=3, lw=0.6, color="0.2", label="radial profile")
         if row["a0_um"] > 0:
-            ax.axvspan(row["a0_um"] - row["a0_err_um"], row["a0_um"] + row["a0_err_um"], color="tab:green", alpha=0.25)
+            ax.axvspan(row["a0_p05_um"], row["a0_p95_um"], color="tab:green", alpha=0.25, label=f"{100 * A0_INTERVAL_LEVEL:.0f} % interval of a0")
             ax.axvline(row["a0_um"], color="tab:green", label=f"a0 = {row['a0_um']:.3f} um ({row['method']})")
         if R:
             ax.axvline(float(first_ring_radius_um(R, optics)), color="tab:orange", ls="--",

@@ -7,6 +7,8 @@ image                source image name
 contact              contact number in that image (best detection score first)
 y_um, x_um           centre [um] (ImageJ convention: (row + 0.5) px_um)
 a0_um, a0_err_um     contact radius and standard uncertainty [um]
+a0_p05_um, a0_p95_um the 90 % interval of a0: a0 -/+ 1.645 a0_err_um (:data:`A0_INTERVAL_LEVEL`;
+                     its coverage on independently rendered contacts is in the README) [um]
 R_um, R_err_um       sphere radius used (given, from the focus image, or fitted) [um]
 gamma_J_m2           Eq. 14, Gamma = a0^3 K / (6 pi R^2)
 gamma_err_J_m2       sqrt((3 sa0/a0)^2 + (2 sR/R)^2) Gamma
@@ -30,6 +32,7 @@ a0, its error, Gamma and its error are 0 and the status says why. Use only ``ok`
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -43,7 +46,15 @@ from katimage.ricm.optics import Optics, first_ring_radius_um
 from katimage.table import Table
 
 __all__ = ["ContactResult", "window_radius_um", "measure_contact", "measure_contacts", "summarize", "results_table",
-           "status_reasons", "REASON_CODES", "calibrate_psf", "gamma_rel_uncertainty"]
+           "status_reasons", "REASON_CODES", "A0_INTERVAL_LEVEL", "calibrate_psf", "gamma_rel_uncertainty"]
+
+#: Level of the a0 interval of the contact table (columns ``a0_p05_um``, ``a0_p95_um``). The
+#: errors are not Gaussian over contacts: on independently rendered contacts (PSF estimated,
+#: benchmarks/bench_ricm.py, 100 contacts a seed set) a0 +- 1 sd covered 77-78 % of the
+#: truths (68 % for a Gaussian) and +- 1.96 sd 96-99 %; the table states an interval with its
+#: level (covered: 91 % on an unseen seed set, README) rather than leave ``a0_err_um`` to be
+#: read as a Gaussian sd.
+A0_INTERVAL_LEVEL = 0.90
 
 #: Gap at the edge of the analysed window [um]: about 3.5 fringe orders in air.
 H_WINDOW_UM = 1.0
@@ -301,6 +312,12 @@ def results_table(results: Sequence[ContactResult], optics: Optics, px_um: float
                             for k in names}
     if n == 0:
         cols = {k: np.array([], dtype=object if k in ("image", "method", "status") else float) for k in names}
+    # the interval right after a0 and its standard uncertainty
+    half = NormalDist().inv_cdf(0.5 + 0.5 * A0_INTERVAL_LEVEL) * np.asarray(cols["a0_err_um"], float)
+    a0 = np.asarray(cols["a0_um"], float)
+    interval = {"a0_p05_um": np.maximum(a0 - half, 0.0), "a0_p95_um": a0 + half}
+    at = names.index("a0_err_um") + 1
+    cols = {**{k: cols[k] for k in names[:at]}, **interval, **{k: cols[k] for k in names[at:]}}
     for k in EXTRA_COLUMNS:  # diagnostics of the model fit (0 for the other methods)
         cols[k] = np.array([float(r.extras.get(k, 0.0)) for r in results], dtype=float)
     for k, v in optics.to_dict().items():
