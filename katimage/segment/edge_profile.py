@@ -293,13 +293,15 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     g = np.where(w > 0, grey[sample], 0.0)
     r = np.where(w > 0, r_px[sample], 0.0)
     r0 = np.asarray(r0_px[sample], np.float64)
-    npx = np.maximum(w.sum(1), 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (w * g).sum(1) / w.sum(1)
+        sst = (w * (g - mean[:, None]) ** 2).sum(1)  # each profile's own spread: model-independent
     R_warm = _fit_block(w, g, r, r0, EdgeOptics(s0), span_px)[0]
 
     def cost(o: EdgeOptics) -> float:
         _, a, _, e, _ = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=4)
         with np.errstate(invalid="ignore", divide="ignore"):
-            c = e / (a * a) / npx
+            c = e / sst
         c = c[np.isfinite(c)]
         return float(np.sum(c)) if c.size else np.inf
 
