@@ -282,12 +282,28 @@ def test_edge_fit_finds_the_radius_under_blur_and_halo(halo):
         assert np.median(integral) < -0.01  # the integral counts the halo's light
 
 
-def test_edge_fit_flags_a_blob_blurred_over_its_width():
-    """A PSF as wide as the particle: no edge is seen; edge_ok is False and d_um is another estimate."""
+def test_edge_fit_finds_the_radius_of_a_disc_blurred_over_most_of_its_width():
+    """R / sigma about 1.7 (d 9-11 px, PSF sigma 3 px): the blob's width still gives R once the
+    image's blur is known (fitted, not told); the grey-level integral's window misses the tails."""
     from katimage.registry import create
 
     rng = np.random.default_rng(12)
     img, lab, radii, order = _blurred_discs(rng, (200, 200), 20, 9.0, 11.0, 3.0)
+    t = create("stage", {"use": "measure", "min_px_per_d": 0.0}).apply(img, lab, 1.0)
+    row = {k: i for i, k in enumerate(np.asarray(t["label"]).tolist())}
+    j = np.array([row[k] for k in order.tolist()])
+    assert np.asarray(t["edge_ok"])[j].all()
+    assert abs(t["edge_sigma_px"][0] / 3.0 - 1) < 0.1
+    rel = np.asarray(t["d_um"])[j] / (2 * radii) - 1
+    assert np.median(np.abs(rel)) < 0.01, np.median(rel)
+
+
+def test_edge_fit_flags_a_blob_blurred_over_its_width():
+    """R / sigma below RHO_MIN (d 9-11 px, PSF sigma 3.5 px): edge_ok is False and d_um is another estimate."""
+    from katimage.registry import create
+
+    rng = np.random.default_rng(12)
+    img, lab, radii, order = _blurred_discs(rng, (200, 200), 20, 9.0, 11.0, 3.5)
     t = create("stage", {"use": "measure", "min_px_per_d": 0.0}).apply(img, lab, 1.0)
     ok = np.asarray(t["edge_ok"])
     assert ok.mean() < 0.2

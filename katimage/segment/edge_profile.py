@@ -49,7 +49,7 @@ import numpy as np
 __all__ = ["EdgeOptics", "HALO_MAX", "OPTICS_SAMPLE", "RHO_MIN", "SIGMA_MIN_PX", "fit_optics", "fit_radii", "profile_window"]
 
 #: least R / sigma at which the edge of a blurred disc is located (module notes)
-RHO_MIN = 2.5
+RHO_MIN = 1.5
 #: least image blur [px] of the model: the pixel box alone has sd sqrt(1/12) = 0.29 px; a
 #: sharper profile is a hard (binary, thresholded) rendering whose edge the model does not describe
 SIGMA_MIN_PX = 0.3

@@ -37,7 +37,7 @@ blurred-disc model with the particle's own contrast and background, plus a halo 
 is fitted to that radial profile. The blur and the halo are the optics: fitted once per
 image on up to 150 median-sized isolated particles (never told). ``edge_ok`` is False
 where the model cannot hold (no minimum in the search range, the contrast of the wrong
-sign, ``R / sigma < 2.5``: a blob blurred over its whole width); those particles keep
+sign, ``R / sigma < 1.5``: a blob blurred over its whole width); those particles keep
 the grey-level integral (``subpx_ok``), else the pixel count. Columns: ``d_edge_um``
 (NaN where not ``edge_ok``), ``edge_ok``, ``edge_sigma_px``, ``halo_amp``, ``halo_w_px``.
 
