@@ -62,21 +62,29 @@ limb +0.4        3.2 / 4.1 (+3.2)                3.9 / 5.2 (+3.9)
 gradient         0.30 / 1.0 (+0.1)               0.54 / 1.9 (+0.2)
 touching 35 %    0.35 / 1.2 (-0.0)               0.60 / 4.1 (+0.3)
 dense            0.25 / 1.1 (-0.1)               0.62 / 4.5 (+0.2)
-PSF 0.25 d       flagged (edge_ok 0-1 %)         12 / 21 (+12)
+PSF 0.25 d       flagged (edge_ok 0-1 %) [*]     12 / 21 (+12)
 ===============  ==============================  ======================
 
 At 20 px/d (same kinds, tuned at 10 px/d only), edge fit against integral: flat 0.12 /
 0.40 against 0.44 / 1.4; halo bright 0.62 / 1.3 against 3.3 / 4.4; halo dark 1.5 / 2.1
 against 3.1 / 4.4; limb -0.3 1.1 / 1.4 against 3.3 / 4.2; limb +0.4 3.0 / 3.8 against
 3.8 / 4.7; highlight 0.95 / 2.0 against 0.70 / 2.3; touching 0.17 / 1.0 against 0.60 /
-3.0; PSF 0.25 d flagged (the integral kept: +8.7 %).
+3.0; PSF 0.25 d flagged (the integral kept: +8.7 %) [*].
+
+[*] before the optics-fit fix (below): the blur was fitted 2-3 x too wide there.
 
 On issue 13's realistic fields (every effect, PSF 0.10-0.25 d, four 1024^2 fields,
 ``tests/test_accuracy_independent.py``) the default pipeline's median |error| at 10 px/d
 went from 6.6 % to 4.5 % (p95 14.9 % both), at 20 px/d from 4.9 % to 3.1 % (p95 17 % ->
 18 %): half of those fields have a PSF of 0.2-0.25 d, where the edge is not seen and the
 integral (+8 to +12 %) is kept; the p95 did not move (merged pairs and cut satellites
-are in it; not separated from the sizing here).
+are in it; not separated from the sizing here). That was a fault of the optics fit, not of
+the optics: its cost rewarded a vanishing disc under a wide blur (sigma 5.0 px fitted for
+2.0; :mod:`katimage.segment.edge_profile` notes). With it fixed and ``R / sigma >= 1.5``
+kept, the same fields give 3.7 % / 12.9 % at 10 px/d and 3.4 % / 9.4 % at 20 px/d
+(another seed set: 1.6 % / 9.5 % and 1.2 % / 5.0 %, from 2.2 % / 15.8 % and 1.1 % / 13.6 %);
+what remains is the flat-interior model under a limb and a halo narrower than the blur
+(-4 % to +5 % per field at a PSF of 0.15-0.25 d).
 
 So ``d_um`` is the edge-profile diameter (``diameter = "edge"``): it halves the error of
 the integral on flat, textured, tilted and crowded fields (the integral's p95 there came
@@ -87,9 +95,10 @@ Where it does not hold it says so (``edge_ok``) and ``d_um`` falls back to the i
 What it does not fix: a rim 40 % brighter than the centre (+3.2 %: the fitted halo
 exceeds ``HALO_MAX`` = 0.6 of the contrast, so only the blur is kept), the residual
 +0.8 to +1.1 % of a halo (its amplitude and width trade against each other in the
-image-wide fit), and a PSF of 0.25 d at 10 px/d: no edge is seen and no estimate here
-holds (integral +12 %, pixel count +28 %); those particles are flagged
-``edge_ok = False``.
+image-wide fit), and a PSF of 0.25 d at 10 px/d (flat discs,
+``tests/_measure_figures.py psf25``: edge fit 2.8 % / 13 % median / p95 since the
+optics-fit fix, integral 5.6 % / 15 %; particles under ``R / sigma = 1.5`` are flagged
+``edge_ok = False``).
 ``diameter = "subpixel"`` keeps the integral, ``"count"`` the pixel count.
 The same kinds on other seeds (768^2, gsd 1.1): ``python tests/_measure_figures.py [kinds]
 [px_per_d,...]`` (edge fit, integral, contour, pixel count); ``tests/test_measure_kernel.py``
