@@ -263,7 +263,8 @@ class Measure(MeasureStage):
         """(fit dict of :func:`fit_radii`, EdgeOptics) of every particle's radial profile."""
         r0 = np.sqrt(s.count / np.pi)
         y0, y1, x0, x1 = s.box.T
-        inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & ~s.crowded & (s.count >= 12)
+        reach = max(2, int(np.ceil(3.0 * sigma))) if np.isfinite(sigma) else 4
+        inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & ~crowded(y0, y1, x0, x1, reach) & (s.count >= 12)
         cand = np.flatnonzero(inner)
         if cand.size < 5:  # too few isolated particles: take any interior one
             cand = np.flatnonzero((y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (s.count >= 12))
