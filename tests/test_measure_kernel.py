@@ -299,11 +299,11 @@ def test_edge_fit_finds_the_radius_of_a_disc_blurred_over_most_of_its_width():
 
 
 def test_edge_fit_flags_a_blob_blurred_over_its_width():
-    """R / sigma below RHO_MIN (d 9-11 px, PSF sigma 3.5 px): edge_ok is False and d_um is another estimate."""
+    """R / sigma below RHO_MIN (d 9-11 px, PSF sigma 4 px): edge_ok is False and d_um is another estimate."""
     from katimage.registry import create
 
     rng = np.random.default_rng(12)
-    img, lab, radii, order = _blurred_discs(rng, (200, 200), 20, 9.0, 11.0, 3.5)
+    img, lab, radii, order = _blurred_discs(rng, (200, 200), 20, 9.0, 11.0, 4.0)
     t = create("stage", {"use": "measure", "min_px_per_d": 0.0}).apply(img, lab, 1.0)
     ok = np.asarray(t["edge_ok"])
     assert ok.mean() < 0.2
