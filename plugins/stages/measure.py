@@ -140,6 +140,9 @@ from katimage.table import Table
 
 __all__ = ["ContourMeasure", "Measure", "crowded", "ml_weights", "shapes"]
 
+#: least share of a full annulus that the profile of an optics-sample particle holds outside its label
+PROFILE_WHOLE = 0.97
+
 
 def _all_outlines(labels: np.ndarray, ids: np.ndarray, box: np.ndarray, crowd: np.ndarray) -> list:
     """External outlines of every particle: one contour pass over the mask, windows for crowded ones.
@@ -253,18 +256,28 @@ class Measure(MeasureStage):
                 shape_job = pool.submit(lambda: shapes(_all_outlines(labels, ids, box, crowd),
                                                        box[:, 3] - box[:, 2], box[:, 1] - box[:, 0]))
             sums = particle_sums(image, labels, slices=slices, profile=profile, **kw)
-            edge_res = self._edge_fit(sums, sigma, span, H, W) if edge_fit else None
+            edge_res = self._edge_fit(sums, sigma, span, H, W, half, bin_px, margin) if edge_fit else None
             shaped = shape_job.result() if shape_job is not None else None
         sums.blur_sigma_px = sigma
         return self._table(sums, shaped, px_um, image_name, H, W, edge_res)
 
     @staticmethod
-    def _edge_fit(s, sigma: float, span: float, H: int, W: int):
-        """(fit dict of :func:`fit_radii`, EdgeOptics) of every particle's radial profile."""
+    def _edge_fit(s, sigma: float, span: float, H: int, W: int, half: float, bin_px: float, margin: float):
+        """(fit dict of :func:`fit_radii`, EdgeOptics) of every particle's radial profile.
+
+        The optics are fitted on particles whose profile is whole: outside the label, out to
+        the margin, the profile holds at least ``PROFILE_WHOLE`` of the pixels of a full
+        annulus (a neighbour's share, the pixels near two labels, the frame take them away).
+        """
         r0 = np.sqrt(s.count / np.pi)
         y0, y1, x0, x1 = s.box.T
-        reach = max(2, int(np.ceil(3.0 * sigma))) if np.isfinite(sigma) else 4
-        inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & ~crowded(y0, y1, x0, x1, reach) & (s.count >= 12)
+        nb = s.prof_n.shape[1]
+        lo = r0[:, None] - half + bin_px * np.arange(nb)[None, :]  # inner radius of each bin
+        ring = (lo >= r0[:, None] + 1.0) & (lo + bin_px <= r0[:, None] + margin - 1.0)
+        full = np.pi * ((lo + bin_px) ** 2 - np.maximum(lo, 0.0) ** 2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            whole = (s.prof_n * ring).sum(1) / (full * ring).sum(1)
+        inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (whole >= PROFILE_WHOLE) & (s.count >= 12)
         cand = np.flatnonzero(inner)
         if cand.size < 5:  # too few isolated particles: take any interior one
             cand = np.flatnonzero((y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (s.count >= 12))
