@@ -179,8 +179,10 @@ def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.
         with np.errstate(over="ignore", invalid="ignore", under="ignore"):  # each branch where it is finite
             H = np.where(v < k, 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi,  # exp(k^2/2 - k v) Phi(v - k)
                          np.exp(0.5 * k * k - k * v) * ndtr(v - k))
-        B += o.halo_amp * H
-        dB += o.halo_amp * (k * H - phi / np.sqrt(2.0 * np.pi)) / s
+        dH = (k * H - phi / np.sqrt(2.0 * np.pi)) / s  # dH/dR (straight edge)
+        # the ring's perimeter grows with r: to first order the blurred ring is H + (s^2 / 2r) dH/dr
+        B += o.halo_amp * (H - (0.5 * s * s) * dH / np.maximum(r, 0.5 * R[:, None] + 0.5))
+        dB += o.halo_amp * dH
     return B, dB
 
 
