@@ -24,7 +24,7 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   grid search over ``r0 +- span``, then Gauss-Newton steps (:func:`_fit_block`).
 
 ``sigma``, ``eta`` and ``w`` belong to the optics and are shared by the whole image. They
-are estimated from the image itself: on up to 150 median-sized, isolated particles,
+are estimated from the image itself: on up to ``OPTICS_SAMPLE`` = 80 median-sized particles whose profile is whole (the caller picks them),
 ``(sigma, eta, w)`` by Nelder-Mead from the edge-gradient blur estimate, on the sum of
 their fits' residuals, each divided by its profile's own spread about its mean (a fixed,
 model-independent weight); a fitted halo above ``HALO_MAX`` of the contrast is dropped (it
@@ -84,7 +84,7 @@ SIGMA_MIN_PX = 0.3
 _LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 160)
 _V = np.linspace(-10.0, 10.0, 321)
 _CHUNK = 2048  # particles per fitting block (bounds the (n, K, bins) temporaries)
-OPTICS_SAMPLE = 150  # particles the optics are fitted on (the median-sized isolated ones)
+OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
 _NM_EVALS = 150
 #: largest halo amplitude (share of the contrast) taken for a halo (fit_optics)
 HALO_MAX = 0.6
@@ -278,7 +278,9 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     r = np.where(w > 0, r_px, 0.0)
     for i0 in range(0, n, _CHUNK):
         sl = slice(i0, min(i0 + _CHUNK, n))
-        R, a, b, e, at_edge = _fit_block(w[sl], g[sl], r[sl], np.asarray(r0_px[sl], np.float64), optics, span_px)
+        used = (w[sl] > 0).any(0)  # bins empty in every profile of the block: left out (exact)
+        R, a, b, e, at_edge = _fit_block(w[sl][:, used], g[sl][:, used], r[sl][:, used],
+                                         np.asarray(r0_px[sl], np.float64), optics, span_px)
         out["radius_px"][sl], out["contrast"][sl], out["bg"][sl] = R, a, b
         with np.errstate(invalid="ignore", divide="ignore"):
             out["rel_resid"][sl] = np.sqrt(np.maximum(e, 0) / np.maximum(w[sl].sum(1), 1)) / np.abs(a)
@@ -320,8 +322,10 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     if not len(sample):
         return EdgeOptics(s0)
     w = np.asarray(n_px[sample], np.float64)
-    g = np.where(w > 0, grey[sample], 0.0)
-    r = np.where(w > 0, r_px[sample], 0.0)
+    used = (w > 0).any(0)  # bins empty in every profile weigh nothing: left out (exact)
+    w = w[:, used]
+    g = np.where(w > 0, grey[sample][:, used], 0.0)
+    r = np.where(w > 0, r_px[sample][:, used], 0.0)
     r0 = np.asarray(r0_px[sample], np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = (w * g).sum(1) / w.sum(1)

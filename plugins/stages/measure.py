@@ -35,7 +35,7 @@ instead: the kernel's pass also bins each particle's own pixels by their distanc
 its centroid (the nearest-label partition, so a neighbour's light is never in it), and a
 blurred-disc model with the particle's own contrast and background, plus a halo ring,
 is fitted to that radial profile. The blur and the halo are the optics: fitted once per
-image on up to 150 median-sized isolated particles (never told). ``edge_ok`` is False
+image on up to 80 median-sized particles whose profile no neighbour cuts (never told). ``edge_ok`` is False
 where the model cannot hold (no minimum in the search range, the contrast of the wrong
 sign, ``R / sigma < 1.5``: a blob blurred over its whole width); those particles keep
 the grey-level integral (``subpx_ok``), else the pixel count. Columns: ``d_edge_um``
