@@ -333,7 +333,7 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     R_warm = _fit_block(w, g, r, r0, EdgeOptics(s0), span_px)[0]
 
     def cost(o: EdgeOptics) -> float:
-        _, a, _, e, _ = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=2)
+        _, a, _, e, _ = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=3)
         with np.errstate(invalid="ignore", divide="ignore"):
             c = e / sst
         c = c[np.isfinite(c)]
