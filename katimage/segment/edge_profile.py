@@ -278,8 +278,9 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     r = np.where(w > 0, r_px, 0.0)
     for i0 in range(0, n, _CHUNK):
         sl = slice(i0, min(i0 + _CHUNK, n))
-        used = (w[sl] > 0).any(0)  # bins empty in every profile of the block: left out (exact)
-        R, a, b, e, at_edge = _fit_block(w[sl][:, used], g[sl][:, used], r[sl][:, used],
+        used = np.flatnonzero((w[sl] > 0).any(0))  # bins empty in every profile of the block: left out (exact)
+        cols = slice(used[0], used[-1] + 1) if used.size else slice(0, 0)
+        R, a, b, e, at_edge = _fit_block(w[sl, cols], g[sl, cols], r[sl, cols],
                                          np.asarray(r0_px[sl], np.float64), optics, span_px)
         out["radius_px"][sl], out["contrast"][sl], out["bg"][sl] = R, a, b
         with np.errstate(invalid="ignore", divide="ignore"):
