@@ -16,7 +16,9 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   ``P = F(R^2 / sigma^2; 2, r^2 / sigma^2)``, the cdf of a non-central chi-square, so the
   curvature of a small blurred disc is in the model, not a bias to correct);
 - ``H``: an exponential ring ``exp(-(s - R) / w)`` just outside the edge (``s > R``),
-  blurred by the same Gaussian (closed form, straight-edge approximation): a halo
+  blurred by the same Gaussian (closed form for a straight edge, plus the ring's
+  curvature to first order, ``+ sigma^2 / (2 r) dH/dr``: within 0.5 % of the exact
+  2-D blur at ``R = 5 sigma``, where the straight edge alone is 5-25 % off): a halo
   (``w >= sigma / 2``: a narrower ring, once blurred, is an edge shift); it also takes
   up part of a rim darker than the interior (limb shading);
 - ``a``, ``b``: the particle's own contrast and background (linear, solved exactly for
@@ -24,47 +26,56 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   grid search over ``r0 +- span``, then Gauss-Newton steps (:func:`_fit_block`).
 
 ``sigma``, ``eta`` and ``w`` belong to the optics and are shared by the whole image. They
-are estimated from the image itself: on up to ``OPTICS_SAMPLE`` = 80 median-sized particles whose profile is whole (the caller picks them),
-``(sigma, eta, w)`` by Nelder-Mead from the edge-gradient blur estimate, on the sum of
-their fits' residuals, each divided by its profile's own spread about its mean (a fixed,
-model-independent weight); a fitted halo above ``HALO_MAX`` of the contrast is dropped (it
-stands for a highlight or a bright rim, not a halo) and the fitted blur kept.
-Nothing is told: not the PSF, the polarity, the halo, nor the sizes.
+are estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized
+particles whose profile is whole (no neighbour, frame or two-label zone takes pixels out
+of it; the caller picks them): ``(sigma, eta, w)`` by Nelder-Mead from the edge-gradient
+blur estimate, on the sum of their fits' residuals, each divided by its profile's own
+spread about its mean (a fixed, model-independent weight); a fitted halo above
+``HALO_MAX`` of the contrast is dropped (it stands for a highlight or a bright rim, not a
+halo) and the fitted blur kept. Nothing is told: not the PSF, the polarity, the halo, nor
+the sizes.
 
 Why that weight (measured): dividing each residual by the *fitted* contrast squared, as
 before, rewards a degenerate fit. Shrink ``R`` towards 0 and widen ``sigma``: the blurred
 disc becomes a faint Gaussian, its contrast ``a`` grows without bound and ``e / a^2`` falls
 to 0 although the residual ``e`` grows. On issue 13's fields with a wide PSF the optics fit
 slid there (10 px/d: sigma 5.0 px for a true 2.0, 6.6 for 2.5; 20 px/d: 9.4 for 5.0; it
-stopped at its bound 3 x the first guess), every particle then had ``R / sigma`` below the
-limit and fell back to the grey-level integral (+8 %). With the profile's own spread as the
-weight, the same fields give sigma 2.17, 3.13 and 5.09 px.
+stopped at its bound, 3 x the first guess), every particle then had ``R / sigma`` under
+the limit and fell back to the grey-level integral (+8 %). With the profile's own spread
+as the weight and the whole-profile sample (5-16 particles there before: the old rule,
+no neighbour within the kernel's reach, kept 0-6 % of the particles at 15-35 % coverage),
+the same fields give sigma 2.02, 2.64 and 5.03 px.
 
 Where the model cannot hold, ``ok`` is False: the fit found no minimum inside the search
 range, its contrast has the sign opposite to most particles', ``R / sigma < rho_min``
-(``RHO_MIN`` = 1.5: a blob blurred over its whole width, its width is the blur's), or the
-image's fitted blur is below the pixel box's (``SIGMA_MIN_PX``: a binary or
+(``RHO_MIN`` = 1.5: a blob blurred over its whole width, its width mostly the blur's), or
+the image's fitted blur is below the pixel box's (``SIGMA_MIN_PX``: a binary or
 hard-thresholded rendering, not a camera's area-integrating pixels; on the ISO TR 19672
 binary disks the fit is 1.2 % low at 5 px). The caller keeps another diameter there and
-says so. Why 1.5 (measured, the blur fitted as above): a blurred disc's profile still gives
-``R`` when the blur is known -- flat discs of 9-11 px with a PSF of 3 px (``R / sigma``
-about 1.7) come out 0.2 % off (median; ``tests/test_measure_kernel.py``) -- and on issue 13's
-fields (two seed sets, eight 1024^2 fields each) the edge fit beat the grey-level integral
-in every bin of ``R / sigma``: 1.5-2: median |error| 3.0 % / 2.5 % against 8.7 % / 11 %;
-2-2.5: 4.9 % / 3.4 % against 8.4 % / 7.9 %; below 1.5 both fail (edge 6.3 % / 2.7 %,
-integral 12 % / 7.2 %) and the particle is flagged.
+says so. Why 1.5 (measured, with the optics fitted as above): a blurred disc's profile
+still gives ``R`` once the blur is known -- flat discs of 9-11 px under a PSF of 3 px
+(``R / sigma`` about 1.7) come out 0.2 % off (median; ``tests/test_measure_kernel.py``)
+-- and on issue 13's fields (two seed sets, eight 1024^2 fields each) the edge fit beats
+the grey-level integral in every bin of ``R / sigma`` (median |error|): 1.5-2: 1.7 %
+against 11 %; 2-2.5: 2.3 % against 8.4 %; 2.5-3: 2.9 % against 7.1 %; 3-4: 2.0 % against
+4.9 %; above 4: 0.7-0.8 % against 1.4-1.8 %. Under 1.5 (73 particles) the edge fit's p95
+is 31 % (median 3.7 %, integral 7.8 %): flagged.
 
-What it does not model (measured on those fields, sources of the remaining error): the
-interior is flat. A limb (rim darker or brighter than the centre), the off-centre highlight
-and a halo narrower than the blur (a ring of width ``w`` well under ``sigma`` is, once
-blurred, an edge shift of about ``eta w``; only the profile's third and fourth moments tell
-it from one) bias ``R``: -4 % at a PSF of 0.15 d with a rim of 29 % less contrast and a
-dark halo on bright particles, +5 % at 0.20 d with a dark halo on dark particles. Tried and not kept: a
-per-particle interior shape term (``(r/R)^2``, ``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``),
-which trades against ``R`` once ``R / sigma`` is under about 3 (p95 to 13-50 %), and an
-image-wide shading amplitude fitted with the optics, which absorbed the highlight, traded
-against the halo, fixed the fields with a strong limb (-4.1 % -> -0.9 %) but worsened those
-with a weak one (0.4 % -> 1.0 %) and ran to its bounds at a PSF of 0.2-0.25 d.
+What it does not model (measured on those fields; the remaining error): the interior is
+flat. A limb (rim darker or brighter than the centre), the off-centre highlight (+1.2 %
+on highlight-only scenes at 10 px/d, both seeds) and a halo narrower than the blur bias
+``R``. A ring of width ``w`` well under ``sigma`` is, once blurred, an edge shift of about
+``eta w`` (only the profile's third and fourth moments tell it from one), and the
+image-wide fit cannot pin it: on the 0.20-0.25 d fields (true ``eta`` 0.2, ``w`` 0.3-0.45
+``sigma``) the fitted ``eta`` is 0 to 0.2 at the width bound ``sigma / 2``, and ``R`` is
++0.3 to +4 % high (median per field); at 0.15 d a rim of 29 % less contrast with a dark
+halo gives -3 %. Tried and not kept: a per-particle
+interior shape term (``(r/R)^2``, ``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``), which trades
+against ``R`` once ``R / sigma`` is under about 3 (p95 13-50 %); an image-wide shading
+amplitude fitted with the optics, which absorbed the highlight, traded against the halo,
+fixed the fields with a strong limb (median 4.2 % -> 0.6 %) but worsened those with a
+weak one (0.4 % -> 1.1 %) and ran to its bounds at a PSF of 0.2-0.25 d (+17 %); a narrower halo
+bound (``w >= 0.3 sigma``), which fixed some fields and moved another from +5 % to +9 %.
 """
 
 from __future__ import annotations

@@ -80,11 +80,19 @@ went from 6.6 % to 4.5 % (p95 14.9 % both), at 20 px/d from 4.9 % to 3.1 % (p95 
 integral (+8 to +12 %) is kept; the p95 did not move (merged pairs and cut satellites
 are in it; not separated from the sizing here). That was a fault of the optics fit, not of
 the optics: its cost rewarded a vanishing disc under a wide blur (sigma 5.0 px fitted for
-2.0; :mod:`katimage.segment.edge_profile` notes). With it fixed and ``R / sigma >= 1.5``
-kept, the same fields give 3.7 % / 12.9 % at 10 px/d and 3.4 % / 9.4 % at 20 px/d
-(another seed set: 1.6 % / 9.5 % and 1.2 % / 5.0 %, from 2.2 % / 15.8 % and 1.1 % / 13.6 %);
-what remains is the flat-interior model under a limb and a halo narrower than the blur
-(-4 % to +5 % per field at a PSF of 0.15-0.25 d).
+2.0) and its sample (no neighbour within the kernel's reach) held 5-16 particles there
+(:mod:`katimage.segment.edge_profile` notes). With the cost fixed, the sample taken from
+the particles whose profile is whole, the halo ring's curvature modelled and ``R / sigma
+>= 1.5`` kept, the same fields give 1.9 % / 5.7 % (bias +0.1 %) at 10 px/d and 2.9 % /
+8.8 % (+1.1 %) at 20 px/d, from 4.5 % / 14.6 % and 3.9 % / 15.9 %; another seed set (+7):
+1.3 % / 7.7 % and 0.9 % / 5.6 %, from 2.2 % / 15.8 % and 1.1 % / 13.6 %. What remains is
+the flat-interior model under a limb and a halo narrower than the blur (-3 % to +4 % per
+field at a PSF of 0.15-0.25 d). One effect at a time (``tests/_measure_figures.py``, seeds
+0-1, 768^2, gsd 1.1; before -> after, median |error| in %): 10 px/d flat 0.48 -> 0.20,
+halo dark 1.26 -> 0.39, limb 1.16 -> 0.85, dense 0.22 -> 0.22, PSF 0.25 d 5.57 -> 0.81,
+highlight 0.84 -> 1.20 (one seed had compensated the highlight by a spurious halo; the
+other seed is +1.2 % on both); 20 px/d flat 0.14 -> 0.10, halo dark 1.89 -> 0.21, halo
+bright 0.22 -> 0.57, limb 0.43 -> 0.55, PSF 0.25 d 5.64 -> 0.50.
 
 So ``d_um`` is the edge-profile diameter (``diameter = "edge"``): it halves the error of
 the integral on flat, textured, tilted and crowded fields (the integral's p95 there came
