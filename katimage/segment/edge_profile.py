@@ -75,7 +75,11 @@ against ``R`` once ``R / sigma`` is under about 3 (p95 13-50 %); an image-wide s
 amplitude fitted with the optics, which absorbed the highlight, traded against the halo,
 fixed the fields with a strong limb (median 4.2 % -> 0.6 %) but worsened those with a
 weak one (0.4 % -> 1.1 %) and ran to its bounds at a PSF of 0.2-0.25 d (+17 %); a narrower halo
-bound (``w >= 0.3 sigma``), which fixed some fields and moved another from +5 % to +9 %.
+bound (``w >= 0.3 sigma``), which fixed some fields and moved another from +5 % to +9 %;
+leaving the profile's centre out of the fits (deeper than 2 sigma inside the search
+range), which halved the highlight's error (10 px/d 1.20 -> 0.73 %, 20 px/d 1.13 -> 0.59 %)
+but raised the limb's (0.85 -> 0.96 %, 0.55 -> 0.87 %) and the all-effects scene's at
+20 px/d (1.14 -> 2.12 %).
 """
 
 from __future__ import annotations
