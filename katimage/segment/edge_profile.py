@@ -16,7 +16,9 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   ``P = F(R^2 / sigma^2; 2, r^2 / sigma^2)``, the cdf of a non-central chi-square, so the
   curvature of a small blurred disc is in the model, not a bias to correct);
 - ``H``: an exponential ring ``exp(-(s - R) / w)`` just outside the edge (``s > R``),
-  blurred by the same Gaussian (closed form, straight-edge approximation): a halo
+  blurred by the same Gaussian (closed form for a straight edge, plus the ring's
+  curvature to first order, ``+ sigma^2 / (2 r) dH/dr``: within 0.5 % of the exact
+  2-D blur at ``R = 5 sigma``, where the straight edge alone is 5-25 % off): a halo
   (``w >= sigma / 2``: a narrower ring, once blurred, is an edge shift); it also takes
   up part of a rim darker than the interior (limb shading);
 - ``a``, ``b``: the particle's own contrast and background (linear, solved exactly for
@@ -24,19 +26,60 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   grid search over ``r0 +- span``, then Gauss-Newton steps (:func:`_fit_block`).
 
 ``sigma``, ``eta`` and ``w`` belong to the optics and are shared by the whole image. They
-are estimated from the image itself: on up to 150 median-sized, isolated particles,
-``(sigma, eta, w)`` by Nelder-Mead from the edge-gradient blur estimate, on the sum of
-their fits' residuals (each normalised by its contrast squared and its pixel count); a
-fitted halo above ``HALO_MAX`` of the contrast is dropped (it stands for a highlight or a
-bright rim, not a halo) and the fitted blur kept.
-Nothing is told: not the PSF, the polarity, the halo, nor the sizes.
+are estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized
+particles whose profile is whole (no neighbour, frame or two-label zone takes pixels out
+of it; the caller picks them): ``(sigma, eta, w)`` by Nelder-Mead from the edge-gradient
+blur estimate, on the sum of their fits' residuals, each divided by its profile's own
+spread about its mean (a fixed, model-independent weight); a fitted halo above
+``HALO_MAX`` of the contrast is dropped (it stands for a highlight or a bright rim, not a
+halo) and the fitted blur kept. Nothing is told: not the PSF, the polarity, the halo, nor
+the sizes.
+
+Why that weight (measured): dividing each residual by the *fitted* contrast squared, as
+before, rewards a degenerate fit. Shrink ``R`` towards 0 and widen ``sigma``: the blurred
+disc becomes a faint Gaussian, its contrast ``a`` grows without bound and ``e / a^2`` falls
+to 0 although the residual ``e`` grows. On issue 13's fields with a wide PSF the optics fit
+slid there (10 px/d: sigma 5.0 px for a true 2.0, 6.6 for 2.5; 20 px/d: 9.4 for 5.0; it
+stopped at its bound, 3 x the first guess), every particle then had ``R / sigma`` under
+the limit and fell back to the grey-level integral (+8 %). With the profile's own spread
+as the weight and the whole-profile sample (5-16 particles there before: the old rule,
+no neighbour within the kernel's reach, kept 0-6 % of the particles at 15-35 % coverage),
+the same fields give sigma 2.02, 2.64 and 5.03 px.
 
 Where the model cannot hold, ``ok`` is False: the fit found no minimum inside the search
 range, its contrast has the sign opposite to most particles', ``R / sigma < rho_min``
-(a blob blurred over its whole width: its edge is not seen, ``R`` trades against the
-contrast), or the image's fitted blur is below the pixel box's (``SIGMA_MIN_PX``: a
-binary or hard-thresholded rendering, not a camera's area-integrating pixels; on the
-ISO TR 19672 binary disks the fit is 1.2 % low at 5 px). The caller keeps another diameter there and says so.
+(``RHO_MIN`` = 1.5: a blob blurred over its whole width, its width mostly the blur's), or
+the image's fitted blur is below the pixel box's (``SIGMA_MIN_PX``: a binary or
+hard-thresholded rendering, not a camera's area-integrating pixels; on the ISO TR 19672
+binary disks the fit is 1.2 % low at 5 px). The caller keeps another diameter there and
+says so. Why 1.5 (measured, with the optics fitted as above): a blurred disc's profile
+still gives ``R`` once the blur is known -- flat discs of 9-11 px under a PSF of 3 px
+(``R / sigma`` about 1.7) come out 0.2 % off (median; ``tests/test_measure_kernel.py``)
+-- and on issue 13's fields (two seed sets, eight 1024^2 fields each) the edge fit beats
+the grey-level integral in every bin of ``R / sigma`` (median |error|): 1.5-2: 1.7 %
+against 11 %; 2-2.5: 2.3 % against 8.4 %; 2.5-3: 2.9 % against 7.1 %; 3-4: 2.0 % against
+4.9 %; above 4: 0.7-0.8 % against 1.4-1.8 %. Under 1.5 (73 particles) the edge fit's p95
+is 31 % (median 3.7 %, integral 7.8 %): flagged.
+
+What it does not model (measured on those fields; the remaining error): the interior is
+flat. A limb (rim darker or brighter than the centre), the off-centre highlight (+1.2 %
+on highlight-only scenes at 10 px/d, both seeds) and a halo narrower than the blur bias
+``R``. A ring of width ``w`` well under ``sigma`` is, once blurred, an edge shift of about
+``eta w`` (only the profile's third and fourth moments tell it from one), and the
+image-wide fit cannot pin it: on the 0.20-0.25 d fields (true ``eta`` 0.2, ``w`` 0.3-0.45
+``sigma``) the fitted ``eta`` is 0 to 0.2 at the width bound ``sigma / 2``, and ``R`` is
++0.3 to +4 % high (median per field); at 0.15 d a rim of 29 % less contrast with a dark
+halo gives -3 %. Tried and not kept: a per-particle
+interior shape term (``(r/R)^2``, ``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``), which trades
+against ``R`` once ``R / sigma`` is under about 3 (p95 13-50 %); an image-wide shading
+amplitude fitted with the optics, which absorbed the highlight, traded against the halo,
+fixed the fields with a strong limb (median 4.2 % -> 0.6 %) but worsened those with a
+weak one (0.4 % -> 1.1 %) and ran to its bounds at a PSF of 0.2-0.25 d (+17 %); a narrower halo
+bound (``w >= 0.3 sigma``), which fixed some fields and moved another from +5 % to +9 %;
+leaving the profile's centre out of the fits (deeper than 2 sigma inside the search
+range), which halved the highlight's error (10 px/d 1.20 -> 0.73 %, 20 px/d 1.13 -> 0.59 %)
+but raised the limb's (0.85 -> 0.96 %, 0.55 -> 0.87 %) and the all-effects scene's at
+20 px/d (1.14 -> 2.12 %).
 """
 
 from __future__ import annotations
@@ -49,14 +92,14 @@ import numpy as np
 __all__ = ["EdgeOptics", "HALO_MAX", "OPTICS_SAMPLE", "RHO_MIN", "SIGMA_MIN_PX", "fit_optics", "fit_radii", "profile_window"]
 
 #: least R / sigma at which the edge of a blurred disc is located (module notes)
-RHO_MIN = 2.5
+RHO_MIN = 1.5
 #: least image blur [px] of the model: the pixel box alone has sd sqrt(1/12) = 0.29 px; a
 #: sharper profile is a hard (binary, thresholded) rendering whose edge the model does not describe
 SIGMA_MIN_PX = 0.3
 _LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 160)
 _V = np.linspace(-10.0, 10.0, 321)
 _CHUNK = 2048  # particles per fitting block (bounds the (n, K, bins) temporaries)
-OPTICS_SAMPLE = 150  # particles the optics are fitted on (the median-sized isolated ones)
+OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
 _NM_EVALS = 150
 #: largest halo amplitude (share of the contrast) taken for a halo (fit_optics)
 HALO_MAX = 0.6
@@ -151,8 +194,10 @@ def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.
         with np.errstate(over="ignore", invalid="ignore", under="ignore"):  # each branch where it is finite
             H = np.where(v < k, 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi,  # exp(k^2/2 - k v) Phi(v - k)
                          np.exp(0.5 * k * k - k * v) * ndtr(v - k))
-        B += o.halo_amp * H
-        dB += o.halo_amp * (k * H - phi / np.sqrt(2.0 * np.pi)) / s
+        dH = (k * H - phi / np.sqrt(2.0 * np.pi)) / s  # dH/dR (straight edge)
+        # the ring's perimeter grows with r: to first order the blurred ring is H + (s^2 / 2r) dH/dr
+        B += o.halo_amp * (H - (0.5 * s * s) * dH / np.maximum(r, 0.5 * R[:, None] + 0.5))
+        dB += o.halo_amp * dH
     return B, dB
 
 
@@ -248,7 +293,10 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     r = np.where(w > 0, r_px, 0.0)
     for i0 in range(0, n, _CHUNK):
         sl = slice(i0, min(i0 + _CHUNK, n))
-        R, a, b, e, at_edge = _fit_block(w[sl], g[sl], r[sl], np.asarray(r0_px[sl], np.float64), optics, span_px)
+        used = np.flatnonzero((w[sl] > 0).any(0))  # bins empty in every profile of the block: left out (exact)
+        cols = slice(used[0], used[-1] + 1) if used.size else slice(0, 0)
+        R, a, b, e, at_edge = _fit_block(w[sl, cols], g[sl, cols], r[sl, cols],
+                                         np.asarray(r0_px[sl], np.float64), optics, span_px)
         out["radius_px"][sl], out["contrast"][sl], out["bg"][sl] = R, a, b
         with np.errstate(invalid="ignore", divide="ignore"):
             out["rel_resid"][sl] = np.sqrt(np.maximum(e, 0) / np.maximum(w[sl].sum(1), 1)) / np.abs(a)
@@ -290,16 +338,20 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     if not len(sample):
         return EdgeOptics(s0)
     w = np.asarray(n_px[sample], np.float64)
-    g = np.where(w > 0, grey[sample], 0.0)
-    r = np.where(w > 0, r_px[sample], 0.0)
+    used = (w > 0).any(0)  # bins empty in every profile weigh nothing: left out (exact)
+    w = w[:, used]
+    g = np.where(w > 0, grey[sample][:, used], 0.0)
+    r = np.where(w > 0, r_px[sample][:, used], 0.0)
     r0 = np.asarray(r0_px[sample], np.float64)
-    npx = np.maximum(w.sum(1), 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (w * g).sum(1) / w.sum(1)
+        sst = (w * (g - mean[:, None]) ** 2).sum(1)  # each profile's own spread: model-independent
     R_warm = _fit_block(w, g, r, r0, EdgeOptics(s0), span_px)[0]
 
     def cost(o: EdgeOptics) -> float:
-        _, a, _, e, _ = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=4)
+        _, a, _, e, _ = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=3)
         with np.errstate(invalid="ignore", divide="ignore"):
-            c = e / (a * a) / npx
+            c = e / sst
         c = c[np.isfinite(c)]
         return float(np.sum(c)) if c.size else np.inf
 

@@ -35,9 +35,9 @@ instead: the kernel's pass also bins each particle's own pixels by their distanc
 its centroid (the nearest-label partition, so a neighbour's light is never in it), and a
 blurred-disc model with the particle's own contrast and background, plus a halo ring,
 is fitted to that radial profile. The blur and the halo are the optics: fitted once per
-image on up to 150 median-sized isolated particles (never told). ``edge_ok`` is False
+image on up to 80 median-sized particles whose profile no neighbour cuts (never told). ``edge_ok`` is False
 where the model cannot hold (no minimum in the search range, the contrast of the wrong
-sign, ``R / sigma < 2.5``: a blob blurred over its whole width); those particles keep
+sign, ``R / sigma < 1.5``: a blob blurred over its whole width); those particles keep
 the grey-level integral (``subpx_ok``), else the pixel count. Columns: ``d_edge_um``
 (NaN where not ``edge_ok``), ``edge_ok``, ``edge_sigma_px``, ``halo_amp``, ``halo_w_px``.
 
@@ -62,21 +62,37 @@ limb +0.4        3.2 / 4.1 (+3.2)                3.9 / 5.2 (+3.9)
 gradient         0.30 / 1.0 (+0.1)               0.54 / 1.9 (+0.2)
 touching 35 %    0.35 / 1.2 (-0.0)               0.60 / 4.1 (+0.3)
 dense            0.25 / 1.1 (-0.1)               0.62 / 4.5 (+0.2)
-PSF 0.25 d       flagged (edge_ok 0-1 %)         12 / 21 (+12)
+PSF 0.25 d       flagged (edge_ok 0-1 %) [*]     12 / 21 (+12)
 ===============  ==============================  ======================
 
 At 20 px/d (same kinds, tuned at 10 px/d only), edge fit against integral: flat 0.12 /
 0.40 against 0.44 / 1.4; halo bright 0.62 / 1.3 against 3.3 / 4.4; halo dark 1.5 / 2.1
 against 3.1 / 4.4; limb -0.3 1.1 / 1.4 against 3.3 / 4.2; limb +0.4 3.0 / 3.8 against
 3.8 / 4.7; highlight 0.95 / 2.0 against 0.70 / 2.3; touching 0.17 / 1.0 against 0.60 /
-3.0; PSF 0.25 d flagged (the integral kept: +8.7 %).
+3.0; PSF 0.25 d flagged (the integral kept: +8.7 %) [*].
+
+[*] before the optics-fit fix (below): the blur was fitted 2-3 x too wide there.
 
 On issue 13's realistic fields (every effect, PSF 0.10-0.25 d, four 1024^2 fields,
 ``tests/test_accuracy_independent.py``) the default pipeline's median |error| at 10 px/d
 went from 6.6 % to 4.5 % (p95 14.9 % both), at 20 px/d from 4.9 % to 3.1 % (p95 17 % ->
 18 %): half of those fields have a PSF of 0.2-0.25 d, where the edge is not seen and the
 integral (+8 to +12 %) is kept; the p95 did not move (merged pairs and cut satellites
-are in it; not separated from the sizing here).
+are in it; not separated from the sizing here). That was a fault of the optics fit, not of
+the optics: its cost rewarded a vanishing disc under a wide blur (sigma 5.0 px fitted for
+2.0) and its sample (no neighbour within the kernel's reach) held 5-16 particles there
+(:mod:`katimage.segment.edge_profile` notes). With the cost fixed, the sample taken from
+the particles whose profile is whole, the halo ring's curvature modelled and ``R / sigma
+>= 1.5`` kept, the same fields give 1.9 % / 5.7 % (bias +0.1 %) at 10 px/d and 2.9 % /
+8.8 % (+1.1 %) at 20 px/d, from 4.5 % / 14.6 % and 3.9 % / 15.9 %; another seed set (+7):
+1.3 % / 7.7 % and 0.9 % / 5.6 %, from 2.2 % / 15.8 % and 1.1 % / 13.6 %. What remains is
+the flat-interior model under a limb and a halo narrower than the blur (-3 % to +4 % per
+field at a PSF of 0.15-0.25 d). One effect at a time (``tests/_measure_figures.py``, seeds
+0-1, 768^2, gsd 1.1; before -> after, median |error| in %): 10 px/d flat 0.48 -> 0.20,
+halo dark 1.26 -> 0.39, limb 1.16 -> 0.85, dense 0.22 -> 0.22, PSF 0.25 d 5.57 -> 0.81,
+highlight 0.84 -> 1.20 (one seed had compensated the highlight by a spurious halo; the
+other seed is +1.2 % on both); 20 px/d flat 0.14 -> 0.10, halo dark 1.89 -> 0.21, halo
+bright 0.22 -> 0.57, limb 0.43 -> 0.55, PSF 0.25 d 5.64 -> 0.50.
 
 So ``d_um`` is the edge-profile diameter (``diameter = "edge"``): it halves the error of
 the integral on flat, textured, tilted and crowded fields (the integral's p95 there came
@@ -87,9 +103,10 @@ Where it does not hold it says so (``edge_ok``) and ``d_um`` falls back to the i
 What it does not fix: a rim 40 % brighter than the centre (+3.2 %: the fitted halo
 exceeds ``HALO_MAX`` = 0.6 of the contrast, so only the blur is kept), the residual
 +0.8 to +1.1 % of a halo (its amplitude and width trade against each other in the
-image-wide fit), and a PSF of 0.25 d at 10 px/d: no edge is seen and no estimate here
-holds (integral +12 %, pixel count +28 %); those particles are flagged
-``edge_ok = False``.
+image-wide fit), and a PSF of 0.25 d at 10 px/d (flat discs,
+``tests/_measure_figures.py psf25``: edge fit 2.8 % / 13 % median / p95 since the
+optics-fit fix, integral 5.6 % / 15 %; particles under ``R / sigma = 1.5`` are flagged
+``edge_ok = False``).
 ``diameter = "subpixel"`` keeps the integral, ``"count"`` the pixel count.
 The same kinds on other seeds (768^2, gsd 1.1): ``python tests/_measure_figures.py [kinds]
 [px_per_d,...]`` (edge fit, integral, contour, pixel count); ``tests/test_measure_kernel.py``
@@ -130,6 +147,9 @@ from katimage.segment.stages import MeasureStage
 from katimage.table import Table
 
 __all__ = ["ContourMeasure", "Measure", "crowded", "ml_weights", "shapes"]
+
+#: least share of a full annulus that the profile of an optics-sample particle holds outside its label
+PROFILE_WHOLE = 0.97
 
 
 def _all_outlines(labels: np.ndarray, ids: np.ndarray, box: np.ndarray, crowd: np.ndarray) -> list:
@@ -244,17 +264,28 @@ class Measure(MeasureStage):
                 shape_job = pool.submit(lambda: shapes(_all_outlines(labels, ids, box, crowd),
                                                        box[:, 3] - box[:, 2], box[:, 1] - box[:, 0]))
             sums = particle_sums(image, labels, slices=slices, profile=profile, **kw)
-            edge_res = self._edge_fit(sums, sigma, span, H, W) if edge_fit else None
+            edge_res = self._edge_fit(sums, sigma, span, H, W, half, bin_px, margin) if edge_fit else None
             shaped = shape_job.result() if shape_job is not None else None
         sums.blur_sigma_px = sigma
         return self._table(sums, shaped, px_um, image_name, H, W, edge_res)
 
     @staticmethod
-    def _edge_fit(s, sigma: float, span: float, H: int, W: int):
-        """(fit dict of :func:`fit_radii`, EdgeOptics) of every particle's radial profile."""
+    def _edge_fit(s, sigma: float, span: float, H: int, W: int, half: float, bin_px: float, margin: float):
+        """(fit dict of :func:`fit_radii`, EdgeOptics) of every particle's radial profile.
+
+        The optics are fitted on particles whose profile is whole: outside the label, out to
+        the margin, the profile holds at least ``PROFILE_WHOLE`` of the pixels of a full
+        annulus (a neighbour's share, the pixels near two labels, the frame take them away).
+        """
         r0 = np.sqrt(s.count / np.pi)
         y0, y1, x0, x1 = s.box.T
-        inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & ~s.crowded & (s.count >= 12)
+        nb = s.prof_n.shape[1]
+        lo = r0[:, None] - half + bin_px * np.arange(nb)[None, :]  # inner radius of each bin
+        ring = (lo >= r0[:, None] + 1.0) & (lo + bin_px <= r0[:, None] + margin - 1.0)
+        full = np.pi * ((lo + bin_px) ** 2 - np.maximum(lo, 0.0) ** 2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            whole = (s.prof_n * ring).sum(1) / (full * ring).sum(1)
+        inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (whole >= PROFILE_WHOLE) & (s.count >= 12)
         cand = np.flatnonzero(inner)
         if cand.size < 5:  # too few isolated particles: take any interior one
             cand = np.flatnonzero((y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (s.count >= 12))
