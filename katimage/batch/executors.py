@@ -68,6 +68,15 @@ class SerialExecutor(Executor):
         return out
 
 
+def _worker_init(initializer: Callable | None) -> None:
+    """A worker process: one thread per image (:mod:`katimage._threads`), then ``initializer``."""
+    from katimage._threads import single_threaded
+
+    single_threaded()
+    if initializer is not None:
+        initializer()
+
+
 class ProcessExecutor(Executor):
     """A local process pool of ``workers`` processes (``initializer`` runs in each)."""
 
@@ -79,7 +88,8 @@ class ProcessExecutor(Executor):
 
     def map(self, fn, calls, on_done=None, poll=None):
         out: list = [None] * len(calls)
-        pool = ProcessPoolExecutor(max_workers=max(1, min(self.workers, len(calls))), initializer=self.initializer)
+        pool = ProcessPoolExecutor(max_workers=max(1, min(self.workers, len(calls))), initializer=_worker_init,
+                                   initargs=(self.initializer,))
         try:
             futs = {pool.submit(fn, *args): i for i, args in enumerate(calls)}
             pending = set(futs)

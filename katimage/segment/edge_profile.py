@@ -89,6 +89,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from katimage._threads import n_threads
+
 __all__ = ["EdgeOptics", "HALO_MAX", "OPTICS_SAMPLE", "RHO_MIN", "SIGMA_MIN_PX", "fit_optics", "fit_radii", "profile_window"]
 
 #: least R / sigma at which the edge of a blurred disc is located (module notes)
@@ -98,7 +100,7 @@ RHO_MIN = 1.5
 SIGMA_MIN_PX = 0.3
 _LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 160)
 _V = np.linspace(-10.0, 10.0, 321)
-_CHUNK = 2048  # particles per fitting block (bounds the (n, K, bins) temporaries)
+_CHUNK = 1024  # particles per fitting block (bounds the (n, K, bins) temporaries; the unit of the threads)
 OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
 _NM_EVALS = 150
 #: largest halo amplitude (share of the contrast) taken for a halo (fit_optics)
@@ -263,7 +265,7 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
 
 
 def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.ndarray, optics: EdgeOptics,
-              span_px: float, rho_min: float = RHO_MIN) -> dict:
+              span_px: float, rho_min: float = RHO_MIN, threads: int | None = None) -> dict:
     """Edge radius of every particle from its radial profile (module notes).
 
     Parameters
@@ -278,6 +280,9 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
         The search covers ``r0 +- span_px``.
     rho_min : float, optional
         Least ``R / sigma`` for ``ok``.
+    threads : int, optional
+        Threads fitting blocks of profiles in parallel (default :func:`katimage._threads.n_threads`);
+        the result does not depend on it.
 
     Returns
     -------
@@ -291,12 +296,25 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     w = np.asarray(n_px, np.float64)
     g = np.where(w > 0, grey, 0.0)
     r = np.where(w > 0, r_px, 0.0)
-    for i0 in range(0, n, _CHUNK):
-        sl = slice(i0, min(i0 + _CHUNK, n))
+    threads = n_threads() if threads is None else int(threads)
+    # fixed blocks of _CHUNK profiles, whatever the thread count: a block's Gauss-Newton
+    # stops when all its profiles have converged, and its sums run over its own bins, so a
+    # profile's last bits depend on its block; the blocks, not the threads, fix the result
+    blocks = [slice(i0, min(i0 + _CHUNK, n)) for i0 in range(0, n, _CHUNK)]
+
+    def fit(sl):
         used = np.flatnonzero((w[sl] > 0).any(0))  # bins empty in every profile of the block: left out (exact)
         cols = slice(used[0], used[-1] + 1) if used.size else slice(0, 0)
-        R, a, b, e, at_edge = _fit_block(w[sl, cols], g[sl, cols], r[sl, cols],
-                                         np.asarray(r0_px[sl], np.float64), optics, span_px)
+        return _fit_block(w[sl, cols], g[sl, cols], r[sl, cols], np.asarray(r0_px[sl], np.float64), optics, span_px)
+
+    if threads > 1 and len(blocks) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(threads, len(blocks))) as pool:
+            fits = list(pool.map(fit, blocks))
+    else:
+        fits = [fit(sl) for sl in blocks]
+    for sl, (R, a, b, e, at_edge) in zip(blocks, fits):
         out["radius_px"][sl], out["contrast"][sl], out["bg"][sl] = R, a, b
         with np.errstate(invalid="ignore", divide="ignore"):
             out["rel_resid"][sl] = np.sqrt(np.maximum(e, 0) / np.maximum(w[sl].sum(1), 1)) / np.abs(a)

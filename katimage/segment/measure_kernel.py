@@ -386,14 +386,18 @@ _BLUR_SAMPLE = 100  # particles whose edges give the image's blur (the median-si
 @lru_cache(maxsize=1)
 def _edge_gradient_table() -> tuple[np.ndarray, np.ndarray]:
     """``log rho`` and ``h(rho)``: the largest radial gradient of a unit-contrast disc of radius
-    ``rho`` blurred by a unit Gaussian (``1/sqrt(2 pi)`` for a straight edge, less when curved)."""
-    from scipy.special import chndtr
+    ``rho`` blurred by a unit Gaussian (``1/sqrt(2 pi)`` for a straight edge, less when curved).
+
+    The blurred disc is ``P(r) = 1 - Q_1(r, rho)`` (Marcum Q), whose radial derivative is
+    exact: ``|dP/dr| = rho exp(-(r - rho)^2 / 2) i1e(r rho)`` (``i1e``: the exponentially
+    scaled Bessel I1), maximised over ``r`` on a 600-point grid of ``rho +- 6``. (A numerical
+    gradient of the non-central chi-square cdf gave the same table to 7e-5 at 50x the cost.)
+    """
+    from scipy.special import i1e
 
     rho = np.geomspace(0.2, 400.0, 160)
-    h = np.empty(rho.size)
-    for i, p in enumerate(rho):
-        u = np.linspace(max(p - 6.0, 0.0), p + 6.0, 600)
-        h[i] = np.max(np.abs(np.gradient(chndtr(p * p, 2, u * u), u)))  # P(r) of the blurred disc (ncx2 cdf)
+    r = np.linspace(np.maximum(rho - 6.0, 0.0), rho + 6.0, 600, axis=1)
+    h = (rho[:, None] * np.exp(-0.5 * (r - rho[:, None]) ** 2) * i1e(r * rho[:, None])).max(axis=1)
     return np.log(rho), h
 
 
