@@ -8,8 +8,10 @@ fill <= 0.64), or if its outline has two notches (convexity defects of at least 
 small particle at the corner of a large one's box passes the box test; these get the
 notch cut of step 4 only: the ragged outline of a particle barely above the noise has
 notches, and its distance transform spurious necks). All candidates are cut together, in
-one pass over the crop of their union (:func:`split_components`; no per-component Python
-loop but for the rare notch cut):
+one pass (:func:`split_components`; no per-component Python loop but for the rare notch
+cut) over one small array into which they are packed side by side (:func:`_pack`: on a
+crowded field the crop of their union is the whole frame, and its distance transform,
+maxima, component and basin images cost 26 bytes a pixel; packed, 0.2 of the frame):
 
 1. the exact Euclidean distance transform ``D`` of the component;
 2. its regional maxima (plateaus count once) seed a watershed of ``-D``, run only on the
@@ -142,8 +144,79 @@ def _shelf_pack(sizes) -> tuple[list, tuple[int, int]]:
     return pos, (y + shelf + 1, width)
 
 
+def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int, connectivity: int = 2):
+    """The components ``ids`` of ``labels``, packed side by side into one small array.
+
+    Parameters
+    ----------
+    labels : (M, N) int32 ndarray
+    ids : (k,) int ndarray
+        Label of each component to pack.
+    rects : (k, 4) int ndarray
+        Its bounding box ``x, y, w, h`` (``cv2.boundingRect`` of its outer contour).
+    n_labels : int
+        Labels of ``labels`` are below this.
+    connectivity : {1, 2}
+
+    Returns
+    -------
+    own : (h, w) bool ndarray
+        The components, each translated to a place of :func:`_shelf_pack` (1-px gaps,
+        1-px background frame).
+    comp : (h, w) int32 ndarray
+        The components numbered 1..k as ``cv2.connectedComponents`` numbers them on the crop
+        of their union with a 1-px frame (2 x 2 blocks in raster order for 8-connected
+        components, pixels in raster order for 4-connected ones): the priority flood breaks
+        ties in the order of the packing of :func:`split_components`, which follows it.
+    idx, pidx : (p,) int32 (int64 for arrays of 2**31 pixels or more) ndarray
+        Flat index of each component pixel in ``labels`` and in ``own``.
+
+    Notes
+    -----
+    A component's pixels are connected and its other neighbours are background, so in
+    the packed array each component has the same neighbourhood as in ``labels``: its
+    distance transform, maxima, flood and outline are the same, translated by an even
+    number of rows and columns (so that 2 x 2 blocks, and the order in which
+    ``cv2.connectedComponents`` numbers maxima, stay those of the crop). One vectorised
+    scatter, no per-component copy.
+    """
+    W = labels.shape[1]
+    pick = np.zeros(n_labels + 1, bool)
+    pick[ids] = True
+    idx = np.flatnonzero(pick[labels])
+    del pick
+    if labels.size < 2**31:  # int32 indices: half the memory
+        idx = idx.astype(np.int32)
+    row = np.zeros(n_labels + 1, idx.dtype)
+    row[ids] = np.arange(ids.size)
+    j = row[labels.reshape(-1)[idx]]
+    yy, xx = np.divmod(idx, idx.dtype.type(W))
+    oy, ox = int(rects[:, 1].min()) - 1, int(rects[:, 0].min()) - 1  # corner of the crop with a frame
+    step = 2 if connectivity == 2 else 1
+    key = ((yy - oy) // step).astype(np.int64) * (W // step + 2) + (xx - ox) // step
+    first = np.full(ids.size, np.iinfo(np.int64).max)
+    np.minimum.at(first, j, key)
+    rank = np.empty(ids.size, np.int32)
+    rank[np.argsort(first, kind="stable")] = np.arange(1, ids.size + 1, dtype=np.int32)
+    pos, shape = _shelf_pack([(int(r[3]) + 1, int(r[2]) + 1) for r in rects.tolist()])  # room for the parity
+    pos = np.asarray(pos, np.int64).reshape(-1, 2)
+    ty, tx = rects[:, 1] - oy, rects[:, 0] - ox  # the box corner in the crop
+    pos += (np.c_[ty, tx] - pos) % 2  # same parity as in the crop
+    if shape[0] * shape[1] >= 2**31:
+        yy, xx = yy.astype(np.int64), xx.astype(np.int64)
+    dy = (pos[:, 0] - rects[:, 1]).astype(yy.dtype)
+    dx = (pos[:, 1] - rects[:, 0]).astype(yy.dtype)
+    pidx = (yy + dy[j]) * yy.dtype.type(shape[1]) + (xx + dx[j])
+    del yy, xx
+    own = np.zeros(shape, bool)
+    own.reshape(-1)[pidx] = True
+    comp = np.zeros(shape, np.int32)
+    comp.reshape(-1)[pidx] = rank[j]
+    return own, comp, idx, pidx
+
+
 def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2,
-                     notch: float = 0.0) -> np.ndarray:
+                     notch: float = 0.0, *, comp: np.ndarray | None = None) -> np.ndarray:
     """Cut every component of ``own`` at its real necks, in one pass over the whole array.
 
     Parameters
@@ -158,6 +231,10 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     notch : float
         Minimum notch depth / inscribed radius of the smaller piece of a cut between two
         notches of the outline (:func:`notch_cuts`; 0 = distance-transform necks only).
+    comp : (h, w) int32 ndarray, optional
+        The components of ``own`` numbered 1..k (default: ``cv2.connectedComponents`` of
+        ``own``); the flood packs them in this order (:func:`_pack` gives the order of the
+        crop they came from).
 
     Returns
     -------
@@ -180,8 +257,11 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     nm, markers = cv2.connectedComponents(peaks.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     nm -= 1
     # only components with two maxima or more need a flood; the others are one part each
-    n_comp, comp = cv2.connectedComponents(own.view(np.uint8), connectivity=8 if connectivity == 2 else 4,
-                                           ltype=cv2.CV_32S)
+    if comp is None:
+        n_comp, comp = cv2.connectedComponents(own.view(np.uint8), connectivity=8 if connectivity == 2 else 4,
+                                               ltype=cv2.CV_32S)
+    else:
+        n_comp = int(comp.max(initial=0)) + 1
     comp_of_marker = np.zeros(nm + 1, np.int64)
     comp_of_marker[markers[peaks]] = comp[peaks]
     per_comp = np.bincount(comp_of_marker[1:], minlength=n_comp)
@@ -199,6 +279,7 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     nm_all = nm + single.size
     height = np.zeros(nm_all + 1)
     np.maximum.at(height, markers[peaks], dist[peaks])  # peak pixels only (markers are the peaks)
+    del peaks
     # the components to flood, packed side by side (1-px gaps) into one small array
     ids = np.flatnonzero(multi)
     sl = ndimage.find_objects(comp)
@@ -213,12 +294,14 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
         own_p[win] = m
         dist_p[win] = np.where(m, dist[b], 0)
         mark_p[win] = np.where(m, markers[b], 0)
+    del dist, markers
     basins_p = watershed(-dist_p, mark_p, mask=own_p, connectivity=connectivity).astype(np.int32, copy=False)
     edges, sad = _saddles(basins_p, dist_p, connectivity)  # whole components have no neighbours
     for (y, x), b, i in zip(pos, boxes, ids.tolist()):
         win = (slice(y, y + b[0].stop - b[0].start), slice(x, x + b[1].stop - b[1].start))
         m = comp[b] == i
         basins[b][m] = basins_p[win][m]
+    del comp, own_p, dist_p, mark_p, basins_p
     parent = np.arange(nm_all + 1)
 
     def root(i: int) -> int:
@@ -442,24 +525,19 @@ class Watershed(SplitStage):
         for sel, dt in ((np.flatnonzero(box), True), (np.flatnonzero(notched), False)):
             if sel.size == 0:
                 continue
-            cand_lab = np.zeros(nxt + 2, bool)  # labels so far: 0..nxt
-            cand_lab[[labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in sel]] = True
-            x0, y0 = int(rect[sel, 0].min()), int(rect[sel, 1].min())
-            x1, y1 = int((rect[sel, 0] + rect[sel, 2]).max()), int((rect[sel, 1] + rect[sel, 3]).max())
-            # one pass over the crop of the union of the candidates, with a 1-px background frame
-            own = np.zeros((y1 - y0 + 2, x1 - x0 + 2), bool)
-            win = labels[y0:y1, x0:x1]
-            own[1:-1, 1:-1] = cand_lab[win]
+            ids = np.array([labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in sel.tolist()], np.int64)
+            own, comp, idx, pidx = _pack(labels, ids, rect[sel], nxt + 1, connectivity)
             if dt:
-                parts = split_components(own, self.h_px, self.neck_ratio, connectivity, self.notch)
+                parts = split_components(own, self.h_px, self.neck_ratio, connectivity, self.notch, comp=comp)
             else:
-                parts = cv2.connectedComponents(own.view(np.uint8), connectivity=8 if connectivity == 2 else 4,
-                                                ltype=cv2.CV_32S)[1]
+                parts = comp
                 notch_cuts(parts, self.notch)
-            parts = parts[1:-1, 1:-1]
-            new = parts > 0
-            win[new] = parts[new] + nxt  # unique ids above the component labels
+            del own, comp
+            got = parts.reshape(-1)[pidx]
+            new = got > 0
+            labels.reshape(-1)[idx[new]] = got[new] + nxt  # unique ids above the component labels
             nxt += int(parts.max(initial=0))
+            del parts, got, new, idx, pidx
         return labels
 
 
