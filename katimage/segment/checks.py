@@ -109,6 +109,7 @@ CONTRAST_MIN = 3.0
 NOISE_K = 3.0
 NEARLY_EMPTY = 0.01
 BLUR_MAX = 0.12
+_ROWS_PER_STRIP = 512  # the edge-blur figure is measured in row strips (bounded temporaries)
 
 
 def _min_px_per_d(pipeline) -> float | None:
@@ -139,31 +140,38 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     use = np.asarray(table["resolved"], bool) & ~np.asarray(table["edge"], bool)
     if not use.any():
         return float("nan")
-    img = cv2.GaussianBlur(np.asarray(image, np.float32), (0, 0), 1.0)
     n_lab = int(labels.max())
-    lab_cv = labels.astype(np.uint16 if n_lab < 2**16 else np.float32)  # exact (float32: labels < 2**24)
-    k = np.ones((5, 5), np.uint8)
-    grown = cv2.dilate(lab_cv, k)
-    ring = cv2.erode(lab_cv, k) == 0
-    del lab_cv
-    ring &= grown > 0  # 2 px either side of the outlines
-    ys, xs = np.nonzero(ring)
-    lab_ring = grown[ys, xs].astype(np.int64)
-    del grown, ring
-    g_ring = _sobel_magnitude_at(img, ys, xs)
-    del img, ys, xs
-    # the largest gradient of each label: sort by label, reduce each run
-    order = np.argsort(lab_ring, kind="stable")
-    lab_ring, g_ring = lab_ring[order], g_ring[order]
     per = np.zeros(n_lab + 1)
-    if lab_ring.size:
-        starts = np.flatnonzero(np.r_[True, lab_ring[1:] != lab_ring[:-1]])
-        per[lab_ring[starts]] = np.maximum.reduceat(g_ring, starts)
+    H = labels.shape[0]
+    k = np.ones((5, 5), np.uint8)
+    for r0 in range(0, H, _ROWS_PER_STRIP):  # row strips: no full-image float or label copies
+        r1 = min(r0 + _ROWS_PER_STRIP, H)
+        # rows a..b: the strip, 1 row for the Sobel, 4 for the Gaussian's 9-tap kernel (exact: same taps)
+        a, b = max(r0 - 5, 0), min(r1 + 5, H)
+        img = cv2.GaussianBlur(np.asarray(image[a:b], np.float32), (0, 0), 1.0)
+        c, d = max(r0 - 2, 0), min(r1 + 2, H)  # the 5 x 5 ring
+        lab_cv = labels[c:d].astype(np.uint16 if n_lab < 2**16 else np.float32)  # exact (float32: labels < 2**24)
+        grown = cv2.dilate(lab_cv, k)[r0 - c:r1 - c]
+        ring = cv2.erode(lab_cv, k)[r0 - c:r1 - c] == 0
+        del lab_cv
+        ring &= grown > 0  # 2 px either side of the outlines
+        ys, xs = np.nonzero(ring)
+        lab_ring = grown[ys, xs].astype(np.int64)
+        del grown, ring
+        g_ring = _sobel_magnitude_at(img, ys + r0, xs, row0=a, height=H)
+        del img, ys, xs
+        # the largest gradient of each label: sort by label, reduce each run
+        order = np.argsort(lab_ring, kind="stable")
+        lab_ring, g_ring = lab_ring[order], g_ring[order]
+        if lab_ring.size:
+            starts = np.flatnonzero(np.r_[True, lab_ring[1:] != lab_ring[:-1]])
+            got = lab_ring[starts]
+            per[got] = np.maximum(per[got], np.maximum.reduceat(g_ring, starts))
     ids = np.asarray(table["label"], np.int64)[use]
     gmax = per[ids]
     contrast = np.abs(np.asarray(table["fg_grey"], float) - np.asarray(table["bg_grey"], float))[use]
     d_px = np.asarray(table["px_per_d"], float)[use]
-    ok = gmax > 0
+    ok = (gmax > 0) & np.isfinite(contrast)  # a particle without its own levels has no contrast (NaN)
     if not ok.any():
         return float("nan")
     sd_tot = contrast[ok] / (np.sqrt(2 * np.pi) * gmax[ok])
@@ -171,15 +179,20 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     return float(np.median(sd / d_px[ok]))
 
 
-def _sobel_magnitude_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+def _sobel_magnitude_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, *, row0: int = 0,
+                        height: int | None = None) -> np.ndarray:
     """|gradient| of 3 x 3 Sobel kernels / 8 at the pixels ``(ys, xs)`` of a float32 image.
 
     The values of ``cv2.Sobel`` (reflected borders, ``BORDER_REFLECT_101``) at those pixels
-    only: no full-image gradient images.
+    only: no full-image gradient images. ``img`` may be rows ``row0 ..`` of an image of
+    ``height`` rows (``ys`` in the image's rows; the rows above and below each pixel must
+    be in ``img``).
     """
     h, w = img.shape
-    ym = np.where(ys > 0, ys - 1, min(1, h - 1))
-    yp = np.where(ys < h - 1, ys + 1, max(h - 2, 0))
+    h = h if height is None else int(height)
+    ym = np.where(ys > 0, ys - 1, min(1, h - 1)) - row0
+    yp = np.where(ys < h - 1, ys + 1, max(h - 2, 0)) - row0
+    ys = ys - row0
     xm = np.where(xs > 0, xs - 1, min(1, w - 1))
     xp = np.where(xs < w - 1, xs + 1, max(w - 2, 0))
     gx = (img[ym, xp] + 2 * img[ys, xp] + img[yp, xp]) - (img[ym, xm] + 2 * img[ys, xm] + img[yp, xm])
@@ -188,13 +201,25 @@ def _sobel_magnitude_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.n
 
 
 def _background_connected(labels: np.ndarray) -> float:
-    """Share of the background pixels in the largest 8-connected background piece."""
+    """Share of the background pixels in the largest 8-connected background piece.
+
+    One flood fill from the first background pixel: a piece that holds more than half of
+    the background is the largest; only when it holds less are all the pieces labelled
+    (a label image of 4 bytes a pixel).
+    """
     import cv2
 
-    bg = (labels == 0).view(np.uint8) if labels.dtype == np.uint8 else (labels == 0).astype(np.uint8)
-    total = int(bg.sum())
+    bg = cv2.compare(labels, 0, cv2.CMP_EQ) if labels.dtype in (np.uint8, np.int32, np.float32) else \
+        (labels == 0).astype(np.uint8) * np.uint8(255)
+    total = cv2.countNonZero(bg)
     if total == 0:
         return 0.0
+    seed = int(np.argmax(bg.reshape(-1)))
+    y, x = divmod(seed, bg.shape[1])
+    filled = cv2.floodFill(bg, None, (x, y), 1, flags=8)[0]  # 255 -> 1 over the seed's 8-connected piece
+    if 2 * filled > total:
+        return float(filled) / total
+    bg[bg == 1] = 255
     n, _, stats, _ = cv2.connectedComponentsWithStats(bg, connectivity=8)
     if n <= 1:
         return 0.0

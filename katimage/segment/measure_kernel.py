@@ -258,9 +258,13 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         mixed = None
         if crowd.any():  # pixels with two labels within apart_px (float32 labels: exact below 2^24)
             k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * int(apart) + 1, 2 * int(apart) + 1))
-            labf = labels.astype(np.float32)
-            lo = cv2.erode(np.where(labels > 0, labf, np.float32(3e38)), k)
-            mixed = (cv2.dilate(labf, k) != lo) & (lo < np.float32(1e38))
+            mixed = np.empty((H, W), bool)
+            for r0 in range(0, H, _ROWS_PER_STRIP):  # row strips with a halo of apart_px: the same values
+                r1 = min(r0 + _ROWS_PER_STRIP, H)
+                a, b = max(r0 - int(apart), 0), min(r1 + int(apart), H)
+                labf = labels[a:b].astype(np.float32)
+                lo = cv2.erode(np.where(labels[a:b] > 0, labf, np.float32(3e38)), k)[r0 - a:r1 - a]
+                mixed[r0:r1] = (cv2.dilate(labf, k)[r0 - a:r1 - a] != lo) & (lo < np.float32(1e38))
             del labf, lo
         pcy, pcx, pr0 = (np.asarray(v, np.float64) for v in (pcy, pcx, pr0))
         nb = int(np.ceil(2.0 * half / bin_px))

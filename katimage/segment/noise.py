@@ -39,6 +39,9 @@ __all__ = ["robust_stats", "pixel_noise_sd", "background_stats"]
 _MAD_TO_SD = 1.482602218505602  # 1 / Phi^-1(3/4)
 
 
+_CHUNK = 1 << 20  # values counted at a time by robust_stats
+
+
 def robust_stats(values) -> tuple[float, float]:
     """Median and MAD-based sd of ``values`` (NaN-free 1-D array) -> ``(center, sd)``.
 
@@ -50,8 +53,11 @@ def robust_stats(values) -> tuple[float, float]:
     if v.size == 0:
         return float("nan"), float("nan")
     if v.dtype.kind in "ui" and v.dtype.itemsize <= 2:
-        lo = int(v.min())
-        counts = np.bincount((v.astype(np.int32) - lo) if lo or v.dtype.kind == "i" else v)
+        lo = int(v.min()) if v.dtype.kind == "i" else 0
+        counts = np.zeros(1 << (8 * v.dtype.itemsize), np.int64)
+        for i in range(0, v.size, _CHUNK):  # in chunks: bincount's index copy is 8 bytes a value
+            chunk = v[i:i + _CHUNK]
+            counts += np.bincount(chunk.astype(np.int32) - lo if lo else chunk, minlength=counts.size)
         vals = np.flatnonzero(counts)
         counts = counts[vals]
         vals = (vals + lo).astype(np.float64)

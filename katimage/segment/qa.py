@@ -54,13 +54,19 @@ def hull_fragments(labels: np.ndarray, *, min_px: int = 10) -> tuple[np.ndarray,
     if ids.size == 0:
         return ids, np.zeros(0, bool)
     # centroids: mean pixel row and column of each label (as ndimage.center_of_mass, exactly)
-    idx = np.flatnonzero(flat)
-    own = flat[idx]
-    rows, cols = np.divmod(idx, lab.shape[1])
-    cnt = area.astype(np.float64)
-    cy = np.bincount(own, weights=rows, minlength=n + 1)[ids] / cnt[ids]
-    cx = np.bincount(own, weights=cols, minlength=n + 1)[ids] / cnt[ids]
+    # in row strips (whole-number sums: exact in any order), no full-image index arrays
+    sy, sx = np.zeros(n + 1), np.zeros(n + 1)
+    step = max(1, (1 << 20) // max(lab.shape[1], 1))
+    for r0 in range(0, lab.shape[0], step):
+        idx = np.flatnonzero(lab[r0:r0 + step])
+        own = lab[r0:r0 + step].ravel()[idx]
+        rows, cols = np.divmod(idx, lab.shape[1])
+        sy += np.bincount(own, weights=rows + r0, minlength=n + 1)
+        sx += np.bincount(own, weights=cols, minlength=n + 1)
     del idx, own, rows, cols
+    cnt = area.astype(np.float64)
+    cy = sy[ids] / cnt[ids]
+    cx = sx[ids] / cnt[ids]
     py = np.clip(np.rint(cy).astype(np.int64), 0, lab.shape[0] - 1)
     px = np.clip(np.rint(cx).astype(np.int64), 0, lab.shape[1] - 1)
     slices = ndimage.find_objects(lab)

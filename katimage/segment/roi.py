@@ -94,7 +94,13 @@ def _flat(image: np.ndarray) -> np.ndarray:
     elif img.dtype not in (np.uint8, np.uint16, np.int16):
         img = img.astype(np.float32)
     k = np.ones((5, 5), np.uint8)
-    return cv2.dilate(img, k) == cv2.erode(img, k)
+    out = np.empty(img.shape, bool)
+    H = img.shape[0]
+    for r0 in range(0, H, 512):  # row strips with a 2-row halo: the same values, bounded temporaries
+        r1 = min(r0 + 512, H)
+        a, b = max(r0 - 2, 0), min(r1 + 2, H)
+        np.equal(cv2.dilate(img[a:b], k)[r0 - a:r1 - a], cv2.erode(img[a:b], k)[r0 - a:r1 - a], out=out[r0:r1])
+    return out
 
 
 def find_data_bar(image: np.ndarray) -> tuple[str, int, int] | None:
@@ -163,7 +169,8 @@ def find_scale_bars(image: np.ndarray) -> list[tuple[int, int, int, int]]:
 
     A strip of flat pixels (5 x 5 neighbourhood constant, as in :func:`find_data_bar`)
     longer than 20 % of the image side along it and at least 10 times longer than thick.
-    Noise-free drawings (flat over more than half of the image) give none.
+    Noise-free drawings (flat over more than half of the image) give none. In raster order
+    of the boxes' corners.
     """
     import cv2
 
@@ -171,13 +178,16 @@ def find_scale_bars(image: np.ndarray) -> list[tuple[int, int, int, int]]:
     if img.ndim != 2 or min(img.shape) < 32:
         return []
     flat = _flat(img)
-    if flat.mean() > 0.5:
+    if 2 * np.count_nonzero(flat) > flat.size:
         return []
-    n, _, stats, _ = cv2.connectedComponentsWithStats(flat.astype(np.uint8), connectivity=8)
+    # the 8-connected flat pieces' boxes: their outer contours (no label image)
+    contours, hier = cv2.findContours(flat.view(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    del flat
+    rects = sorted((cv2.boundingRect(c) for c, hh in zip(contours, hier[0] if contours else ()) if hh[3] == -1),
+                   key=lambda r: (r[1], r[0]))
     out = []
     h, w = img.shape
-    for i in range(1, n):
-        x0, y0, bw, bh = (int(v) for v in stats[i, :4])
+    for x0, y0, bw, bh in rects:
         long_, thick = max(bw, bh), min(bw, bh) + 4  # the 5 x 5 window loses 2 px per side
         side = w if bw >= bh else h
         if long_ >= 0.2 * side and long_ >= 10 * thick:
