@@ -318,6 +318,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             del rr, kb, inb, kk
         med = c >= 3
         jm, cm, gm = j[med], c[med] - 3, g[med]
+        del cls, px, j, c, g, key, part, jp, pp, med  # before the next strip's (bounded temporaries)
         if not u8:
             samples.append((jm, cm, gm))
             continue
@@ -332,6 +333,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             pending[k] = pending[k] + hist[i] if k in pending else hist[i].astype(np.int64)
         keep = ~spans
         _fill_medians(out.median, loc[keep], hist[keep])
+        del jm, cm, gm, loc, lut, inv, hist, spans, keep
     if pending:
         keys = np.fromiter(pending, np.int64, len(pending))
         _fill_medians(out.median, keys, np.stack([pending[k] for k in keys.tolist()]))

@@ -47,23 +47,24 @@ def hull_fragments(labels: np.ndarray, *, min_px: int = 10) -> tuple[np.ndarray,
     n = int(lab.max(initial=0))
     if n == 0:
         return np.zeros(0, np.int64), np.zeros(0, bool)
-    flat = lab.ravel()
-    area = np.bincount(flat, minlength=n + 1)
+    # areas and centroids (mean pixel row and column of each label, as ndimage.center_of_mass,
+    # exactly) in row strips (whole-number sums: exact in any order), no full-image index arrays
+    area = np.zeros(n + 1, np.int64)
+    sy, sx = np.zeros(n + 1), np.zeros(n + 1)
+    step = max(1, (1 << 20) // max(lab.shape[1], 1))
+    for r0 in range(0, lab.shape[0], step):
+        strip = lab[r0:r0 + step].ravel()
+        area += np.bincount(strip, minlength=n + 1)
+        idx = np.flatnonzero(strip)
+        own = strip[idx]
+        rows, cols = np.divmod(idx, lab.shape[1])
+        sy += np.bincount(own, weights=rows + r0, minlength=n + 1)
+        sx += np.bincount(own, weights=cols, minlength=n + 1)
+    del idx, own, rows, cols, strip
     ids = np.flatnonzero(area >= min_px)
     ids = ids[ids > 0]
     if ids.size == 0:
         return ids, np.zeros(0, bool)
-    # centroids: mean pixel row and column of each label (as ndimage.center_of_mass, exactly)
-    # in row strips (whole-number sums: exact in any order), no full-image index arrays
-    sy, sx = np.zeros(n + 1), np.zeros(n + 1)
-    step = max(1, (1 << 20) // max(lab.shape[1], 1))
-    for r0 in range(0, lab.shape[0], step):
-        idx = np.flatnonzero(lab[r0:r0 + step])
-        own = lab[r0:r0 + step].ravel()[idx]
-        rows, cols = np.divmod(idx, lab.shape[1])
-        sy += np.bincount(own, weights=rows + r0, minlength=n + 1)
-        sx += np.bincount(own, weights=cols, minlength=n + 1)
-    del idx, own, rows, cols
     cnt = area.astype(np.float64)
     cy = sy[ids] / cnt[ids]
     cx = sx[ids] / cnt[ids]
