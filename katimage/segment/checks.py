@@ -261,7 +261,8 @@ def _noise_gain_of(filters: tuple, px_um: float) -> float:
     return float(np.std(core))
 
 
-def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noise_sd: float | None = None) -> dict:
+def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noise_sd: float | None = None,
+                  background: tuple | None = None) -> dict:
     """The measured figures the image checks decide on.
 
     Parameters
@@ -275,6 +276,10 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         (:meth:`Pipeline.run <katimage.segment.pipeline.Pipeline.run>`): not filtered again.
     noise_sd : float, optional
         :func:`~katimage.segment.noise.pixel_noise_sd` of ``res.image``, when already measured.
+    background : (float, float, int), optional
+        :func:`~katimage.segment.noise.background_stats` of the filtered image and
+        ``res.labels > 0``, when the caller measured it before letting the filtered image
+        go (then ``filtered`` is not needed).
 
     Returns
     -------
@@ -314,15 +319,16 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         fig["contrast_noise"] = float("nan")
     fig["threshold_k"] = float("nan")
     if n and noise > 0:
-        filt = np.asarray(filtered if filtered is not None else _filtered(res, pipeline))
-        c, _, nb = background_stats(filt, fg)
+        if background is None:
+            background = background_stats(np.asarray(filtered if filtered is not None else _filtered(res, pipeline)), fg)
+        c, _, nb = background
         noise_f = noise * _noise_gain(pipeline, res.px_um)
         fig["noise_sd_filtered"] = noise_f
         level = np.asarray(res.threshold, dtype=np.float64)
         if nb >= 100 and noise_f > 0:
             if level.ndim == 0:
                 fig["threshold_k"] = float(abs(float(level) - c) / noise_f)
-            elif level.shape == filt.shape:
+            elif level.shape == fg.shape:  # the filtered image has the image's shape
                 fig["threshold_k"] = float(np.median(np.abs(level[~fg] - c)) / noise_f)
     info = res.info if isinstance(res.info, dict) else {}
     fig["polarity_source"] = info.get("polarity_source")
@@ -418,13 +424,13 @@ def image_findings(fig: dict) -> list[Finding]:
 
 
 def check_segmentation(res, pipeline=None, *, filtered: np.ndarray | None = None,
-                       noise_sd: float | None = None) -> list[Finding]:
+                       noise_sd: float | None = None, background: tuple | None = None) -> list[Finding]:
     """The image findings of ``res`` (:func:`image_figures` then :func:`image_findings`).
 
     The figures are stored in ``res.info["checks"]`` so that reports can show them.
-    ``filtered`` and ``noise_sd``: as in :func:`image_figures`.
+    ``filtered``, ``noise_sd`` and ``background``: as in :func:`image_figures`.
     """
-    fig = image_figures(res, pipeline, filtered=filtered, noise_sd=noise_sd)
+    fig = image_figures(res, pipeline, filtered=filtered, noise_sd=noise_sd, background=background)
     if isinstance(res.info, dict):
         res.info["checks"] = fig
     return image_findings(fig)

@@ -297,20 +297,27 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         key = j * N_CLASSES + c
         out.grey_sum += np.bincount(key, weights=g.astype(np.float64), minlength=n * N_CLASSES).reshape(n, N_CLASSES)
         out.n_px += np.bincount(key, minlength=n * N_CLASSES).reshape(n, N_CLASSES)
+        del key
         part = (c >= 2) & (c <= 4)
         jp, pp = j[part], px[part]
         sy += np.bincount(jp, weights=(pp // W + r0).astype(np.float64), minlength=n)
         sx += np.bincount(jp, weights=(pp % W).astype(np.float64), minlength=n)
+        del part, jp, pp
         if profile is not None:
             rr = np.hypot(px // W + (r0 - pcy[j]), px % W - pcx[j])
             kb = np.floor((rr - pr0[j] + half) / bin_px)
             inb = (kb >= 0) & (kb < nb)
             if mixed is not None and (crowd & hit).any():  # near two particles, or mirroring such a pixel
                 yy, xx = px // W + r0, px % W
+                bad = mixed[yy, xx]
                 my = np.clip(np.rint(2.0 * pcy[j] - yy), 0, H - 1).astype(np.int64)
+                del yy
                 mx = np.clip(np.rint(2.0 * pcx[j] - xx), 0, W - 1).astype(np.int64)
-                inb &= ~mixed[yy, xx] & ~mixed[my, mx]
-                del yy, xx, my, mx
+                del xx
+                bad |= mixed[my, mx]
+                del my, mx
+                inb &= ~bad
+                del bad
             kk = j[inb] * nb + kb[inb].astype(np.int64)
             out.prof_n += np.bincount(kk, minlength=n * nb)
             out.prof_grey += np.bincount(kk, weights=g[inb].astype(np.float64), minlength=n * nb)
@@ -318,7 +325,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             del rr, kb, inb, kk
         med = c >= 3
         jm, cm, gm = j[med], c[med] - 3, g[med]
-        del cls, px, j, c, g, key, part, jp, pp, med  # before the next strip's (bounded temporaries)
+        del cls, px, j, c, g, med  # before the next strip's (bounded temporaries)
         if not u8:
             samples.append((jm, cm, gm))
             continue

@@ -348,6 +348,12 @@ class Pipeline:
         del partition
         if not keep_intermediates:
             mask = None
+        # the checks' background level needs the filtered image and the particles: taken now,
+        # so that the filtered image is not held through the measure stage
+        from katimage.segment.noise import background_stats
+
+        background = background_stats(for_checks, labels > 0)
+        del for_checks
         if slices is not None and self.measure.accepts_slices and _with_apply(self.measure, "accepts_slices"):
             table = self.measure.apply(image, labels, px_um, name, slices=slices)
         else:
@@ -365,7 +371,7 @@ class Pipeline:
         )
         from katimage.segment.checks import check_segmentation
 
-        res.findings = check_segmentation(res, self, filtered=for_checks, noise_sd=raw_noise)  # image verdicts
+        res.findings = check_segmentation(res, self, background=background, noise_sd=raw_noise)  # image verdicts
         return res
 
 

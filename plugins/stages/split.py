@@ -275,7 +275,6 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     single = np.flatnonzero(~multi[1:]) + 1  # components left whole get labels above the markers'
     lut_c = np.zeros(n_comp, np.int32)
     lut_c[single] = nm + 1 + np.arange(single.size, dtype=np.int32)
-    basins = lut_c[comp]
     nm_all = nm + single.size
     height = np.zeros(nm_all + 1)
     np.maximum.at(height, markers[peaks], dist[peaks])  # peak pixels only (markers are the peaks)
@@ -295,13 +294,18 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
         dist_p[win] = np.where(m, dist[b], 0)
         mark_p[win] = np.where(m, markers[b], 0)
     del dist, markers
-    basins_p = watershed(-dist_p, mark_p, mask=own_p, connectivity=connectivity).astype(np.int32, copy=False)
+    np.negative(dist_p, out=dist_p)  # the flood descends -D (in place: negation is exact, undone below)
+    basins_p = watershed(dist_p, mark_p, mask=own_p, connectivity=connectivity).astype(np.int32, copy=False)
+    np.negative(dist_p, out=dist_p)
+    del mark_p
     edges, sad = _saddles(basins_p, dist_p, connectivity)  # whole components have no neighbours
+    del dist_p
+    basins = lut_c[comp]
     for (y, x), b, i in zip(pos, boxes, ids.tolist()):
         win = (slice(y, y + b[0].stop - b[0].start), slice(x, x + b[1].stop - b[1].start))
         m = comp[b] == i
         basins[b][m] = basins_p[win][m]
-    del comp, own_p, dist_p, mark_p, basins_p
+    del comp, own_p, basins_p
     parent = np.arange(nm_all + 1)
 
     def root(i: int) -> int:
