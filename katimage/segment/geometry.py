@@ -121,26 +121,41 @@ def disc(radius_px: float, strict: bool = False) -> np.ndarray:
     return ((r2 < radius_px**2) if strict else (r2 <= radius_px**2)).astype(np.uint8)
 
 
-def crowded(y0, y1, x0, x1, reach_px: int) -> np.ndarray:
+def crowded(y0, y1, x0, x1, reach_px: int, *, cell_px: int = 32) -> np.ndarray:
     """(n,) bool: particles whose bounding box grown by ``reach_px`` meets another grown box.
 
     A particle that is not crowded has no other particle within ``reach_px`` (Chebyshev) of
     any pixel of its grown box, so every background pixel in that box is nearest to it.
-    Sort-and-sweep on the top edges: O(n log n + pairs overlapping in y).
+    The grown boxes are binned into ``cell_px`` square cells; two boxes that overlap share
+    a cell, so only the pairs within a cell are tested: O(n log n + pairs sharing a cell),
+    linear in the number of particles at a given density (a sweep along one axis tests
+    every pair of boxes in the same rows: 6e7 pairs for 1e5 particles on 16.8 MP).
     """
     ey0, ey1, ex0, ex1 = (np.asarray(v, np.int64) + s * reach_px for v, s in ((y0, -1), (y1, 1), (x0, -1), (x1, 1)))
     n = ey0.size
     out = np.zeros(n, bool)
     if n < 2:
         return out
-    order = np.argsort(ey0, kind="stable")
-    top = ey0[order]
-    end = np.searchsorted(top, ey1[order], side="left")  # boxes starting above my bottom
-    cnt = np.maximum(end - np.arange(n) - 1, 0)
-    i = np.repeat(np.arange(n), cnt)
+    c = int(cell_px)
+    cy0, cy1 = ey0 // c, (ey1 - 1) // c
+    cx0, cx1 = ex0 // c, (ex1 - 1) // c
+    nx = cx1 - cx0 + 1
+    per = (cy1 - cy0 + 1) * nx
+    box = np.repeat(np.arange(n), per)
+    k = np.arange(box.size) - np.repeat(np.cumsum(per) - per, per)
+    cyy = cy0[box] + k // nx[box]
+    cxx = cx0[box] + k % nx[box]
+    del k
+    key = (cyy - cyy.min()) * (int(cxx.max() - cxx.min()) + 1) + (cxx - cxx.min())
+    del cyy, cxx
+    order = np.argsort(key, kind="stable")
+    key, box = key[order], box[order]
+    end = np.searchsorted(key, key, side="right")  # end of each entry's cell
+    cnt = end - np.arange(key.size) - 1  # later entries of the same cell
+    i = np.repeat(np.arange(key.size), cnt)
     j = i + 1 + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    a, b = order[i], order[j]
-    hit = (ex0[a] < ex1[b]) & (ex0[b] < ex1[a])
+    a, b = box[i], box[j]
+    hit = (ex0[a] < ex1[b]) & (ex0[b] < ex1[a]) & (ey0[a] < ey1[b]) & (ey0[b] < ey1[a])
     out[a[hit]] = True
     out[b[hit]] = True
     return out
