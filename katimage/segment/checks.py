@@ -109,7 +109,7 @@ CONTRAST_MIN = 3.0
 NOISE_K = 3.0
 NEARLY_EMPTY = 0.01
 BLUR_MAX = 0.12
-_ROWS_PER_STRIP = 512  # the edge-blur figure is measured in row strips (bounded temporaries)
+_ROWS_PER_STRIP = 256  # the edge-blur figure is measured in row strips (bounded temporaries)
 
 
 def _min_px_per_d(pipeline) -> float | None:
@@ -158,7 +158,9 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
         ys, xs = np.nonzero(ring)
         lab_ring = grown[ys, xs].astype(np.int64)
         del grown, ring
-        g_ring = _sobel_magnitude_at(img, ys + r0, xs, row0=a, height=H)
+        gx, gy = _sobel_rows(img, r0, r1, row0=a, height=H)
+        g_ring = np.hypot(gx[ys, xs], gy[ys, xs]) * np.float32(0.125)
+        del gx, gy
         del img, ys, xs
         # the largest gradient of each label: sort by label, reduce each run
         order = np.argsort(lab_ring, kind="stable")
@@ -179,25 +181,29 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     return float(np.median(sd / d_px[ok]))
 
 
-def _sobel_magnitude_at(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, *, row0: int = 0,
-                        height: int | None = None) -> np.ndarray:
-    """|gradient| of 3 x 3 Sobel kernels / 8 at the pixels ``(ys, xs)`` of a float32 image.
+def _sobel_rows(img: np.ndarray, r0: int, r1: int, *, row0: int = 0, height: int | None = None):
+    """3 x 3 Sobel gradients ``gx, gy`` (float32, not scaled) of the image rows ``r0 .. r1``.
 
-    The values of ``cv2.Sobel`` (reflected borders, ``BORDER_REFLECT_101``) at those pixels
-    only: no full-image gradient images. ``img`` may be rows ``row0 ..`` of an image of
-    ``height`` rows (``ys`` in the image's rows; the rows above and below each pixel must
-    be in ``img``).
+    ``img`` holds rows ``row0 ..`` of an image of ``height`` rows, including the rows above
+    and below ``r0 .. r1`` (borders reflected, ``BORDER_REFLECT_101``, as ``cv2.Sobel``; the
+    sums are taken in a fixed order, in float32). Whole-row arithmetic: no full-image
+    gradient images, and no per-pixel gathers.
     """
     h, w = img.shape
     h = h if height is None else int(height)
-    ym = np.where(ys > 0, ys - 1, min(1, h - 1)) - row0
-    yp = np.where(ys < h - 1, ys + 1, max(h - 2, 0)) - row0
-    ys = ys - row0
-    xm = np.where(xs > 0, xs - 1, min(1, w - 1))
-    xp = np.where(xs < w - 1, xs + 1, max(w - 2, 0))
-    gx = (img[ym, xp] + 2 * img[ys, xp] + img[yp, xp]) - (img[ym, xm] + 2 * img[ys, xm] + img[yp, xm])
-    gy = (img[yp, xm] + 2 * img[yp, xs] + img[yp, xp]) - (img[ym, xm] + 2 * img[ym, xs] + img[ym, xp])
-    return np.hypot(gx, gy) * np.float32(0.125)
+    y = np.arange(r0, r1)
+    ym = np.where(y > 0, y - 1, min(1, h - 1)) - row0
+    yp = np.where(y < h - 1, y + 1, max(h - 2, 0)) - row0
+    # the rows above, at and below, each with its reflected left and right neighbour column
+    pad = np.empty((3, y.size, w + 2), np.float32)
+    for k, rows in enumerate((ym, y - row0, yp)):
+        pad[k, :, 1:-1] = img[rows]
+        pad[k, :, 0] = img[rows, min(1, w - 1)]
+        pad[k, :, -1] = img[rows, max(w - 2, 0)]
+    left, mid, right = pad[:, :, :-2], pad[:, :, 1:-1], pad[:, :, 2:]
+    gx = (right[0] + 2 * right[1] + right[2]) - (left[0] + 2 * left[1] + left[2])
+    gy = (left[2] + 2 * mid[2] + right[2]) - (left[0] + 2 * mid[0] + right[0])
+    return gx, gy
 
 
 def _background_connected(labels: np.ndarray) -> float:
