@@ -522,7 +522,8 @@ class Watershed(SplitStage):
         box = candidate(area + perim / 2 + 1, rect[:, 2], rect[:, 3])
         notched = np.zeros_like(box)
         if self.notch > 0:  # a small particle at the corner of a large one's box passes the box test
-            notched = np.array([_contour_notches(c, 2)[0] is not None for c in outer], bool) & ~box
+            rest = np.flatnonzero(~box)  # the box candidates get the notch cut of split_components
+            notched[rest] = [_contour_notches(outer[j], 2)[0] is not None for j in rest.tolist()]
         nxt = n - 1
         # the box candidates: distance-transform necks, then notches; the others with two
         # notches: notch cuts only (a ragged outline near the noise has notches, not necks)
