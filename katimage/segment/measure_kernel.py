@@ -258,9 +258,13 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         mixed = None
         if crowd.any():  # pixels with two labels within apart_px (float32 labels: exact below 2^24)
             k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * int(apart) + 1, 2 * int(apart) + 1))
-            labf = labels.astype(np.float32)
-            lo = cv2.erode(np.where(labels > 0, labf, np.float32(3e38)), k)
-            mixed = (cv2.dilate(labf, k) != lo) & (lo < np.float32(1e38))
+            mixed = np.empty((H, W), bool)
+            for r0 in range(0, H, _ROWS_PER_STRIP):  # row strips with a halo of apart_px: the same values
+                r1 = min(r0 + _ROWS_PER_STRIP, H)
+                a, b = max(r0 - int(apart), 0), min(r1 + int(apart), H)
+                labf = labels[a:b].astype(np.float32)
+                lo = cv2.erode(np.where(labels[a:b] > 0, labf, np.float32(3e38)), k)[r0 - a:r1 - a]
+                mixed[r0:r1] = (cv2.dilate(labf, k)[r0 - a:r1 - a] != lo) & (lo < np.float32(1e38))
             del labf, lo
         pcy, pcx, pr0 = (np.asarray(v, np.float64) for v in (pcy, pcx, pr0))
         nb = int(np.ceil(2.0 * half / bin_px))
@@ -293,20 +297,27 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         key = j * N_CLASSES + c
         out.grey_sum += np.bincount(key, weights=g.astype(np.float64), minlength=n * N_CLASSES).reshape(n, N_CLASSES)
         out.n_px += np.bincount(key, minlength=n * N_CLASSES).reshape(n, N_CLASSES)
+        del key
         part = (c >= 2) & (c <= 4)
         jp, pp = j[part], px[part]
         sy += np.bincount(jp, weights=(pp // W + r0).astype(np.float64), minlength=n)
         sx += np.bincount(jp, weights=(pp % W).astype(np.float64), minlength=n)
+        del part, jp, pp
         if profile is not None:
             rr = np.hypot(px // W + (r0 - pcy[j]), px % W - pcx[j])
             kb = np.floor((rr - pr0[j] + half) / bin_px)
             inb = (kb >= 0) & (kb < nb)
             if mixed is not None and (crowd & hit).any():  # near two particles, or mirroring such a pixel
                 yy, xx = px // W + r0, px % W
+                bad = mixed[yy, xx]
                 my = np.clip(np.rint(2.0 * pcy[j] - yy), 0, H - 1).astype(np.int64)
+                del yy
                 mx = np.clip(np.rint(2.0 * pcx[j] - xx), 0, W - 1).astype(np.int64)
-                inb &= ~mixed[yy, xx] & ~mixed[my, mx]
-                del yy, xx, my, mx
+                del xx
+                bad |= mixed[my, mx]
+                del my, mx
+                inb &= ~bad
+                del bad
             kk = j[inb] * nb + kb[inb].astype(np.int64)
             out.prof_n += np.bincount(kk, minlength=n * nb)
             out.prof_grey += np.bincount(kk, weights=g[inb].astype(np.float64), minlength=n * nb)
@@ -314,6 +325,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             del rr, kb, inb, kk
         med = c >= 3
         jm, cm, gm = j[med], c[med] - 3, g[med]
+        del cls, px, j, c, g, med  # before the next strip's (bounded temporaries)
         if not u8:
             samples.append((jm, cm, gm))
             continue
@@ -328,6 +340,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             pending[k] = pending[k] + hist[i] if k in pending else hist[i].astype(np.int64)
         keep = ~spans
         _fill_medians(out.median, loc[keep], hist[keep])
+        del jm, cm, gm, loc, lut, inv, hist, spans, keep
     if pending:
         keys = np.fromiter(pending, np.int64, len(pending))
         _fill_medians(out.median, keys, np.stack([pending[k] for k in keys.tolist()]))
