@@ -196,3 +196,13 @@ def test_given_psf_helps_at_one_micron_per_pixel(optics):
     assert res.resolved, res.status
     assert abs(res.a0_um / 3.5 - 1) < 0.04
     assert res.extras["fringe_snr"] < 100
+
+
+def test_sector_spread_enters_the_a0_error_only_when_significant():
+    from katimage.plugins.ricm_methods import err_sector_excess
+
+    # F(7, inf) at 5 %: chi2_0.95(7) / 7 = 14.067 / 7 = 2.010
+    assert err_sector_excess(1.40, 1.0, 8) == 0.0  # ratio 1.96: the same noise, the covariance stands
+    assert err_sector_excess(1.43, 1.0, 8) == 1.43  # ratio 2.04: an anisotropic contact
+    assert err_sector_excess(0.5, 0.0, 8) == 0.5  # no covariance: the spread is all there is
+    assert err_sector_excess(2.0, 1.0, 2) == 2.0  # too few sectors for a test

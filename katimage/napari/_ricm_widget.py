@@ -64,7 +64,8 @@ def _profile_drawer(table, i: int, image: np.ndarray, px_um: float, optics, a0_m
         ax = fig.add_subplot()
         ax.errorbar(prof.r_um, prof.mean, yerr=prof.sem, fmt=".", ms=3, lw=0.6, color="0.2", label="radial profile")
         if row["a0_um"] > 0:
-            ax.axvspan(row["a0_p05_um"], row["a0_p95_um"], color="tab:green", alpha=0.25, label=f"{100 * A0_INTERVAL_LEVEL:.0f} % interval of a0")
+            ax.axvspan(row["a0_p05_um"], row["a0_p95_um"], color="tab:green", alpha=0.25,
+                       label=f"{100 * A0_INTERVAL_LEVEL:.0f} % interval of a0")
             ax.axvline(row["a0_um"], color="tab:green", label=f"a0 = {row['a0_um']:.3f} um ({row['method']})")
         if R:
             ax.axvline(float(first_ring_radius_um(R, optics)), color="tab:orange", ls="--",

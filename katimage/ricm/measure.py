@@ -32,8 +32,8 @@ a0, its error, Gamma and its error are 0 and the status says why. Use only ``ok`
 from __future__ import annotations
 
 import math
-from statistics import NormalDist
 from dataclasses import dataclass, field
+from statistics import NormalDist
 from typing import Any, Sequence
 
 import numpy as np
