@@ -77,6 +77,14 @@ def _worker_init(initializer: Callable | None) -> None:
         initializer()
 
 
+def _one_thread_call(fn: Callable, *args):
+    """``fn(*args)`` in a dask worker: one thread per image there too (the workers fill the cores)."""
+    from katimage._threads import single_threaded
+
+    single_threaded()
+    return fn(*args)
+
+
 class ProcessExecutor(Executor):
     """A local process pool of ``workers`` processes (``initializer`` runs in each)."""
 
@@ -139,7 +147,7 @@ class DaskExecutor(Executor):
     def map(self, fn, calls, on_done=None, poll=None):
         from distributed import wait as dwait
 
-        futs = [self.client.submit(fn, *args, pure=False, retries=self.retries) for args in calls]
+        futs = [self.client.submit(_one_thread_call, fn, *args, pure=False, retries=self.retries) for args in calls]
         index = {f.key: i for i, f in enumerate(futs)}
         out: list = [None] * len(calls)
         pending = set(futs)
