@@ -70,3 +70,26 @@ def test_packed_cut_is_the_cut_of_the_crop(seed, connectivity):
     assert n_cut > 50  # the scene holds many candidates
     cand = ref > 0
     assert _same_partition(np.where(cand, got, 0), ref)
+
+
+@pytest.mark.parametrize("connectivity", [1, 2])
+def test_flood_in_place_is_scikit_image_watershed(connectivity):
+    # the split's flood calls scikit-image's priority flood on its own arrays (no float64,
+    # int8 and padded copies): the labels must be those of the public function, ties included
+    from skimage.segmentation import watershed
+
+    from katimage.plugins.stages.split import _flood
+
+    rng = np.random.default_rng(7)
+    own = np.zeros((90, 130), bool)
+    own[1:-1, 1:-1] = cv2.GaussianBlur(rng.random((88, 128)).astype(np.float32), (0, 0), 3) > 0.5
+    dist = np.rint(4 * cv2.distanceTransform(own.view(np.uint8), cv2.DIST_L2, 3)) / 4  # plateaus: ties
+    markers = np.zeros(own.shape, np.int32)
+    ys, xs = np.nonzero(own)
+    pick = rng.choice(ys.size, 40, replace=False)
+    markers[ys[pick], xs[pick]] = np.arange(1, 41)
+    ref = watershed(-dist, markers, mask=own, connectivity=connectivity)
+    got = markers.copy()
+    _flood(-dist.astype(np.float64), got, own, connectivity)
+    assert np.count_nonzero(ref) > 1000
+    assert np.array_equal(got, ref)

@@ -45,6 +45,7 @@ __all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "label_
 
 N_CLASSES = 6  # 0 (unused) + the five classes of the module notes
 _ROWS_PER_STRIP = 512  # strips bound the temporaries (about 30 bytes per strip pixel)
+_PX_PER_CHUNK = 1 << 17  # a strip's classed pixels are reduced in chunks of this many (bounded temporaries)
 _MEDIANS = ("ring", "deep", "core", "annulus")
 
 
@@ -258,24 +259,32 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         mixed = None
         if crowd.any():  # pixels with two labels within apart_px (float32 labels: exact below 2^24)
             k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * int(apart) + 1, 2 * int(apart) + 1))
-            mixed = np.empty((H, W), bool)
+            mixed = np.empty((H, (W + 7) // 8), np.uint8)  # one bit a pixel (np.packbits, big-endian)
             for r0 in range(0, H, _ROWS_PER_STRIP):  # row strips with a halo of apart_px: the same values
                 r1 = min(r0 + _ROWS_PER_STRIP, H)
                 a, b = max(r0 - int(apart), 0), min(r1 + int(apart), H)
                 labf = labels[a:b].astype(np.float32)
                 lo = cv2.erode(np.where(labels[a:b] > 0, labf, np.float32(3e38)), k)[r0 - a:r1 - a]
-                mixed[r0:r1] = (cv2.dilate(labf, k)[r0 - a:r1 - a] != lo) & (lo < np.float32(1e38))
+                mixed[r0:r1] = np.packbits((cv2.dilate(labf, k)[r0 - a:r1 - a] != lo) & (lo < np.float32(1e38)), axis=1)
             del labf, lo
         pcy, pcx, pr0 = (np.asarray(v, np.float64) for v in (pcy, pcx, pr0))
         nb = int(np.ceil(2.0 * half / bin_px))
         out.prof_n, out.prof_grey, out.prof_r = (np.zeros(n * nb) for _ in range(3))
     pending: dict[int, np.ndarray] = {}  # u8: (3, 256) histograms of particles that span strips
     samples: list[tuple] = []  # other dtypes: (row, median class, grey)
-    for r0 in range(0, H, _ROWS_PER_STRIP):
+    nk = n * N_CLASSES
+
+    def strip(r0: int):
+        """The sums of one row strip (None when no particle reaches it), in chunks of its pixels.
+
+        The integer-valued sums (counts, grey sums, coordinates: exact in float64) are added
+        chunk by chunk; the distances of the profile, in the order of the strip's pixels
+        (``np.add.at``, as one ``np.bincount`` of the strip would add them).
+        """
         r1 = min(r0 + _ROWS_PER_STRIP, H)
         hit = (ey0 < r1) & (ey1 > r0)
         if not hit.any():
-            continue
+            return None
         a, b = max(r0 - reach, 0), min(r1 + reach, H)
         inner = slice(r0 - a, r1 - a)
         lab = labels[a:b]
@@ -287,60 +296,97 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         cls = cv2.add(cls, cv2.erode(fgm, deep_k)[inner])
         cls = cv2.scaleAdd(cv2.subtract(far, near), 5.0, cls)
         del near, far, fgm
-        px = np.flatnonzero(cls)
-        if owner_rule == "nearest" or (crowd & hit).any():
-            j = row[nearest_owner(lab, px + (r0 - a) * W)]
+        px_all = np.flatnonzero(cls)
+        crowd_strip = bool((crowd & hit).any())
+        if owner_rule == "nearest" or crowd_strip:
+            j_all = row[nearest_owner(lab, px_all + (r0 - a) * W)]
         else:
-            j = row[_dilated_owner(lab, reach)[inner].ravel()[px]]
-        c = cls.ravel()[px].astype(np.int64)
-        g = image[r0:r1].ravel()[px]
-        key = j * N_CLASSES + c
-        out.grey_sum += np.bincount(key, weights=g.astype(np.float64), minlength=n * N_CLASSES).reshape(n, N_CLASSES)
-        out.n_px += np.bincount(key, minlength=n * N_CLASSES).reshape(n, N_CLASSES)
-        del key
-        part = (c >= 2) & (c <= 4)
-        jp, pp = j[part], px[part]
-        sy += np.bincount(jp, weights=(pp // W + r0).astype(np.float64), minlength=n)
-        sx += np.bincount(jp, weights=(pp % W).astype(np.float64), minlength=n)
-        del part, jp, pp
-        if profile is not None:
-            rr = np.hypot(px // W + (r0 - pcy[j]), px % W - pcx[j])
-            kb = np.floor((rr - pr0[j] + half) / bin_px)
-            inb = (kb >= 0) & (kb < nb)
-            if mixed is not None and (crowd & hit).any():  # near two particles, or mirroring such a pixel
-                yy, xx = px // W + r0, px % W
-                bad = mixed[yy, xx]
-                my = np.clip(np.rint(2.0 * pcy[j] - yy), 0, H - 1).astype(np.int64)
-                del yy
-                mx = np.clip(np.rint(2.0 * pcx[j] - xx), 0, W - 1).astype(np.int64)
-                del xx
-                bad |= mixed[my, mx]
-                del my, mx
-                inb &= ~bad
-                del bad
-            kk = j[inb] * nb + kb[inb].astype(np.int64)
-            out.prof_n += np.bincount(kk, minlength=n * nb)
-            out.prof_grey += np.bincount(kk, weights=g[inb].astype(np.float64), minlength=n * nb)
-            out.prof_r += np.bincount(kk, weights=rr[inb], minlength=n * nb)
-            del rr, kb, inb, kk
-        med = c >= 3
-        jm, cm, gm = j[med], c[med] - 3, g[med]
-        del cls, px, j, c, g, med  # before the next strip's (bounded temporaries)
+            j_all = row[_dilated_owner(lab, reach)[inner].ravel()[px_all]]
+        c_all = cls.ravel()[px_all]
+        g_all = image[r0:r1].ravel()[px_all]
+        del cls
+        res = {"grey_sum": np.zeros(nk), "n_px": np.zeros(nk), "sy": np.zeros(n), "sx": np.zeros(n)}
+        if profile is not None:  # profiles of the owners present (rows ``present``): 1/8 of the (n, nb) arrays
+            present = np.flatnonzero(np.bincount(j_all, minlength=n))
+            local = np.zeros(n, np.int64)
+            local[present] = np.arange(present.size)
+            npb = present.size * nb
+            res["present"] = present
+            res["prof_n"], res["prof_grey"], res["prof_r"] = np.zeros(npb), np.zeros(npb), np.zeros(npb)
+        meds = []
+        for i in range(0, px_all.size, _PX_PER_CHUNK):
+            sl = slice(i, i + _PX_PER_CHUNK)
+            px, j, c, g = px_all[sl], j_all[sl], c_all[sl].astype(np.int64), g_all[sl]
+            key = j * N_CLASSES + c
+            res["grey_sum"] += np.bincount(key, weights=g.astype(np.float64), minlength=nk)
+            res["n_px"] += np.bincount(key, minlength=nk)
+            del key
+            part = (c >= 2) & (c <= 4)
+            jp, pp = j[part], px[part]
+            res["sy"] += np.bincount(jp, weights=(pp // W + r0).astype(np.float64), minlength=n)
+            res["sx"] += np.bincount(jp, weights=(pp % W).astype(np.float64), minlength=n)
+            del part, jp, pp
+            if profile is not None:
+                rr = np.hypot(px // W + (r0 - pcy[j]), px % W - pcx[j])
+                kb = np.floor((rr - pr0[j] + half) / bin_px)
+                inb = (kb >= 0) & (kb < nb)
+                if mixed is not None and crowd_strip:  # near two particles, or mirroring such a pixel
+                    yy, xx = px // W + r0, px % W
+                    bad = _bit(mixed, yy, xx)
+                    my = np.clip(np.rint(2.0 * pcy[j] - yy), 0, H - 1).astype(np.int64)
+                    del yy
+                    mx = np.clip(np.rint(2.0 * pcx[j] - xx), 0, W - 1).astype(np.int64)
+                    del xx
+                    bad |= _bit(mixed, my, mx)
+                    del my, mx
+                    inb &= ~bad
+                    del bad
+                kk = local[j[inb]] * nb + kb[inb].astype(np.int64)
+                res["prof_n"] += np.bincount(kk, minlength=npb)
+                res["prof_grey"] += np.bincount(kk, weights=g[inb].astype(np.float64), minlength=npb)
+                np.add.at(res["prof_r"], kk, rr[inb])
+                del rr, kb, inb, kk
+            med = c >= 3
+            meds.append((j[med], c[med] - 3, g[med]))
+            del px, j, c, g, med
+        jm, cm, gm = (np.concatenate(v) for v in zip(*meds)) if meds else (j_all, c_all.astype(np.int64), g_all)
+        del meds, px_all, j_all, c_all, g_all  # before the next strip's (bounded temporaries)
         if not u8:
-            samples.append((jm, cm, gm))
-            continue
+            res["samples"] = (jm, cm, gm)
+            return res
         loc = np.flatnonzero(np.bincount(jm, minlength=n))  # the owners present in this strip
         lut = np.zeros(n, np.int64)
         lut[loc] = np.arange(loc.size)
         inv = lut[jm]
         hist = np.bincount((inv * 3 + cm) * 256 + gm, minlength=loc.size * 768).reshape(loc.size, 3, 256)
         spans = (np.maximum(ey0[loc], 0) < r0) | (np.minimum(ey1[loc], H) > r1)  # classed pixels beyond this strip
+        res["hist"] = (loc, hist, spans)
+        return res
+
+    for r0 in range(0, H, _ROWS_PER_STRIP):
+        res = strip(r0)
+        if res is None:
+            continue
+        out.grey_sum += res["grey_sum"].reshape(n, N_CLASSES)
+        out.n_px += res["n_px"].reshape(n, N_CLASSES)
+        sy += res["sy"]
+        sx += res["sx"]
+        if profile is not None:  # (a row's sum + 0 where the strip adds nothing: the same sums)
+            rows = res["present"]
+            for name in ("prof_n", "prof_grey", "prof_r"):
+                acc = getattr(out, name).reshape(n, nb)
+                acc[rows] += res[name].reshape(rows.size, nb)
+        if not u8:
+            samples.append(res["samples"])
+            continue
+        loc, hist, spans = res["hist"]
+        del res
         for i in np.flatnonzero(spans).tolist():  # particles cut by a strip boundary (a few per strip)
             k = int(loc[i])
             pending[k] = pending[k] + hist[i] if k in pending else hist[i].astype(np.int64)
         keep = ~spans
         _fill_medians(out.median, loc[keep], hist[keep])
-        del jm, cm, gm, loc, lut, inv, hist, spans, keep
+        del loc, hist, spans, keep
     if pending:
         keys = np.fromiter(pending, np.int64, len(pending))
         _fill_medians(out.median, keys, np.stack([pending[k] for k in keys.tolist()]))
@@ -357,6 +403,11 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             out.prof_grey = (out.prof_grey / out.prof_n.ravel()).reshape(n, nb)
             out.prof_r = (out.prof_r / out.prof_n.ravel()).reshape(n, nb)
     return out
+
+
+def _bit(bits: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(k,) bool: the pixels ``(y, x)`` of a (M, ceil(N / 8)) ``np.packbits(..., axis=1)`` image."""
+    return ((bits[y, x >> 3] >> (7 - (x & 7)).astype(np.uint8)) & 1).view(bool)
 
 
 def _fill_medians(median: dict, rows: np.ndarray, hist: np.ndarray) -> None:

@@ -134,6 +134,21 @@ class Label(LabelStage):
         return _sequential(labels, self.min_size_px, self.exclude_edge)
 
 
+def _nonzero_index(labels: np.ndarray) -> np.ndarray:
+    """Flat indices of the nonzero pixels of ``labels`` (raster order): ``np.flatnonzero``, but int32
+    below 2**31 pixels, filled in row strips (no int64 or image-sized temporary)."""
+    H, W = labels.shape
+    dt = np.int32 if labels.size < 2**31 else np.int64
+    fg = np.empty(cv2.countNonZero(labels), dt)
+    k, rows = 0, max(1, (1 << 20) // max(W, 1))
+    for r in range(0, H, rows):
+        f = np.flatnonzero(labels[r:r + rows])
+        fg[k:k + f.size] = f
+        fg[k:k + f.size] += dt(r * W)
+        k += f.size
+    return fg
+
+
 def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> tuple[np.ndarray, list]:
     """Relabel ``labels`` in place to 1..n in raster order of each label's first pixel.
 
@@ -145,7 +160,7 @@ def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> tup
     ``scipy.ndimage.find_objects`` of them.
     """
     W = labels.shape[1]
-    fg = np.flatnonzero(cv2.compare(labels, 0, cv2.CMP_NE).view(bool))
+    fg = _nonzero_index(labels)
     flat = labels.reshape(-1)
     lab = flat[fg]
     n = int(lab.max(initial=0))
@@ -183,7 +198,8 @@ def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> tup
     lut = np.zeros(n + 1, np.int32)
     lut[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
     if not np.array_equal(lut, np.arange(n + 1)):
-        flat[fg] = lut[lab]
+        for i in range(0, fg.size, 1 << 20):  # in chunks: no (n,) temporary
+            flat[fg[i:i + (1 << 20)]] = lut[lab[i:i + (1 << 20)]]
     y0 = (first[kept] // W).tolist()
     slices = [(slice(a, b), slice(c, d))
               for a, b, c, d in zip(y0, (y1[kept] + 1).tolist(), x0[kept].tolist(), (x1[kept] + 1).tolist())]

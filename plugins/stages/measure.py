@@ -285,6 +285,7 @@ class Measure(MeasureStage):
         full = np.pi * ((lo + bin_px) ** 2 - np.maximum(lo, 0.0) ** 2)
         with np.errstate(invalid="ignore", divide="ignore"):
             whole = (s.prof_n * ring).sum(1) / (full * ring).sum(1)
+        del lo, ring, full  # (n, bins) each: not held through the fits
         inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (whole >= PROFILE_WHOLE) & (s.count >= 12)
         cand = np.flatnonzero(inner)
         if cand.size < 5:  # too few isolated particles: take any interior one

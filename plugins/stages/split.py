@@ -99,7 +99,41 @@ def exact_distance(mask: np.ndarray) -> np.ndarray:
     its integer restores the exact value, the same on every run.
     """
     d = cv2.distanceTransform(np.asarray(mask).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return np.sqrt(np.rint(d * d)).astype(np.float32)
+    np.multiply(d, d, out=d)  # in place: the same float32 operations, no temporaries
+    np.rint(d, out=d)
+    return np.sqrt(d, out=d)
+
+
+def _flood(neg_dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, connectivity: int) -> None:
+    """``skimage.segmentation.watershed(neg_dist, markers, mask=mask, connectivity=connectivity)``, in place in ``markers``.
+
+    ``neg_dist`` (h, w) float64, ``markers`` (h, w) int32 (0 outside ``mask``), ``mask``
+    (h, w) bool with a background frame (every pixel of ``mask`` has its neighbours in the
+    array). The public function makes float64, int8 and padded copies of all three
+    (22 bytes a pixel); this calls the same priority flood of scikit-image on the arrays
+    themselves. The flood depends only on the values, the neighbourhood and the raster
+    order of the markers, which the missing pad leaves as they are: the same labels
+    (test ``tests/test_split_packing.py``). Falls back on the public function when
+    scikit-image's internals are not those of 0.21-0.26.
+    """
+    try:
+        from skimage.morphology._util import _offsets_to_raveled_neighbors, _validate_connectivity
+        from skimage.segmentation._watershed_cy import watershed_raveled
+    except ImportError:  # pragma: no cover - another scikit-image layout
+        watershed_raveled = None
+    if watershed_raveled is not None:
+        conn, offset = _validate_connectivity(2, connectivity, None)
+        neighbours = _offsets_to_raveled_neighbors(neg_dist.shape, conn, center=offset)
+        strides = np.array(neg_dist.strides, dtype=np.intp) // neg_dist.itemsize
+        try:
+            watershed_raveled(neg_dist.reshape(-1), np.flatnonzero(markers), neighbours,
+                              mask.view(np.int8).reshape(-1), strides, 0.0, markers.reshape(-1), False)
+            return
+        except (TypeError, ValueError):  # pragma: no cover - another signature
+            pass
+    from skimage.segmentation import watershed
+
+    markers[...] = watershed(neg_dist, markers, mask=mask, connectivity=connectivity)
 
 def _take_neighbours(flat: np.ndarray, idx: np.ndarray, width: int) -> None:
     """Give the pixels ``idx`` of the raveled label image ``flat`` (0 there) the label of a 4-neighbour, in place.
@@ -180,22 +214,32 @@ def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int,
     ``cv2.connectedComponents`` numbers maxima, stay those of the crop). One vectorised
     scatter, no per-component copy.
     """
-    W = labels.shape[1]
+    H, W = labels.shape
     pick = np.zeros(n_labels + 1, bool)
     pick[ids] = True
-    idx = np.flatnonzero(pick[labels])
+    idt = np.int32 if labels.size < 2**31 else np.int64  # int32 indices: half the memory
+    oy, ox = int(rects[:, 1].min()) - 1, int(rects[:, 0].min()) - 1  # corner of the crop with a frame
+    y_end = int((rects[:, 1] + rects[:, 3]).max())
+    idx = np.concatenate([np.flatnonzero(pick[labels[r:min(r + 256, y_end)]]).astype(idt) + idt(r * W)
+                          for r in range(max(oy, 0), y_end, 256)])  # in strips: no frame-sized temporary
     del pick
-    if labels.size < 2**31:  # int32 indices: half the memory
-        idx = idx.astype(np.int32)
-    row = np.zeros(n_labels + 1, idx.dtype)
+    row = np.zeros(n_labels + 1, idt)
     row[ids] = np.arange(ids.size)
     j = row[labels.reshape(-1)[idx]]
-    yy, xx = np.divmod(idx, idx.dtype.type(W))
-    oy, ox = int(rects[:, 1].min()) - 1, int(rects[:, 0].min()) - 1  # corner of the crop with a frame
+    del row
+    yy, xx = np.divmod(idx, idt(W))
     step = 2 if connectivity == 2 else 1
-    key = ((yy - oy) // step).astype(np.int64) * (W // step + 2) + (xx - ox) // step
-    first = np.full(ids.size, np.iinfo(np.int64).max)
+    kdt = np.int32 if ((H - oy) // step + 1) * (W // step + 2) < 2**31 else np.int64
+    key = (yy - oy).astype(kdt, copy=False)  # the 2 x 2 block (8-connected) in raster order, in place
+    key //= step
+    key *= W // step + 2
+    t = xx - ox
+    t //= step
+    key += t
+    del t
+    first = np.full(ids.size, np.iinfo(kdt).max, kdt)
     np.minimum.at(first, j, key)
+    del key
     rank = np.empty(ids.size, np.int32)
     rank[np.argsort(first, kind="stable")] = np.arange(1, ids.size + 1, dtype=np.int32)
     pos, shape = _shelf_pack([(int(r[3]) + 1, int(r[2]) + 1) for r in rects.tolist()])  # room for the parity
@@ -206,7 +250,11 @@ def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int,
         yy, xx = yy.astype(np.int64), xx.astype(np.int64)
     dy = (pos[:, 0] - rects[:, 1]).astype(yy.dtype)
     dx = (pos[:, 1] - rects[:, 0]).astype(yy.dtype)
-    pidx = (yy + dy[j]) * yy.dtype.type(shape[1]) + (xx + dx[j])
+    yy += dy[j]  # pidx, in place in yy
+    yy *= yy.dtype.type(shape[1])
+    xx += dx[j]
+    yy += xx
+    pidx = yy
     del yy, xx
     own = np.zeros(shape, bool)
     own.reshape(-1)[pidx] = True
@@ -249,7 +297,6 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     without a Python loop over components.
     """
     from skimage.morphology import local_maxima
-    from skimage.segmentation import watershed
 
     dist = exact_distance(own)
     footprint = ndimage.generate_binary_structure(2, 2)
@@ -279,13 +326,15 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     height = np.zeros(nm_all + 1)
     np.maximum.at(height, markers[peaks], dist[peaks])  # peak pixels only (markers are the peaks)
     del peaks
-    # the components to flood, packed side by side (1-px gaps) into one small array
+    # the components to flood, packed side by side (1-px gaps) into one small array, in
+    # shelves (the flood's tie-breaks follow this order); -D in float64 and the markers,
+    # flooded in place (no copies of them)
     ids = np.flatnonzero(multi)
     sl = ndimage.find_objects(comp)
     boxes = [sl[i - 1] for i in ids]
     pos, packed_shape = _shelf_pack([(b[0].stop - b[0].start, b[1].stop - b[1].start) for b in boxes])
     own_p = np.zeros(packed_shape, bool)
-    dist_p = np.zeros(packed_shape, np.float32)
+    dist_p = np.zeros(packed_shape, np.float64)
     mark_p = np.zeros(packed_shape, np.int32)
     for (y, x), b, i in zip(pos, boxes, ids.tolist()):
         win = (slice(y, y + b[0].stop - b[0].start), slice(x, x + b[1].stop - b[1].start))
@@ -294,18 +343,18 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
         dist_p[win] = np.where(m, dist[b], 0)
         mark_p[win] = np.where(m, markers[b], 0)
     del dist, markers
-    np.negative(dist_p, out=dist_p)  # the flood descends -D (in place: negation is exact, undone below)
-    basins_p = watershed(dist_p, mark_p, mask=own_p, connectivity=connectivity).astype(np.int32, copy=False)
+    np.negative(dist_p, out=dist_p)  # the flood descends -D (negation is exact, undone below)
+    _flood(dist_p, mark_p, own_p, connectivity)
     np.negative(dist_p, out=dist_p)
-    del mark_p
-    edges, sad = _saddles(basins_p, dist_p, connectivity)  # whole components have no neighbours
+    del own_p
+    edges, sad = _saddles(mark_p, dist_p, connectivity)  # whole components have no neighbours
     del dist_p
     basins = lut_c[comp]
     for (y, x), b, i in zip(pos, boxes, ids.tolist()):
         win = (slice(y, y + b[0].stop - b[0].start), slice(x, x + b[1].stop - b[1].start))
         m = comp[b] == i
-        basins[b][m] = basins_p[win][m]
-    del comp, own_p, basins_p
+        basins[b][m] = mark_p[win][m]
+    del comp, mark_p
     parent = np.arange(nm_all + 1)
 
     def root(i: int) -> int:
@@ -524,14 +573,20 @@ class Watershed(SplitStage):
         if self.notch > 0:  # a small particle at the corner of a large one's box passes the box test
             rest = np.flatnonzero(~box)  # the box candidates get the notch cut of split_components
             notched[rest] = [_contour_notches(outer[j], 2)[0] is not None for j in rest.tolist()]
-        nxt = n - 1
         # the box candidates: distance-transform necks, then notches; the others with two
         # notches: notch cuts only (a ragged outline near the noise has notches, not necks)
+        jobs = []
         for sel, dt in ((np.flatnonzero(box), True), (np.flatnonzero(notched), False)):
-            if sel.size == 0:
-                continue
-            ids = np.array([labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in sel.tolist()], np.int64)
-            own, comp, idx, pidx = _pack(labels, ids, rect[sel], nxt + 1, connectivity)
+            if sel.size:
+                ids = np.array([labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in sel.tolist()], np.int64)
+                jobs.append((dt, *_pack(labels, ids, rect[sel], n, connectivity)))
+        if not jobs:
+            return labels
+        # the cuts run without the frame's labels (4 bytes a pixel), drawn again below
+        del labels, contours, hier, outer
+        cuts = []
+        while jobs:
+            dt, own, comp, idx, pidx = jobs.pop(0)
             if dt:
                 parts = split_components(own, self.h_px, self.neck_ratio, connectivity, self.notch, comp=comp)
             else:
@@ -540,9 +595,14 @@ class Watershed(SplitStage):
             del own, comp
             got = parts.reshape(-1)[pidx]
             new = got > 0
-            labels.reshape(-1)[idx[new]] = got[new] + nxt  # unique ids above the component labels
-            nxt += int(parts.max(initial=0))
+            cuts.append((idx[new], got[new], int(parts.max(initial=0))))
             del parts, got, new, idx, pidx
+        _, labels = cv2.connectedComponents(mask_u8, connectivity=8 if connectivity == 2 else 4, ltype=cv2.CV_32S)
+        nxt = n - 1
+        for idx, got, k in cuts:
+            got += nxt  # unique ids above the component labels
+            labels.reshape(-1)[idx] = got
+            nxt += k
         return labels
 
 

@@ -1,0 +1,56 @@
+"""Peak memory of the default pipeline on a crowded field (issue 16: at most 10x one image).
+
+Scenes: ``tests/_truth_fields.py`` (independent of katimage), the look of
+``benchmarks/bench_segmentation.py``'s acceptance scene (random, 35 % touching and
+overlapping, 8 bits, blur 2.6 px, 4096^2, 5600 particles), on another seed. Peak traced
+by ``tracemalloc`` over one run, in units of the image's bytes (the image itself not
+counted, as in the benchmark).
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import _truth_fields as tf
+import numpy as np
+import pytest
+
+from katimage.plugins.stages.label import _nonzero_index
+from katimage.segment import default_pipeline
+from katimage.segment.measure_kernel import _bit
+
+
+@pytest.mark.slow
+def test_crowded_field_peak_memory_at_most_10x_the_image():
+    rng = np.random.default_rng(13)  # the benchmark draws seeds 11 and 12
+    d = tf.lognormal_diameters(rng, 5600, 26.0, 1.35, min_px=16.0)
+    d = np.where(d > 60.0, 60.0 * rng.uniform(0.8, 1.0, d.size), d)
+    f = tf.render_field((4096, 4096), diameters_px=d, touching=0.35, overlap=(0.0, 0.15), gap_px=1.5,
+                        placement="random", psf_sigma_px=2.6, polarity="bright", halo="dark", highlight=0.6,
+                        texture=0.12, gradient=0.3, vignetting=0.25, photons=2000.0, read_sd=0.01, bits=8,
+                        dust=0.02, seed=13)
+    p = default_pipeline()
+    p.run(f.image[:256, :256], 1.0, keep_intermediates=False)  # imports and first-call set-up
+    tracemalloc.start()
+    res = p.run(f.image, 1.0, keep_intermediates=False)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert len(res.table) > 5000
+    assert peak / f.image.nbytes <= 10.0, f"peak {peak / f.image.nbytes:.1f}x the image"
+
+
+def test_nonzero_index_is_flatnonzero():
+    rng = np.random.default_rng(3)
+    lab = (rng.random((1500, 700)) < 0.2).astype(np.int32) * rng.integers(1, 9, (1500, 700), dtype=np.int32)
+    got = _nonzero_index(lab)
+    assert got.dtype == np.int32
+    assert np.array_equal(got, np.flatnonzero(lab))
+    assert _nonzero_index(np.zeros((5, 3), np.int32)).size == 0
+
+
+def test_packed_bits_lookup():
+    rng = np.random.default_rng(4)
+    m = rng.random((37, 101)) < 0.3
+    bits = np.packbits(m, axis=1)
+    y, x = rng.integers(0, 37, 500), rng.integers(0, 101, 500)
+    assert np.array_equal(_bit(bits, y, x), m[y, x])
