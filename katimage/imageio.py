@@ -58,6 +58,7 @@ __all__ = [
     "read_calibration",
     "read_magnification_table",
     "read_micrographs",
+    "stack_frames",
     "write_tiff",
 ]
 
@@ -807,13 +808,27 @@ def _page_stack(path: Path):
     return tif, pages
 
 
+def stack_frames(path: str | os.PathLike) -> int:
+    """Frames of a multi-page TIFF stack that :func:`iter_micrographs` reads page by page, else 1."""
+    path = Path(path)
+    stack = _page_stack(path) if path.suffix.lower() in (".tif", ".tiff") and path.is_file() else None
+    if stack is None:
+        return 1
+    tif, pages = stack
+    tif.close()
+    return len(pages)
+
+
 def iter_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
-                     magnification_table: str | os.PathLike | None = None) -> Iterator[Micrograph]:
+                     magnification_table: str | os.PathLike | None = None,
+                     frames: range | None = None) -> Iterator[Micrograph]:
     """The micrographs of :func:`read_micrographs`, one frame at a time.
 
     A multi-page TIFF stack of 2-D grey pages is decoded page by page, so a 100-frame
     stack holds one frame in memory (the pixel budget applies per frame) and its first
     frame is ready after one page; any other file is read by :func:`read_micrographs`.
+    ``frames`` (frame indices) keeps only those frames (the pages of the others are not
+    decoded): several processes share the frames of one stack.
 
     Raises
     ------
@@ -823,7 +838,9 @@ def iter_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
     path = Path(path)
     stack = _page_stack(path) if path.suffix.lower() in (".tif", ".tiff") and path.is_file() else None
     if stack is None:
-        yield from read_micrographs(path, px_um=px_um, magnification_table=magnification_table)
+        for mg in read_micrographs(path, px_um=px_um, magnification_table=magnification_table):
+            if frames is None or mg.frame in frames:
+                yield mg
         return
     import tifffile
 
@@ -832,6 +849,8 @@ def iter_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
         px, source, notes = _calibration(path, px_um, magnification_table=magnification_table)
         _check_pixel_budget(path, int(np.prod(pages[0].shape, dtype=np.float64)), pages[0].shape)
         for i, page in enumerate(pages):
+            if frames is not None and i not in frames:
+                continue
             try:
                 with _tifffile_log() as log:
                     frame = page.asarray()

@@ -37,8 +37,8 @@ def add_parser(sub) -> None:
     p.add_argument("--bootstrap", type=whole_number(0, 100000), default=0, metavar="N", help="bootstrap resamples for confidence intervals")
     p.add_argument("--json", action="store_true", help="print the PSD summary as one JSON object")
     p.add_argument("--workers", type=whole_number(1, 1024), metavar="N",
-                   help="processes measuring files in parallel (default: number of cores, at most one per file; "
-                        "1: serial). Results do not depend on it")
+                   help="processes measuring files in parallel, and the frames of a stack when there are fewer "
+                        "files than processes (default: number of cores; 1: serial). Results do not depend on it")
     p.set_defaults(func=run)
 
 
@@ -68,8 +68,8 @@ def worst_status_of(statuses) -> str:
     return STATUS_ORDER[rank]
 
 
-def measure_path(path, pipeline, px_um, magnification_table, roi) -> dict:
-    """Measure every frame of one file: the task that ``katimage measure`` runs per file.
+def measure_path(path, pipeline, px_um, magnification_table, roi, frames=None) -> dict:
+    """Measure every frame of one file (or the ``frames`` of a stack): the task that ``katimage measure`` runs per file.
 
     Returns a picklable record: ``tables``, ``images`` (sidecar rows), ``verdicts`` and the
     ``lines`` to print on stderr, or ``failed`` with the error line. A file's result does not
@@ -82,7 +82,7 @@ def measure_path(path, pipeline, px_um, magnification_table, roi) -> dict:
 
     rec = {"tables": [], "images": [], "verdicts": [], "lines": [], "failed": False}
     try:
-        for mg in iter_micrographs(path, px_um=px_um, magnification_table=magnification_table):
+        for mg in iter_micrographs(path, px_um=px_um, magnification_table=magnification_table, frames=frames):
             for note in mg.warnings:
                 rec["lines"].append(one_line(f"katimage measure: {mg.name}: {note}"))
             res = run_pipeline(pipeline, mg.data, mg.px_um, name=mg.name, roi=roi, keep_intermediates=False)
@@ -106,6 +106,42 @@ def measure_path(path, pipeline, px_um, magnification_table, roi) -> dict:
     return rec
 
 
+def frame_chunks(paths, workers: int) -> list[tuple[int, range | None]]:
+    """The tasks of ``katimage measure``: ``(file index, frames)``, in file and frame order.
+
+    One task per file (``frames`` None), but for fewer files than ``workers`` a multi-page
+    stack is cut into runs of frames (two per worker it is given), so that the processes
+    share its frames; each process starts once, not once a frame.
+    """
+    from katimage.imageio import stack_frames
+
+    if len(paths) >= workers:
+        return [(i, None) for i in range(len(paths))]
+    share = -(-workers // max(len(paths), 1))
+    out = []
+    for i, p in enumerate(paths):
+        n = stack_frames(p)
+        k = min(n, 2 * share)
+        if k <= 1:
+            out.append((i, None))
+            continue
+        step = -(-n // k)
+        out += [(i, range(a, min(a + step, n))) for a in range(0, n, step)]
+    return out
+
+
+def merge_records(recs: list[dict]) -> dict:
+    """One file's record from the records of its runs of frames (in frame order), as one task gives it.
+
+    A run that failed ends the file there: its record, with the lines of the runs before it.
+    """
+    for k, r in enumerate(recs):
+        if r["failed"]:
+            return {**r, "lines": [ln for q in recs[:k] for ln in q["lines"]] + r["lines"]}
+    return {key: [x for r in recs for x in r[key]] for key in ("tables", "images", "verdicts", "lines")} | \
+        {"failed": False}
+
+
 def run(args) -> int:
     from katimage.imageio import check_writable
     from katimage.psd import psd
@@ -118,21 +154,35 @@ def run(args) -> int:
     for out in (args.csv, args.psd_csv):  # before any work: an output that cannot be written
         if out:
             check_writable(out)
-    workers = min(getattr(args, "workers", None) or (os.cpu_count() or 1), len(args.images))
-    calls = [(path, pipeline, args.px_um, args.magnification_table, roi) for path in args.images]
+    want = getattr(args, "workers", None) or (os.cpu_count() or 1)
+    tasks = frame_chunks(args.images, want) if want > 1 else [(i, None) for i in range(len(args.images))]
 
     def report(_i, rec):  # as each file finishes (files are independent)
         for line in rec["lines"]:
             print(line, file=sys.stderr)
 
-    if workers > 1:  # the batch's process pool (loaded only here: the serial path stays light)
+    if len(tasks) > 1 and want > 1:  # the batch's process pool (loaded only here: the serial path stays light)
         from katimage.batch.executors import ProcessExecutor
 
-        records = ProcessExecutor(workers).map(measure_path, calls, on_done=report)
+        calls = [(args.images[i], pipeline, args.px_um, args.magnification_table, roi, fr) for i, fr in tasks]
+        runs: list[list] = [[] for _ in args.images]
+        for t, (i, _) in enumerate(tasks):
+            runs[i].append(t)
+        got: dict[int, dict] = {}
+        records: list = [None] * len(args.images)
+
+        def done(t, rec):  # a file is reported when all its runs of frames are in
+            got[t] = rec
+            i = tasks[t][0]
+            if all(u in got for u in runs[i]):
+                records[i] = merge_records([got.pop(u) for u in runs[i]])
+                report(i, records[i])
+
+        ProcessExecutor(min(want, len(calls))).map(measure_path, calls, on_done=done)
     else:
         records = []
-        for i, c in enumerate(calls):
-            records.append(measure_path(*c))
+        for i, path in enumerate(args.images):
+            records.append(measure_path(path, pipeline, args.px_um, args.magnification_table, roi))
             report(i, records[-1])
     tables = [t for r in records for t in r["tables"]]
     images = [row for r in records for row in r["images"]]

@@ -184,20 +184,21 @@ def _dilated_owner(lab: np.ndarray, half: int) -> np.ndarray:
 def label_moments(labels: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixel count and centroid (row, column) of the labels ``ids`` (NaN centroid where empty).
 
-    Row strips of ``np.bincount`` (the same sums as :func:`particle_sums`' classes 2-4).
+    Row strips of ``np.bincount`` over the particle pixels only (the same sums as
+    :func:`particle_sums`' classes 2-4: whole numbers, exact in any order).
     """
     labels = np.ascontiguousarray(labels, dtype=np.int32)
     H, W = labels.shape
     m = int(ids[-1]) + 1 if ids.size else 1
     cnt, sy, sx = np.zeros(m), np.zeros(m), np.zeros(m)
-    cols = np.arange(W, dtype=np.float64)
     for r0 in range(0, H, _ROWS_PER_STRIP):
         r1 = min(r0 + _ROWS_PER_STRIP, H)
-        lab = labels[r0:r1]
-        flat = lab.ravel()
-        cnt += np.bincount(flat, minlength=m)[:m]
-        sx += np.bincount(flat, weights=np.broadcast_to(cols, lab.shape).ravel(), minlength=m)[:m]
-        sy += np.bincount(flat, weights=np.repeat(np.arange(r0, r1, dtype=np.float64), W), minlength=m)[:m]
+        flat = labels[r0:r1].ravel()
+        px = np.flatnonzero(flat)
+        lab = flat[px]
+        cnt += np.bincount(lab, minlength=m)[:m]
+        sx += np.bincount(lab, weights=(px % W).astype(np.float64), minlength=m)[:m]
+        sy += np.bincount(lab, weights=(px // W + r0).astype(np.float64), minlength=m)[:m]
     c = cnt[ids]
     with np.errstate(invalid="ignore", divide="ignore"):
         return c, sy[ids] / c, sx[ids] / c
