@@ -406,9 +406,15 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
     return out
 
 
+_BIT = np.array([128, 64, 32, 16, 8, 4, 2, 1], np.uint8)  # the bit of column x % 8 in np.packbits' byte
+
+
 def _bit(bits: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """(k,) bool: the pixels ``(y, x)`` of a (M, ceil(N / 8)) ``np.packbits(..., axis=1)`` image."""
-    return ((bits[y, x >> 3] >> (7 - (x & 7)).astype(np.uint8)) & 1).view(bool)
+    """(k,) bool: the pixels ``(y, x)`` of a (M, ceil(N / 8)) ``np.packbits(..., axis=1)`` image.
+
+    One flat ``np.take`` (several times faster than a two-axis fancy index).
+    """
+    return (np.take(bits.reshape(-1), y * bits.shape[1] + (x >> 3)) & _BIT[x & 7]) != 0
 
 
 def _fill_medians(median: dict, rows: np.ndarray, hist: np.ndarray) -> None:
