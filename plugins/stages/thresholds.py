@@ -313,13 +313,10 @@ def valley_level(image: np.ndarray, polarity: str, *, floor_sd: float = 5.0, spl
     # the floor is about noise: where the background has structure of its own (deeper
     # layers of spheres, a rough substrate) its spread is not noise; take the local sd
     # (7 x 7) of the far-side background pixels when it is smaller
-    from katimage.segment.polarity import local_sd
-
     crop = img[: min(img.shape[0], 2048), : min(img.shape[1], 2048)]
-    lsd = local_sd(crop)
-    far_px = sign * crop <= sign * mode
-    if np.count_nonzero(far_px) >= 100:
-        sd = min(sd, float(np.median(lsd[far_px])))
+    far_sd = _far_local_sd(crop, mode, sign > 0)
+    if far_sd.size >= 100:
+        sd = min(sd, float(np.median(far_sd)))
     floor = mode + sign * floor_sd * sd
     beyond = np.flatnonzero(sign * v > sign * floor)
     info = {"background_mean": mode, "background_sd": float(sd), "threshold_floor": float(floor),
@@ -341,6 +338,29 @@ def valley_level(image: np.ndarray, polarity: str, *, floor_sd: float = 5.0, spl
     return level, info
 
 
+def _far_local_sd(crop: np.ndarray, mode: float, bright: bool, size_px: int = 7) -> np.ndarray:
+    """Local sd (:func:`~katimage.segment.polarity.local_sd`) of the pixels of ``crop`` on the far side of ``mode``, in raster order.
+
+    For integer images in row strips with a halo of ``size_px // 2`` rows (the window sums
+    of whole numbers are exact, so the strips give the values of the whole crop): about 20
+    bytes a pixel of the crop less at the peak. Float images in one piece.
+    """
+    from katimage.segment.polarity import local_sd
+
+    def far(a):
+        return a <= mode if bright else a >= mode
+
+    if crop.dtype.kind not in "ui":
+        return local_sd(crop, size_px)[far(crop)]
+    h, half = crop.shape[0], size_px // 2
+    out = []
+    for r0 in range(0, h, 256):
+        r1 = min(r0 + 256, h)
+        a, b = max(r0 - half, 0), min(r1 + half, h)
+        out.append(local_sd(crop[a:b], size_px)[r0 - a:r1 - a][far(crop[r0:r1])])
+    return np.concatenate(out)
+
+
 def _fill_particle_holes(fg: np.ndarray, image: np.ndarray, floor: float, polarity: str) -> None:
     """Fill the holes of ``fg`` whose pixels lie mostly beyond the noise floor (in place).
 
@@ -354,12 +374,16 @@ def _fill_particle_holes(fg: np.ndarray, image: np.ndarray, floor: float, polari
     if not holes.any():
         return
     nh, hl = cv2.connectedComponents(holes.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
-    beyond = (image > floor) if polarity == "bright" else (image < floor)
-    sel = hl[holes]
-    share = np.bincount(sel, weights=beyond[holes], minlength=nh) / np.maximum(np.bincount(sel, minlength=nh), 1)
+    at = np.flatnonzero(holes)  # the hole pixels only (no image-sized temporaries)
+    del holes
+    g = np.take(image, at)
+    beyond = (g > floor) if polarity == "bright" else (g < floor)
+    sel = np.take(hl, at)
+    del hl
+    share = np.bincount(sel, weights=beyond, minlength=nh) / np.maximum(np.bincount(sel, minlength=nh), 1)
     ok = share >= 0.5
     ok[0] = False
-    fg |= ok[hl]
+    np.put(fg, at, ok[sel])  # fg is False in the holes
 
 
 @register
