@@ -155,13 +155,13 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
         ring = cv2.erode(lab_cv, k)[r0 - c:r1 - c] == 0
         del lab_cv
         ring &= grown > 0  # 2 px either side of the outlines
-        ys, xs = np.nonzero(ring)
-        lab_ring = grown[ys, xs].astype(np.int64)
+        at = np.flatnonzero(ring)  # flat gathers: several times faster than (ys, xs) fancy indexing
+        lab_ring = np.take(grown, at).astype(np.int64)
         del grown, ring
         gx, gy = _sobel_rows(img, r0, r1, row0=a, height=H)
-        g_ring = np.hypot(gx[ys, xs], gy[ys, xs]) * np.float32(0.125)
+        g_ring = np.hypot(np.take(gx, at), np.take(gy, at)) * np.float32(0.125)
         del gx, gy
-        del img, ys, xs
+        del img, at
         # the largest gradient of each label: sort by label, reduce each run
         order = np.argsort(lab_ring, kind="stable")
         lab_ring, g_ring = lab_ring[order], g_ring[order]
