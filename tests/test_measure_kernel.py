@@ -324,3 +324,61 @@ def test_nelder_mead_steps_as_scipy():
         ref = minimize(f, x0, method="Nelder-Mead",
                        options={"initial_simplex": simplex, "xatol": 1e-6, "fatol": 1e-9, "maxfev": maxfev}).x
         np.testing.assert_allclose(_nelder_mead(f, simplex, xatol=1e-6, fatol=1e-9, maxfev=maxfev), ref, rtol=0, atol=1e-12)
+
+
+def test_dome_table_is_the_blurred_projected_thickness():
+    """The limb term's table (a sphere's projected thickness sqrt(1 - r^2 / R^2) on the disc, blurred
+    by a unit Gaussian) against a brute-force 2-D blur of the same dome on a fine grid."""
+    from katimage.segment.edge_profile import _lookup
+
+    for R in (2.5, 5.0, 12.0):
+        ss = 12  # samples per unit sigma
+        half = int((R + 7) * ss)
+        yy, xx = np.mgrid[-half:half + 1, -half:half + 1] / ss
+        rr = np.hypot(yy, xx)
+        dome = np.sqrt(np.clip(1 - (rr / R) ** 2, 0, 1))
+        blurred = ndimage.gaussian_filter(dome, ss, truncate=6.0)
+        t = np.arange(max(R - 12.0, 0.0), R + 5, 0.5)  # the profile window reaches 12 sigma inside
+        ref = blurred[half, half + np.rint(t * ss).astype(int)]
+        got = _lookup(np.full((1, 1), R), ((t - R))[None, :], dome=True)[2][0]
+        np.testing.assert_allclose(got, ref, atol=2e-3)
+
+
+def _limb_field(d_px, psf_share, limb, pol, seed):
+    from _truth_fields import render_field
+
+    return render_field((768, 768), d_median_px=d_px, gsd=1.15, coverage=0.15, touching=0.35, ratio_min=0.2,
+                        polarity=pol, psf_sigma_px=psf_share * d_px, limb=limb, highlight=0.0, halo="none",
+                        texture=0.0, gradient=0.0, vignetting=0.0, seed=seed)
+
+
+def _rel_err(f):
+    from _truth_fields import match_truth
+    from katimage.segment import default_pipeline
+
+    t = default_pipeline().run(f.image, 1.0, keep_intermediates=False).table
+    m = match_truth(f.truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]),
+                    edge=np.asarray(t["edge"]), resolved=np.asarray(t["resolved"]))
+    return m.rel_err, t
+
+
+@pytest.mark.parametrize("d_px,psf_share", [(10, 0.1), (20, 0.15)])
+@pytest.mark.parametrize("limb,pol", [(0.35, "bright"), (-0.3, "dark")])
+def test_edge_fit_fits_the_limb_shading_of_resolved_spheres(d_px, psf_share, limb, pol):
+    """Spheres whose rim has 35 % more or 30 % less contrast than their centre (tests/_truth_fields.py,
+    crowded, touching pairs; not told the PSF or the limb): the image's fitted limb is within 0.1 of
+    the drawn one and the ECD unbiased (the flat-disc model was 3-4 % off here)."""
+    rel, t = _rel_err(_limb_field(d_px, psf_share, limb, pol, seed=21))
+    assert abs(float(t["limb_amp"][0]) - limb) < 0.1, float(t["limb_amp"][0])
+    assert abs(np.median(rel)) < 0.004 and np.median(np.abs(rel)) < 0.006, (np.median(rel), np.median(np.abs(rel)))
+
+
+@pytest.mark.parametrize("psf_share", [0.1, 0.25])
+def test_flat_discs_get_no_limb_nor_halo(psf_share):
+    """Flat discs without a halo: the optics' halo and limb terms fail their F test (noise alone
+    does not add them: an unwanted narrow halo moved every edge by +0.5 %), and under a PSF of
+    0.25 d (R / sigma 2, below RHO_LIMB) the limb is not fitted (there it ran to its bound, +17 %)."""
+    for pol in ("bright", "dark"):
+        rel, t = _rel_err(_limb_field(10, psf_share, 0.0, pol, seed=22))
+        assert float(t["limb_amp"][0]) == 0.0 and float(t["halo_amp"][0]) == 0.0, (t["limb_amp"][0], t["halo_amp"][0])
+        assert abs(np.median(rel)) < 0.005, np.median(rel)

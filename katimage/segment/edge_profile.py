@@ -84,7 +84,7 @@ but raised the limb's (0.85 -> 0.96 %, 0.55 -> 0.87 %) and the all-effects scene
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -99,12 +99,19 @@ RHO_MIN = 1.5
 #: sharper profile is a hard (binary, thresholded) rendering whose edge the model does not describe
 SIGMA_MIN_PX = 0.3
 _LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 160)
-_V = np.linspace(-10.0, 10.0, 321)
+_V = np.linspace(-14.0, 14.0, 449)  # v = (r - R) / sigma; the window reaches -(span + half) / sigma ~ -12
 _CHUNK = 1024  # particles per fitting block (bounds the (n, K, bins) temporaries; the unit of the threads)
 OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
 _NM_EVALS = 150
 #: largest halo amplitude (share of the contrast) taken for a halo (fit_optics)
 HALO_MAX = 0.6
+#: significance level of the optics' halo and limb terms (fit_optics: a term the profiles do not call for is left out)
+TERM_ALPHA = 0.01
+_CHI2_1 = {0.01: 6.634896601021214, 0.05: 3.841458820694124}  # chi-square(1) quantiles at 1 - alpha
+#: least R / sigma of the optics sample for a limb term (fit_optics)
+RHO_LIMB = 3.0
+#: largest limb shading (rim contrast / centre contrast - 1) fitted
+LIMB_MAX = 1.0
 
 
 @dataclass(frozen=True)
@@ -119,11 +126,15 @@ class EdgeOptics:
         Halo amplitude as a share of the particle's contrast (0: none).
     halo_w_px : float
         Halo decay length [px].
+    limb_amp : float
+        Limb shading: the contrast at the rim is ``1 + limb_amp`` times the contrast at the
+        centre, in between it follows the sphere's projected thickness (0: a flat disc).
     """
 
     sigma_px: float
     halo_amp: float = 0.0
     halo_w_px: float = 1.0
+    limb_amp: float = 0.0
 
 
 def profile_window(sigma_px: float) -> tuple[float, float, float]:
@@ -134,13 +145,16 @@ def profile_window(sigma_px: float) -> tuple[float, float, float]:
 
 
 @lru_cache(maxsize=1)
-def _disc_tables() -> tuple[np.ndarray, np.ndarray]:
-    """``P(rho, v)``, a unit-sigma blurred disc of radius ``rho`` at distance ``|rho + v|``, and
-    ``dP/d rho - dP/dv`` (sigma times the derivative with respect to the radius at fixed distance).
+def _disc_tables() -> tuple[np.ndarray, ...]:
+    """Unit-sigma blurred shapes of radius ``rho`` at distance ``|rho + v|``, and sigma times
+    their derivative with respect to the radius at fixed distance: ``(P, dP, D, dD)``.
 
-    ``P(rho, t) = int_0^rho s exp(-(s - t)^2 / 2) I0e(s t) ds`` (the non-central chi-square cdf
-    ``F(rho^2; 2, t^2)``), by 64-point Gauss-Legendre over ``|s - t| <= 9`` (the rest weighs
-    below 1e-18), all entries at once.
+    ``P(rho, t) = int_0^rho s exp(-(s - t)^2 / 2) I0e(s t) ds``, the uniform disc (the
+    non-central chi-square cdf ``F(rho^2; 2, t^2)``); ``D`` the same integral weighted by
+    the sphere's projected thickness ``z = sqrt(1 - s^2 / rho^2)`` (a dome, 1 at the centre,
+    0 at the rim), by the substitution ``s = rho (1 - u^2)`` that takes the square root out
+    of the integrand. 64-point Gauss-Legendre over ``|s - t| <= 9`` (the rest weighs below
+    1e-18), all entries at once.
     """
     from scipy.special import i0e
 
@@ -152,23 +166,31 @@ def _disc_tables() -> tuple[np.ndarray, np.ndarray]:
     half = 0.5 * np.maximum(hi - lo, 0.0)
     sq = (lo + half)[..., None] + half[..., None] * x
     P = (wq * sq * np.exp(-0.5 * (sq - t[..., None]) ** 2) * i0e(sq * t[..., None])).sum(-1) * half
-    dP = np.gradient(P, _LOG_RHO, axis=0) / rho - np.gradient(P, _V, axis=1)
-    return P, dP
+    # dome: u = sqrt(1 - s / rho) from u(hi) to u(lo); ds = -2 rho u du, z = u sqrt(2 - u^2)
+    u_lo = np.sqrt(np.clip(1.0 - hi / rho, 0.0, 1.0))
+    u_hi = np.sqrt(np.clip(1.0 - lo / rho, 0.0, 1.0))
+    hu = 0.5 * np.maximum(u_hi - u_lo, 0.0)
+    uq = (u_lo + hu)[..., None] + hu[..., None] * x
+    su = rho[..., None] * (1.0 - uq * uq)
+    f = su * uq * np.sqrt(2.0 - uq * uq) * np.exp(-0.5 * (su - t[..., None]) ** 2) * i0e(su * t[..., None])
+    D = (wq * f * 2.0 * rho[..., None] * uq).sum(-1) * hu
+    dP, dD = (np.gradient(T, _LOG_RHO, axis=0) / rho - np.gradient(T, _V, axis=1) for T in (P, D))
+    return P, dP, D, dD
 
 
-@lru_cache(maxsize=1)
-def _pairs() -> np.ndarray:
-    """(rho x v, 2) table of ``(P, dP)`` pairs: one gather fetches both."""
-    P, dP = _disc_tables()
-    return np.stack([P.ravel(), dP.ravel()], -1)
+@lru_cache(maxsize=2)
+def _pairs(dome: bool = False) -> np.ndarray:
+    """(rho x v, 2 or 4) table of ``(P, dP)`` (or ``(P, dP, D, dD)``): one gather fetches all."""
+    return np.stack([a.ravel() for a in _disc_tables()[:4 if dome else 2]], -1)
 
 
-def _lookup(rho: np.ndarray, v: np.ndarray) -> list:
-    """Bilinear look-up of :func:`_disc_tables` (rho clipped to 0.3-300, v to +-10).
+def _lookup(rho: np.ndarray, v: np.ndarray, dome: bool = False) -> list:
+    """Bilinear look-up of :func:`_disc_tables` (rho clipped to 0.3-300, v to +-14):
+    ``[P, dP]``, or ``[P, dP, D, dD]`` with ``dome``.
 
     ``rho`` may be (n, 1) (one radius per row of ``v``): its index is then computed per row.
     """
-    tab = _pairs()
+    tab = _pairs(dome)
     fi = (np.clip(np.log(rho), _LOG_RHO[0], _LOG_RHO[-1]) - _LOG_RHO[0]) * (1.0 / (_LOG_RHO[1] - _LOG_RHO[0]))
     i0 = np.minimum(fi.astype(np.int64), _LOG_RHO.size - 2)
     wi = (fi - i0)[..., None]
@@ -179,7 +201,7 @@ def _lookup(rho: np.ndarray, v: np.ndarray) -> list:
     a, b, c, d = tab[k], tab[k + 1], tab[k + _V.size], tab[k + _V.size + 1]
     lo = a + (b - a) * wj
     out = lo + (c + (d - c) * wj - lo) * wi
-    return [out[..., 0], out[..., 1]]
+    return [out[..., i] for i in range(out.shape[-1])]
 
 
 def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
@@ -188,8 +210,12 @@ def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.
 
     s = o.sigma_px
     v = (r - R[:, None]) / s
-    B, dB = _lookup((R / s)[:, None], v)
-    dB /= s
+    T = _lookup((R / s)[:, None], v, dome=o.limb_amp != 0.0)
+    if o.limb_amp != 0.0:  # rim level 1 + limb_amp, centre 1: (1 + limb_amp) disc - limb_amp dome
+        B = (1.0 + o.limb_amp) * T[0] - o.limb_amp * T[2]
+        dB = ((1.0 + o.limb_amp) * T[1] - o.limb_amp * T[3]) / s
+    else:
+        B, dB = T[0], T[1] / s
     if o.halo_amp != 0.0:
         k = s / o.halo_w_px
         phi = np.exp(-0.5 * v * v)
@@ -203,19 +229,26 @@ def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.
     return B, dB
 
 
-def _solve2(w, g, B):
-    """Weighted least squares ``g = a B + b``: (sse, a, b) per row."""
-    s0 = w.sum(-1)
-    WB = w * B
-    s1 = WB.sum(-1)
-    s11 = (WB * B).sum(-1)
-    y0 = (w * g).sum(-1)
-    y1 = (WB * g).sum(-1)
-    det = s0 * s11 - s1 * s1
-    det = np.where(det > 1e-12 * np.maximum(s0 * s11, 1e-300), det, np.nan)
-    a = (s0 * y1 - s1 * y0) / det
-    b = (s11 * y0 - s1 * y1) / det
-    return (w * g * g).sum(-1) - a * y1 - b * y0, a, b
+def _lsq(w, g, cols):
+    """Weighted least squares ``g = sum_i c_i cols[i]`` per row: (sse, c (n, k))."""
+    k = len(cols)
+    n = g.shape[0]
+    A = np.empty((n, k, k))
+    y = np.empty((n, k))
+    for i in range(k):
+        wi = w * cols[i]
+        y[:, i] = (wi * g).sum(1)
+        for j in range(i, k):
+            A[:, i, j] = A[:, j, i] = (wi * cols[j]).sum(1)
+    scale = np.sqrt(np.einsum("nii->ni", A))
+    scale = np.where(scale > 0, scale, 1.0)
+    An = A / scale[:, :, None] / scale[:, None, :]
+    good = np.abs(np.linalg.det(An)) > 1e-12
+    An[~good] = np.eye(k)
+    c = np.linalg.solve(An, (y / scale)[..., None])[..., 0] / scale
+    c[~good] = np.nan
+    sse = (w * g * g).sum(1) - (c * y).sum(1)
+    return sse, c
 
 
 def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int = 6):
@@ -226,13 +259,14 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
     mean = np.where(np.isfinite(mean), mean, 0.0)
     g = g - mean[:, None]  # residuals as small differences, not of squared grey values
     n = r0.size
+    one = np.ones_like(g)
     if R_start is None:
         offs = np.linspace(-span, span, 7)
         best = np.full(n, np.inf)
         R = r0.copy()
         for off in offs:
             Rt = np.maximum(r0 + off, 0.3)
-            e, _, _ = _solve2(w, g, _basis(r, Rt, o)[0])
+            e, _ = _lsq(w, g, [one, _basis(r, Rt, o)[0]])
             e = np.where(np.isfinite(e), e, np.inf)
             take = e < best
             best[take], R[take] = e[take], Rt[take]
@@ -241,27 +275,16 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
     step_max = 0.5 * max(o.sigma_px, 0.5)
     for _ in range(iters):
         B, dB = _basis(r, R, o)
-        # g = b + a B + c dB (c = a dR), normal equations of the three columns
-        cols = (np.ones_like(B), B, dB)
-        A = np.empty((n, 3, 3))
-        y = np.empty((n, 3))
-        for i in range(3):
-            wi = w * cols[i]
-            y[:, i] = (wi * g).sum(1)
-            for j in range(i, 3):
-                A[:, i, j] = A[:, j, i] = (wi * cols[j]).sum(1)
-        good = np.abs(np.linalg.det(A)) > 1e-300
-        A[~good] = np.eye(3)
-        c = np.linalg.solve(A, y[..., None])[..., 0]
+        _, c = _lsq(w, g, [one, B, dB])  # g = b + a B + c dB, c = a dR
         with np.errstate(invalid="ignore", divide="ignore"):
-            d = np.where(good & (c[:, 1] != 0), c[:, 2] / c[:, 1], 0.0)
+            d = np.where(np.isfinite(c[:, 2]) & (c[:, 1] != 0), c[:, 2] / c[:, 1], 0.0)
         d = np.clip(np.nan_to_num(d), -step_max, step_max)
         R = np.maximum(R + d, 0.3)
         if np.max(np.abs(d)) < 1e-4:
             break
-    e, a, b = _solve2(w, g, _basis(r, R, o)[0])
+    e, c = _lsq(w, g, [one, _basis(r, R, o)[0]])
     at_edge = np.abs(R - r0) > span
-    return R, a, b + mean, e, at_edge
+    return R, c[:, 1], c[:, 0] + mean, e, at_edge
 
 
 def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.ndarray, optics: EdgeOptics,
@@ -374,17 +397,61 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
         return float(np.sum(c)) if c.size else np.inf
 
     lo, hi = 0.5 * s0, 3.0 * s0
+    x_start = {"sigma": np.log(s0), "halo_amp": 0.0, "halo_w": np.log(0.7 * s0), "limb": 0.0}
+    steps = {"sigma": 0.2, "halo_amp": 0.15, "halo_w": 0.5, "limb": 0.15}
+    f0 = cost(EdgeOptics(s0))
 
-    def optics(x) -> EdgeOptics:
-        sig = float(np.clip(np.exp(x[0]), lo, hi))
-        # a ring narrower than half the blur is an edge shift, not a halo: it is not fitted
-        return EdgeOptics(sig, float(np.clip(x[1], -1.0, 1.0)), float(np.clip(np.exp(x[2]), 0.5 * sig, 3.0 * sig)))
+    def fit(terms: frozenset, start: dict) -> tuple[EdgeOptics, float, dict]:
+        """Optics with the terms ``terms`` (Nelder-Mead from ``start``): (optics, cost, parameters)."""
+        names = ["sigma"] + [k for k in ("halo_amp", "halo_w") if "halo" in terms] + (["limb"] if "limb" in terms else [])
 
-    x0 = np.array([np.log(s0), 0.0, np.log(0.7 * s0)])
-    simplex = x0 + np.vstack([np.zeros(3), np.diag([0.2, 0.15, 0.5])])
-    f0 = cost(optics(x0))
-    o = optics(_nelder_mead(lambda x: cost(optics(x)), simplex, xatol=0.005, fatol=1e-4 * f0, maxfev=_NM_EVALS))
-    return o if abs(o.halo_amp) <= HALO_MAX else EdgeOptics(o.sigma_px)  # the blur alone
+        def optics(x) -> EdgeOptics:
+            p = dict(x_start, **dict(zip(names, x)))
+            sig = float(np.clip(np.exp(p["sigma"]), lo, hi))
+            # a ring narrower than half the blur is an edge shift, not a halo: it is not fitted
+            return EdgeOptics(sig, float(np.clip(p["halo_amp"], -1.0, 1.0)) if "halo" in terms else 0.0,
+                              float(np.clip(np.exp(p["halo_w"]), 0.5 * sig, 3.0 * sig)),
+                              float(np.clip(p["limb"], -LIMB_MAX, LIMB_MAX)) if "limb" in terms else 0.0)
+
+        x0 = np.array([start[k] for k in names])
+        simplex = x0 + np.vstack([np.zeros(x0.size), np.diag([steps[k] for k in names])])
+        x = _nelder_mead(lambda x: cost(optics(x)), simplex, xatol=0.005, fatol=1e-4 * f0, maxfev=_NM_EVALS)
+        o = optics(x)
+        return o, cost(o), dict(start, **dict(zip(names, x)))
+
+    # forward selection: from the blur alone, add the term (halo or limb) whose F test against
+    # the current model has the smallest p-value, while that p-value is under TERM_ALPHA
+    # (F(k, dof) with dof in the thousands: its chi-square limit, k F ~ chi2(k)); each larger
+    # model starts from the current one's optics
+    from scipy.special import gammaincc
+
+    n_s = w.shape[0]
+    k_of = {"halo": 2, "limb": 1}
+    cur = frozenset()
+    fits = {cur: fit(cur, x_start)}
+    # the limb is told from the blur only where the sample's particles have an unblurred
+    # interior (R / sigma >= RHO_LIMB); below, it trades against the blur and the neighbours' light
+    o0 = fits[cur][0]
+    if o0.sigma_px < SIGMA_MIN_PX:  # a hard rendering: the edge model is not used (fit_radii)
+        return o0
+    rho = float(np.median(_fit_block(w, g, r, r0, o0, span_px, R_start=R_warm, iters=3)[0])) / o0.sigma_px
+    cand = set(k_of) if rho >= RHO_LIMB else {"halo"}
+    while cand:
+        dof = max(int((w > 0).sum()) - 3 * n_s - 2 - sum(k_of[t] for t in cur), 1)
+        pv = {}
+        for t in sorted(cand):
+            nxt = cur | {t}
+            fits[nxt] = fit(nxt, fits[cur][2])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                chi = (fits[cur][1] - fits[nxt][1]) / (fits[nxt][1] / (dof - k_of[t]))
+            pv[t] = float(gammaincc(0.5 * k_of[t], 0.5 * max(chi, 0.0))) if np.isfinite(chi) else 1.0
+        t = min(pv, key=pv.get)
+        if pv[t] >= TERM_ALPHA:
+            break
+        cur = cur | {t}
+        cand.discard(t)
+    o = fits[cur][0]
+    return o if abs(o.halo_amp) <= HALO_MAX else replace(o, halo_amp=0.0)  # without the halo
 
 
 class _Budget(Exception):

@@ -39,7 +39,7 @@ image on up to 80 median-sized particles whose profile no neighbour cuts (never 
 where the model cannot hold (no minimum in the search range, the contrast of the wrong
 sign, ``R / sigma < 1.5``: a blob blurred over its whole width); those particles keep
 the grey-level integral (``subpx_ok``), else the pixel count. Columns: ``d_edge_um``
-(NaN where not ``edge_ok``), ``edge_ok``, ``edge_sigma_px``, ``halo_amp``, ``halo_w_px``.
+(NaN where not ``edge_ok``), ``edge_ok``, ``edge_sigma_px``, ``halo_amp``, ``halo_w_px``, ``limb_amp``.
 
 Which diameter is ``d_um``
 --------------------------
@@ -219,7 +219,7 @@ class Measure(MeasureStage):
         Table
             The particle table of :mod:`katimage.table`, plus ``feret_max_um,
             feret_min_um, circularity, solidity, bbox_w_px, bbox_h_px, bg_grey, fg_grey,
-            fg_local, subpx_ok, blur_sigma_px, d_edge_um, edge_ok, edge_sigma_px, halo_amp, halo_w_px``.
+            fg_local, subpx_ok, blur_sigma_px, d_edge_um, edge_ok, edge_sigma_px, halo_amp, halo_w_px, limb_amp``.
 
         Notes
         -----
@@ -344,6 +344,7 @@ class Measure(MeasureStage):
             "edge_sigma_px": np.full(n, optics.sigma_px if optics is not None else np.nan),
             "halo_amp": np.full(n, optics.halo_amp if optics is not None else np.nan),
             "halo_w_px": np.full(n, optics.halo_w_px if optics is not None else np.nan),
+            "limb_amp": np.full(n, optics.limb_amp if optics is not None else np.nan),
         }
         if self.shape:
             fmax, fmin, hull, perim = shaped if shaped is not None else (np.zeros(n),) * 4
