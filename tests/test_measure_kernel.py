@@ -329,7 +329,7 @@ def test_nelder_mead_steps_as_scipy():
 def test_dome_table_is_the_blurred_projected_thickness():
     """The limb term's table (a sphere's projected thickness sqrt(1 - r^2 / R^2) on the disc, blurred
     by a unit Gaussian) against a brute-force 2-D blur of the same dome on a fine grid."""
-    from katimage.segment.edge_profile import _lookup
+    from katimage.segment.edge_profile import _base_cells, _lookup
 
     for R in (2.5, 5.0, 12.0):
         ss = 12  # samples per unit sigma
@@ -340,8 +340,23 @@ def test_dome_table_is_the_blurred_projected_thickness():
         blurred = ndimage.gaussian_filter(dome, ss, truncate=6.0)
         t = np.arange(max(R - 12.0, 0.0), R + 5, 0.5)  # the profile window reaches 12 sigma inside
         ref = blurred[half, half + np.rint(t * ss).astype(int)]
-        got = _lookup(np.full((1, 1), R), ((t - R))[None, :], dome=True)[2][0]
+        got = _lookup(np.full((1, 1), R), ((t - R))[None, :], _base_cells()[1])[0][0]
         np.testing.assert_allclose(got, ref, atol=2e-3)
+
+
+def test_tabulated_model_agrees_with_the_direct_one():
+    """fit_radii's one-table model (disc, dome and halo folded into one bilinear table per optics)
+    against the disc and dome tables with the halo evaluated at the bins (the optics fit's)."""
+    from katimage.segment.edge_profile import EdgeOptics, _basis
+
+    rng = np.random.default_rng(5)
+    R = rng.uniform(3.0, 30.0, 200)
+    r = np.clip(R[:, None] + rng.uniform(-12, 12, (200, 60)), 0.05, None)
+    for o in (EdgeOptics(1.3), EdgeOptics(2.1, -0.3, 1.2), EdgeOptics(0.9, 0.25, 0.6, limb_amp=0.3)):
+        B, dB = _basis(r, R, o)
+        Bt, dBt = _basis(r, R, o, tabulated=True)
+        np.testing.assert_allclose(Bt, B, atol=2e-4)
+        np.testing.assert_allclose(dBt, dB, atol=2e-4 / o.sigma_px)
 
 
 def _limb_field(d_px, psf_share, limb, pol, seed):

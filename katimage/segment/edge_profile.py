@@ -100,6 +100,7 @@ RHO_MIN = 1.5
 SIGMA_MIN_PX = 0.3
 _LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 160)
 _V = np.linspace(-14.0, 14.0, 449)  # v = (r - R) / sigma; the window reaches -(span + half) / sigma ~ -12
+_GL_POINTS, _GL_REACH = 40, 8.5  # quadrature of the tables (_disc_tables)
 _CHUNK = 1024  # particles per fitting block (bounds the (n, K, bins) temporaries; the unit of the threads)
 OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
 _NM_EVALS = 150
@@ -153,80 +154,134 @@ def _disc_tables() -> tuple[np.ndarray, ...]:
     non-central chi-square cdf ``F(rho^2; 2, t^2)``); ``D`` the same integral weighted by
     the sphere's projected thickness ``z = sqrt(1 - s^2 / rho^2)`` (a dome, 1 at the centre,
     0 at the rim), by the substitution ``s = rho (1 - u^2)`` that takes the square root out
-    of the integrand. 64-point Gauss-Legendre over ``|s - t| <= 9`` (the rest weighs below
-    1e-18), all entries at once.
+    of the integrand. ``_GL_POINTS``-point Gauss-Legendre over ``|s - t| <= _GL_REACH`` (the
+    rest weighs below 1e-15; 1e-10 of the 64-point rule), all entries at once.
     """
     from scipy.special import i0e
 
-    rho = np.exp(_LOG_RHO)[:, None]
+    rho = np.broadcast_to(np.exp(_LOG_RHO)[:, None], (_LOG_RHO.size, _V.size))
     t = np.abs(rho + _V[None, :])
-    x, wq = np.polynomial.legendre.leggauss(64)
-    lo = np.maximum(t - 9.0, 0.0)
-    hi = np.clip(t + 9.0, None, rho)
-    half = 0.5 * np.maximum(hi - lo, 0.0)
-    sq = (lo + half)[..., None] + half[..., None] * x
-    P = (wq * sq * np.exp(-0.5 * (sq - t[..., None]) ** 2) * i0e(sq * t[..., None])).sum(-1) * half
-    # dome: u = sqrt(1 - s / rho) from u(hi) to u(lo); ds = -2 rho u du, z = u sqrt(2 - u^2)
-    u_lo = np.sqrt(np.clip(1.0 - hi / rho, 0.0, 1.0))
-    u_hi = np.sqrt(np.clip(1.0 - lo / rho, 0.0, 1.0))
+    x, wq = np.polynomial.legendre.leggauss(_GL_POINTS)
+    lo = np.maximum(t - _GL_REACH, 0.0)
+    hi = np.minimum(t + _GL_REACH, rho)
+    # the disc: 1 or 0 (to 1e-16) farther than the reach from its rim, the integral near it
+    P = (t < rho).astype(np.float64)
+    m = np.abs(t - rho) <= _GL_REACH
+    half = 0.5 * np.maximum(hi[m] - lo[m], 0.0)
+    sq = (lo[m] + half)[:, None] + half[:, None] * x
+    tm = t[m][:, None]
+    P[m] = (wq * sq * np.exp(-0.5 * (sq - tm) ** 2) * i0e(sq * tm)).sum(-1) * half
+    # the dome, where it reaches: u = sqrt(1 - s / rho) from u(hi) to u(lo); ds = -2 rho u du,
+    # z = u sqrt(2 - u^2)
+    D = np.zeros_like(P)
+    m = t - rho <= _GL_REACH
+    rm, tm = rho[m][:, None], t[m][:, None]
+    u_lo = np.sqrt(np.clip(1.0 - hi[m][:, None] / rm, 0.0, 1.0))
+    u_hi = np.sqrt(np.clip(1.0 - lo[m][:, None] / rm, 0.0, 1.0))
     hu = 0.5 * np.maximum(u_hi - u_lo, 0.0)
-    uq = (u_lo + hu)[..., None] + hu[..., None] * x
-    su = rho[..., None] * (1.0 - uq * uq)
-    f = su * uq * np.sqrt(2.0 - uq * uq) * np.exp(-0.5 * (su - t[..., None]) ** 2) * i0e(su * t[..., None])
-    D = (wq * f * 2.0 * rho[..., None] * uq).sum(-1) * hu
+    uq = (u_lo + hu) + hu * x
+    su = rm * (1.0 - uq * uq)
+    f = su * uq * np.sqrt(2.0 - uq * uq) * np.exp(-0.5 * (su - tm) ** 2) * i0e(su * tm)
+    D[m] = (wq * f * 2.0 * rm * uq).sum(-1) * hu[:, 0]
+    rho = rho[:, :1]
     dP, dD = (np.gradient(T, _LOG_RHO, axis=0) / rho - np.gradient(T, _V, axis=1) for T in (P, D))
     return P, dP, D, dD
 
 
-@lru_cache(maxsize=2)
-def _pairs(dome: bool = False) -> np.ndarray:
-    """(rho x v, 2 or 4) table of ``(P, dP)`` (or ``(P, dP, D, dD)``): one gather fetches all."""
-    return np.stack([a.ravel() for a in _disc_tables()[:4 if dome else 2]], -1)
+def _coeffs(X: np.ndarray) -> np.ndarray:
+    """Bilinear coefficients of the cells of a (rho, v) grid: (rho, v, 4), ``f = c0 + c1 wv +
+    c2 wr + c3 wr wv`` inside a cell (the last row and column are never indexed)."""
+    cells = np.zeros(X.shape + (4,))
+    a, b, c, d = X[:-1, :-1], X[:-1, 1:], X[1:, :-1], X[1:, 1:]
+    cells[:-1, :-1] = np.stack([a, b - a, c - a, a - b - c + d], -1)
+    return cells
 
 
-def _lookup(rho: np.ndarray, v: np.ndarray, dome: bool = False) -> list:
-    """Bilinear look-up of :func:`_disc_tables` (rho clipped to 0.3-300, v to +-14):
-    ``[P, dP]``, or ``[P, dP, D, dD]`` with ``dome``.
+@lru_cache(maxsize=1)
+def _base_cells() -> tuple[np.ndarray, np.ndarray]:
+    """Cell coefficients (:func:`_coeffs`) of the disc ``(P, dP)`` and of the dome ``(D, dD)``
+    (:func:`_disc_tables`): two (rho x v, 8) arrays, the shape in columns 0-3, its radius
+    derivative in 4-7."""
+    P, dP, D, dD = _disc_tables()
+    return tuple(np.concatenate([_coeffs(X), _coeffs(dX)], -1).reshape(-1, 8) for X, dX in ((P, dP), (D, dD)))
 
-    ``rho`` may be (n, 1) (one radius per row of ``v``): its index is then computed per row.
+
+def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
+    """The halo term and sigma times its radius derivative at ``v = (r - R) / sigma`` for
+    ``rho = R / sigma`` (broadcast).
+
+    ``H``: the exponential ring ``exp(-(s - R) / w)`` (``s > R``) blurred across a straight
+    edge, ``exp(k^2 / 2 - k v) Phi(v - k)`` with ``k = sigma / w``; the ring's perimeter grows
+    with ``r``: to first order the blurred ring is ``H + (sigma^2 / 2 r) dH/dr`` (``r`` kept
+    at least ``R / 2 + 1/2`` px).
     """
-    tab = _pairs(dome)
-    fi = (np.clip(np.log(rho), _LOG_RHO[0], _LOG_RHO[-1]) - _LOG_RHO[0]) * (1.0 / (_LOG_RHO[1] - _LOG_RHO[0]))
-    i0 = np.minimum(fi.astype(np.int64), _LOG_RHO.size - 2)
-    wi = (fi - i0)[..., None]
-    fv = np.clip((v - _V[0]) * (1.0 / (_V[1] - _V[0])), 0.0, _V.size - 1.000001)
-    j0 = fv.astype(np.int64)
-    wj = (fv - j0)[..., None]
-    k = i0 * _V.size + j0
-    a, b, c, d = tab[k], tab[k + 1], tab[k + _V.size], tab[k + _V.size + 1]
-    lo = a + (b - a) * wj
-    out = lo + (c + (d - c) * wj - lo) * wi
-    return [out[..., i] for i in range(out.shape[-1])]
-
-
-def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
-    """Model shape ``B`` and ``dB/dR`` at bin radii ``r`` (n, bins) for radii ``R`` (n,)."""
     from scipy.special import erfcx, ndtr
 
     s = o.sigma_px
-    v = (r - R[:, None]) / s
-    T = _lookup((R / s)[:, None], v, dome=o.limb_amp != 0.0)
-    if o.limb_amp != 0.0:  # rim level 1 + limb_amp, centre 1: (1 + limb_amp) disc - limb_amp dome
-        B = (1.0 + o.limb_amp) * T[0] - o.limb_amp * T[2]
-        dB = ((1.0 + o.limb_amp) * T[1] - o.limb_amp * T[3]) / s
-    else:
-        B, dB = T[0], T[1] / s
+    k = s / o.halo_w_px
+    phi = np.exp(-0.5 * v * v)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):  # each branch where it is finite
+        H = np.where(v < k, 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi,  # exp(k^2/2 - k v) Phi(v - k)
+                     np.exp(0.5 * k * k - k * v) * ndtr(v - k))
+    dH = k * H - phi / np.sqrt(2.0 * np.pi)  # sigma dH/dR (straight edge)
+    B = H - 0.5 * dH / np.maximum(rho + v, 0.5 * rho + 0.5 / s)
+    return o.halo_amp * B, o.halo_amp * dH
+
+
+@lru_cache(maxsize=4)
+def _cells(o: EdgeOptics) -> np.ndarray:
+    """Cell coefficients of the whole model shape ``(1 + limb_amp) P - limb_amp D + halo_amp H``
+    (:func:`_halo`) and of its radius derivative (the bilinear form is linear in the table):
+    one gather fetches both."""
+    P, D = _base_cells()
+    c = P if o.limb_amp == 0.0 else (1.0 + o.limb_amp) * P - o.limb_amp * D
     if o.halo_amp != 0.0:
-        k = s / o.halo_w_px
-        phi = np.exp(-0.5 * v * v)
-        with np.errstate(over="ignore", invalid="ignore", under="ignore"):  # each branch where it is finite
-            H = np.where(v < k, 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi,  # exp(k^2/2 - k v) Phi(v - k)
-                         np.exp(0.5 * k * k - k * v) * ndtr(v - k))
-        dH = (k * H - phi / np.sqrt(2.0 * np.pi)) / s  # dH/dR (straight edge)
-        # the ring's perimeter grows with r: to first order the blurred ring is H + (s^2 / 2r) dH/dr
-        B += o.halo_amp * (H - (0.5 * s * s) * dH / np.maximum(r, 0.5 * R[:, None] + 0.5))
-        dB += o.halo_amp * dH
-    return B, dB
+        Hb, dHb = _halo(np.exp(_LOG_RHO)[:, None], _V[None, :], o)
+        c = c + np.concatenate([_coeffs(Hb), _coeffs(np.broadcast_to(dHb, Hb.shape))], -1).reshape(-1, 8)
+    return c
+
+
+def _lookup(rho: np.ndarray, v: np.ndarray, tab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear look-up in the cell table ``tab`` (:func:`_base_cells`, :func:`_cells`) of a
+    shape and of sigma times its radius derivative, at ``rho = R / sigma`` (clipped to 0.3-300)
+    and ``v = (r - R) / sigma`` (clipped to +-14).
+
+    ``rho`` may be (n, 1) (one radius per row of ``v``): its index is then computed per row.
+    """
+    fi = (np.clip(np.log(rho), _LOG_RHO[0], _LOG_RHO[-1]) - _LOG_RHO[0]) * (1.0 / (_LOG_RHO[1] - _LOG_RHO[0]))
+    i0 = np.minimum(fi.astype(np.int64), _LOG_RHO.size - 2)
+    wi = fi - i0
+    fv = np.clip((v - _V[0]) * (1.0 / (_V[1] - _V[0])), 0.0, _V.size - 1.000001)
+    j0 = fv.astype(np.int64)
+    wj = fv - j0
+    c = tab[i0 * _V.size + j0]  # (..., 8)
+    wij = wi * wj
+    return (c[..., 0] + c[..., 1] * wj + c[..., 2] * wi + c[..., 3] * wij,
+            c[..., 4] + c[..., 5] * wj + c[..., 6] * wi + c[..., 7] * wij)
+
+
+def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Model shape ``B`` and ``dB/dR`` at bin radii ``r`` (n, bins) for radii ``R`` (n,).
+
+    ``tabulated``: from one table of the whole model (:func:`_cells`, built once per optics:
+    for many profiles); else the disc and dome tables and the halo evaluated at the bins (for
+    a few profiles under many trial optics). The two agree to the tables' interpolation
+    (1e-5 px in ``R``).
+    """
+    s = o.sigma_px
+    rho, v = (R / s)[:, None], (r - R[:, None]) / s
+    if tabulated:
+        B, dB = _lookup(rho, v, _cells(o))
+        return B, dB / s
+    P, D = _base_cells()
+    B, dB = _lookup(rho, v, P)
+    if o.limb_amp != 0.0:  # rim 1 + limb_amp, centre 1: (1 + limb_amp) disc - limb_amp dome
+        Bd, dBd = _lookup(rho, v, D)
+        B, dB = (1.0 + o.limb_amp) * B - o.limb_amp * Bd, (1.0 + o.limb_amp) * dB - o.limb_amp * dBd
+    if o.halo_amp != 0.0:
+        Bh, dBh = _halo(rho, v, o)
+        B, dB = B + Bh, dB + dBh
+    return B, dB / s
 
 
 def _lsq(w, g, cols):
@@ -251,7 +306,7 @@ def _lsq(w, g, cols):
     return sse, c
 
 
-def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int = 6):
+def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int = 6, tabulated: bool = False):
     """Radius by a coarse grid and Gauss-Newton steps (the linear contrast and background
     solved with it at each step); ``at_edge`` where it leaves ``r0 +- span``."""
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -266,7 +321,7 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
         R = r0.copy()
         for off in offs:
             Rt = np.maximum(r0 + off, 0.3)
-            e, _ = _lsq(w, g, [one, _basis(r, Rt, o)[0]])
+            e, _ = _lsq(w, g, [one, _basis(r, Rt, o, tabulated)[0]])
             e = np.where(np.isfinite(e), e, np.inf)
             take = e < best
             best[take], R[take] = e[take], Rt[take]
@@ -274,7 +329,7 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
         R = R_start.copy()
     step_max = 0.5 * max(o.sigma_px, 0.5)
     for _ in range(iters):
-        B, dB = _basis(r, R, o)
+        B, dB = _basis(r, R, o, tabulated)
         _, c = _lsq(w, g, [one, B, dB])  # g = b + a B + c dB, c = a dR
         with np.errstate(invalid="ignore", divide="ignore"):
             d = np.where(np.isfinite(c[:, 2]) & (c[:, 1] != 0), c[:, 2] / c[:, 1], 0.0)
@@ -282,7 +337,7 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
         R = np.maximum(R + d, 0.3)
         if np.max(np.abs(d)) < 1e-4:
             break
-    e, c = _lsq(w, g, [one, _basis(r, R, o)[0]])
+    e, c = _lsq(w, g, [one, _basis(r, R, o, tabulated)[0]])
     at_edge = np.abs(R - r0) > span
     return R, c[:, 1], c[:, 0] + mean, e, at_edge
 
@@ -328,7 +383,8 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     def fit(sl):
         used = np.flatnonzero((w[sl] > 0).any(0))  # bins empty in every profile of the block: left out (exact)
         cols = slice(used[0], used[-1] + 1) if used.size else slice(0, 0)
-        return _fit_block(w[sl, cols], g[sl, cols], r[sl, cols], np.asarray(r0_px[sl], np.float64), optics, span_px)
+        return _fit_block(w[sl, cols], g[sl, cols], r[sl, cols], np.asarray(r0_px[sl], np.float64), optics, span_px,
+                          tabulated=True)
 
     if threads > 1 and len(blocks) > 1:
         from concurrent.futures import ThreadPoolExecutor
