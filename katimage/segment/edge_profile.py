@@ -10,30 +10,52 @@ Around its centre (the label's centroid), a particle's radial profile ``I(r)`` (
 mean grey of its own pixels, background pixels nearest to it included, in bins of
 ``bin_px`` of the distance ``r``) is fitted in the window ``|r - r0| <= half_px`` by
 
-    ``I(r) = b + a [P(r; R, sigma) + eta H(r - R; w, sigma)]``
+    ``I(r) = b + a [(1 + lambda) P(r; R, sigma) - lambda D(r; R, sigma) + eta H(r - R; w, sigma)]``
 
 - ``P``: a uniform disc of radius ``R`` blurred by a Gaussian of sd ``sigma`` (exactly:
   ``P = F(R^2 / sigma^2; 2, r^2 / sigma^2)``, the cdf of a non-central chi-square, so the
   curvature of a small blurred disc is in the model, not a bias to correct);
+- ``D``: the sphere's projected thickness ``sqrt(1 - r^2 / R^2)`` on the disc, blurred the
+  same way (limb shading: the contrast is ``a`` at the centre and ``a (1 + lambda)`` at the
+  rim, following the thickness in between; transmission contrast goes with the thickness,
+  an SEM's edge brightening and a reflection's limb darkening are rims brighter or darker
+  than the centre);
 - ``H``: an exponential ring ``exp(-(s - R) / w)`` just outside the edge (``s > R``),
   blurred by the same Gaussian (closed form for a straight edge, plus the ring's
   curvature to first order, ``+ sigma^2 / (2 r) dH/dr``: within 0.5 % of the exact
   2-D blur at ``R = 5 sigma``, where the straight edge alone is 5-25 % off): a halo
-  (``w >= sigma / 2``: a narrower ring, once blurred, is an edge shift); it also takes
-  up part of a rim darker than the interior (limb shading);
+  (``w >= sigma / 2``: a narrower ring, once blurred, is an edge shift);
 - ``a``, ``b``: the particle's own contrast and background (linear, solved exactly for
   each trial ``R``), so gradients and neighbours' levels never enter; ``R``: a 7-point
   grid search over ``r0 +- span``, then Gauss-Newton steps (:func:`_fit_block`).
 
-``sigma``, ``eta`` and ``w`` belong to the optics and are shared by the whole image. They
-are estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized
-particles whose profile is whole (no neighbour, frame or two-label zone takes pixels out
-of it; the caller picks them): ``(sigma, eta, w)`` by Nelder-Mead from the edge-gradient
-blur estimate, on the sum of their fits' residuals, each divided by its profile's own
-spread about its mean (a fixed, model-independent weight); a fitted halo above
-``HALO_MAX`` of the contrast is dropped (it stands for a highlight or a bright rim, not a
-halo) and the fitted blur kept. Nothing is told: not the PSF, the polarity, the halo, nor
-the sizes.
+``P`` and ``D`` are tabulated once per process in ``(R / sigma, (r - R) / sigma)``
+(:func:`_disc_tables`); :func:`fit_radii` folds the whole model of the image's optics,
+halo included, into one table of bilinear cell coefficients (one gather per bin).
+
+The optics (``sigma``, ``eta``, ``w``, ``lambda``) are shared by the whole image. They are
+estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized particles
+whose profile is whole (no neighbour, frame or two-label zone takes pixels out of it; the
+caller picks them), on the sum of their fits' residuals, each divided by its profile's own
+spread about its mean (a fixed, model-independent weight), by Nelder-Mead from the
+edge-gradient blur estimate. The blur is always fitted; the halo (2 parameters) and the
+limb (1) are added by forward selection, each only when an F test against the current
+model says the profiles call for it (``TERM_ALPHA`` = 1 %, the chi-square limit of
+``F(k, dof)``, dof = bins - 3 per profile: thousands); a fitted halo above ``HALO_MAX`` of
+the contrast is dropped (it stands for a highlight or a bright rim, not a halo). The limb
+is a candidate only where the sample's ``R / sigma`` is at least ``RHO_LIMB`` = 3. Nothing
+is told: not the PSF, the polarity, the halo, the limb, nor the sizes.
+
+Why the tests and the limit (measured, ``tests/_truth_fields.py`` scenes, 768^2, 15 %
+coverage, 35 % touching, seed 3, 10 px/d): without them, noise alone gave a narrow halo
+(amplitude -0.04 at the width bound) that moved every edge of a flat bright field by
++0.5 %; with them flat fields get neither term (bias 0.00 / -0.01 %). Under a PSF of
+0.25 d (``R / sigma`` 2) the limb traded against the blur and the neighbours' light: on
+flat discs it ran to its bound (-1) and the ECD came out +17 %; the F test did not stop it
+(the neighbours' light in the profiles is a real misfit it takes up). At ``R / sigma`` 2.5
+a limb of +0.35 was fitted as 0.17-0.23 and failed the test; at 3.3 it is found within
+0.02 and the ECD is within 0.2 %. Rims of 35 % more or 30 % less contrast than the centre
+(PSF 0.1-0.15 d): ECD bias -0.15 to +0.19 % (the flat-disc model: 3-4 %).
 
 Why that weight (measured): dividing each residual by the *fitted* contrast squared, as
 before, rewards a degenerate fit. Shrink ``R`` towards 0 and widen ``sigma``: the blurred
@@ -61,25 +83,36 @@ against 11 %; 2-2.5: 2.3 % against 8.4 %; 2.5-3: 2.9 % against 7.1 %; 3-4: 2.0 %
 4.9 %; above 4: 0.7-0.8 % against 1.4-1.8 %. Under 1.5 (73 particles) the edge fit's p95
 is 31 % (median 3.7 %, integral 7.8 %): flagged.
 
-What it does not model (measured on those fields; the remaining error): the interior is
-flat. A limb (rim darker or brighter than the centre), the off-centre highlight (+1.2 %
-on highlight-only scenes at 10 px/d, both seeds) and a halo narrower than the blur bias
-``R``. A ring of width ``w`` well under ``sigma`` is, once blurred, an edge shift of about
-``eta w`` (only the profile's third and fourth moments tell it from one), and the
-image-wide fit cannot pin it: on the 0.20-0.25 d fields (true ``eta`` 0.2, ``w`` 0.3-0.45
-``sigma``) the fitted ``eta`` is 0 to 0.2 at the width bound ``sigma / 2``, and ``R`` is
-+0.3 to +4 % high (median per field); at 0.15 d a rim of 29 % less contrast with a dark
-halo gives -3 %. Tried and not kept: a per-particle
-interior shape term (``(r/R)^2``, ``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``), which trades
-against ``R`` once ``R / sigma`` is under about 3 (p95 13-50 %); an image-wide shading
-amplitude fitted with the optics, which absorbed the highlight, traded against the halo,
-fixed the fields with a strong limb (median 4.2 % -> 0.6 %) but worsened those with a
-weak one (0.4 % -> 1.1 %) and ran to its bounds at a PSF of 0.2-0.25 d (+17 %); a narrower halo
-bound (``w >= 0.3 sigma``), which fixed some fields and moved another from +5 % to +9 %;
-leaving the profile's centre out of the fits (deeper than 2 sigma inside the search
-range), which halved the highlight's error (10 px/d 1.20 -> 0.73 %, 20 px/d 1.13 -> 0.59 %)
-but raised the limb's (0.85 -> 0.96 %, 0.55 -> 0.87 %) and the all-effects scene's at
-20 px/d (1.14 -> 2.12 %).
+What it does not model (measured; the remaining error):
+
+- a limb at ``R / sigma`` under 3: about 10 x ``lambda`` % (``lambda`` +0.34 at a PSF of
+  0.2 d, 20 px/d: +4.1 %);
+- a halo narrower than half the blur: an edge shift of about ``eta w`` (only the
+  profile's third and fourth moments tell it from one), +0.3 to +3.5 % per field at a PSF
+  of 0.2-0.25 d (true ``eta`` 0.2, ``w`` 0.3 ``sigma``, fitted at the width bound);
+- the off-centre highlight: its angular mean is a bump inside the particle that the limb
+  term partly takes up (bright particles: ``lambda`` about -0.2, dark ones +0.26 with no
+  limb drawn), so ``R`` is +0.7 % (bright) and -0.9 % (dark) on highlight-only fields at
+  10 px/d (the flat model: +1.2 %), and -0.8 to -1.5 % on the dark fields with a highlight,
+  a bright halo and a small limb of issue 13's scenes.
+
+Tried and not kept (this module's history): a per-particle interior shape term (``(r/R)^2``,
+``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``), which trades against ``R`` once ``R / sigma`` is
+under about 3 (p95 13-50 %); a per-particle interior bump ``(1 - r^2/R^2)^2`` (zero with zero
+slope at the rim) chosen by the F test: it removed the highlight's bias (+0.08 / -0.08 %)
+but took up the limb (limb +0.35 fitted as 0-0.12: +0.6 to +1.0 %) and widened the flat
+fields' spread (median 0.24 -> 0.39 %); an image-wide highlight term (the angular mean of an
+off-centre blurred Gaussian spot): as significant as the limb on highlight fields, and the
+limb, added first, left it insignificant; each profile bin's grey as the median of its 8
+angular sectors (to reject a highlight or a neighbour's light): at 10 px/d the blurred
+highlight spans most sectors, the highlight's error grew (0.83 -> 1.13 %); the limb told
+from the largest particles (R / sigma >= 3, profiles 70 % whole) where the median-sized
+ones are too blurred: right at 20 px/d (+0.34 fitted as +0.33, +4.1 -> +1.6 %), wrong at
+10 px/d, where those are the large partners of touching pairs (+0.6 -> +5.1 %); the halo
+parametrised by its light ``eta w`` instead of ``eta``; a narrower halo bound (``w >= 0.2-0.3
+sigma``), which fixed some fields and moved others further; leaving the profile's centre
+out of the fits (deeper than 2 sigma inside the search range), which halved the highlight's
+error but raised the limb's and the all-effects scene's at 20 px/d (1.14 -> 2.12 %).
 """
 
 from __future__ import annotations
@@ -91,7 +124,8 @@ import numpy as np
 
 from katimage._threads import n_threads
 
-__all__ = ["EdgeOptics", "HALO_MAX", "OPTICS_SAMPLE", "RHO_MIN", "SIGMA_MIN_PX", "fit_optics", "fit_radii", "profile_window"]
+__all__ = ["EdgeOptics", "HALO_MAX", "LIMB_MAX", "OPTICS_SAMPLE", "RHO_LIMB", "RHO_MIN", "SIGMA_MIN_PX", "TERM_ALPHA", "fit_optics",
+           "fit_radii", "profile_window"]
 
 #: least R / sigma at which the edge of a blurred disc is located (module notes)
 RHO_MIN = 1.5
