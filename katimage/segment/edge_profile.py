@@ -10,30 +10,52 @@ Around its centre (the label's centroid), a particle's radial profile ``I(r)`` (
 mean grey of its own pixels, background pixels nearest to it included, in bins of
 ``bin_px`` of the distance ``r``) is fitted in the window ``|r - r0| <= half_px`` by
 
-    ``I(r) = b + a [P(r; R, sigma) + eta H(r - R; w, sigma)]``
+    ``I(r) = b + a [(1 + lambda) P(r; R, sigma) - lambda D(r; R, sigma) + eta H(r - R; w, sigma)]``
 
 - ``P``: a uniform disc of radius ``R`` blurred by a Gaussian of sd ``sigma`` (exactly:
   ``P = F(R^2 / sigma^2; 2, r^2 / sigma^2)``, the cdf of a non-central chi-square, so the
   curvature of a small blurred disc is in the model, not a bias to correct);
+- ``D``: the sphere's projected thickness ``sqrt(1 - r^2 / R^2)`` on the disc, blurred the
+  same way (limb shading: the contrast is ``a`` at the centre and ``a (1 + lambda)`` at the
+  rim, following the thickness in between; transmission contrast goes with the thickness,
+  an SEM's edge brightening and a reflection's limb darkening are rims brighter or darker
+  than the centre);
 - ``H``: an exponential ring ``exp(-(s - R) / w)`` just outside the edge (``s > R``),
   blurred by the same Gaussian (closed form for a straight edge, plus the ring's
   curvature to first order, ``+ sigma^2 / (2 r) dH/dr``: within 0.5 % of the exact
   2-D blur at ``R = 5 sigma``, where the straight edge alone is 5-25 % off): a halo
-  (``w >= sigma / 2``: a narrower ring, once blurred, is an edge shift); it also takes
-  up part of a rim darker than the interior (limb shading);
+  (``w >= sigma / 2``: a narrower ring, once blurred, is an edge shift);
 - ``a``, ``b``: the particle's own contrast and background (linear, solved exactly for
   each trial ``R``), so gradients and neighbours' levels never enter; ``R``: a 7-point
   grid search over ``r0 +- span``, then Gauss-Newton steps (:func:`_fit_block`).
 
-``sigma``, ``eta`` and ``w`` belong to the optics and are shared by the whole image. They
-are estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized
-particles whose profile is whole (no neighbour, frame or two-label zone takes pixels out
-of it; the caller picks them): ``(sigma, eta, w)`` by Nelder-Mead from the edge-gradient
-blur estimate, on the sum of their fits' residuals, each divided by its profile's own
-spread about its mean (a fixed, model-independent weight); a fitted halo above
-``HALO_MAX`` of the contrast is dropped (it stands for a highlight or a bright rim, not a
-halo) and the fitted blur kept. Nothing is told: not the PSF, the polarity, the halo, nor
-the sizes.
+``P`` and ``D`` are tabulated once per process in ``(R / sigma, (r - R) / sigma)``
+(:func:`_disc_tables`); :func:`fit_radii` folds the whole model of the image's optics,
+halo included, into one table of bilinear cell coefficients (one gather per bin).
+
+The optics (``sigma``, ``eta``, ``w``, ``lambda``) are shared by the whole image. They are
+estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized particles
+whose profile is whole (no neighbour, frame or two-label zone takes pixels out of it; the
+caller picks them), on the sum of their fits' residuals, each divided by its profile's own
+spread about its mean (a fixed, model-independent weight), by Nelder-Mead from the
+edge-gradient blur estimate. The blur is always fitted; the halo (2 parameters) and the
+limb (1) are added by forward selection, each only when an F test against the current
+model says the profiles call for it (``TERM_ALPHA`` = 1 %, the chi-square limit of
+``F(k, dof)``, dof = bins - 3 per profile: thousands); a fitted halo above ``HALO_MAX`` of
+the contrast is dropped (it stands for a highlight or a bright rim, not a halo). The limb
+is a candidate only where the sample's ``R / sigma`` is at least ``RHO_LIMB`` = 3. Nothing
+is told: not the PSF, the polarity, the halo, the limb, nor the sizes.
+
+Why the tests and the limit (measured, ``tests/_truth_fields.py`` scenes, 768^2, 15 %
+coverage, 35 % touching, seed 3, 10 px/d): without them, noise alone gave a narrow halo
+(amplitude -0.04 at the width bound) that moved every edge of a flat bright field by
++0.5 %; with them flat fields get neither term (bias 0.00 / -0.01 %). Under a PSF of
+0.25 d (``R / sigma`` 2) the limb traded against the blur and the neighbours' light: on
+flat discs it ran to its bound (-1) and the ECD came out +17 %; the F test did not stop it
+(the neighbours' light in the profiles is a real misfit it takes up). At ``R / sigma`` 2.5
+a limb of +0.35 was fitted as 0.17-0.23 and failed the test; at 3.3 it is found within
+0.02 and the ECD is within 0.2 %. Rims of 35 % more or 30 % less contrast than the centre
+(PSF 0.1-0.15 d): ECD bias -0.15 to +0.19 % (the flat-disc model: 3-4 %).
 
 Why that weight (measured): dividing each residual by the *fitted* contrast squared, as
 before, rewards a degenerate fit. Shrink ``R`` towards 0 and widen ``sigma``: the blurred
@@ -61,37 +83,49 @@ against 11 %; 2-2.5: 2.3 % against 8.4 %; 2.5-3: 2.9 % against 7.1 %; 3-4: 2.0 %
 4.9 %; above 4: 0.7-0.8 % against 1.4-1.8 %. Under 1.5 (73 particles) the edge fit's p95
 is 31 % (median 3.7 %, integral 7.8 %): flagged.
 
-What it does not model (measured on those fields; the remaining error): the interior is
-flat. A limb (rim darker or brighter than the centre), the off-centre highlight (+1.2 %
-on highlight-only scenes at 10 px/d, both seeds) and a halo narrower than the blur bias
-``R``. A ring of width ``w`` well under ``sigma`` is, once blurred, an edge shift of about
-``eta w`` (only the profile's third and fourth moments tell it from one), and the
-image-wide fit cannot pin it: on the 0.20-0.25 d fields (true ``eta`` 0.2, ``w`` 0.3-0.45
-``sigma``) the fitted ``eta`` is 0 to 0.2 at the width bound ``sigma / 2``, and ``R`` is
-+0.3 to +4 % high (median per field); at 0.15 d a rim of 29 % less contrast with a dark
-halo gives -3 %. Tried and not kept: a per-particle
-interior shape term (``(r/R)^2``, ``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``), which trades
-against ``R`` once ``R / sigma`` is under about 3 (p95 13-50 %); an image-wide shading
-amplitude fitted with the optics, which absorbed the highlight, traded against the halo,
-fixed the fields with a strong limb (median 4.2 % -> 0.6 %) but worsened those with a
-weak one (0.4 % -> 1.1 %) and ran to its bounds at a PSF of 0.2-0.25 d (+17 %); a narrower halo
-bound (``w >= 0.3 sigma``), which fixed some fields and moved another from +5 % to +9 %;
-leaving the profile's centre out of the fits (deeper than 2 sigma inside the search
-range), which halved the highlight's error (10 px/d 1.20 -> 0.73 %, 20 px/d 1.13 -> 0.59 %)
-but raised the limb's (0.85 -> 0.96 %, 0.55 -> 0.87 %) and the all-effects scene's at
-20 px/d (1.14 -> 2.12 %).
+What it does not model (measured; the remaining error):
+
+- a limb at ``R / sigma`` under 3: about 10 x ``lambda`` % (``lambda`` +0.34 at a PSF of
+  0.2 d, 20 px/d: +4.1 %);
+- a halo narrower than half the blur: an edge shift of about ``eta w`` (only the
+  profile's third and fourth moments tell it from one), +0.3 to +3.5 % per field at a PSF
+  of 0.2-0.25 d (true ``eta`` 0.2, ``w`` 0.3 ``sigma``, fitted at the width bound);
+- the off-centre highlight: its angular mean is a bump inside the particle that the limb
+  term partly takes up (bright particles: ``lambda`` about -0.2, dark ones +0.26 with no
+  limb drawn), so ``R`` is +0.7 % (bright) and -0.9 % (dark) on highlight-only fields at
+  10 px/d (the flat model: +1.2 %), and -0.8 to -1.5 % on the dark fields with a highlight,
+  a bright halo and a small limb of issue 13's scenes.
+
+Tried and not kept (this module's history): a per-particle interior shape term (``(r/R)^2``,
+``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``), which trades against ``R`` once ``R / sigma`` is
+under about 3 (p95 13-50 %); a per-particle interior bump ``(1 - r^2/R^2)^2`` (zero with zero
+slope at the rim) chosen by the F test: it removed the highlight's bias (+0.08 / -0.08 %)
+but took up the limb (limb +0.35 fitted as 0-0.12: +0.6 to +1.0 %) and widened the flat
+fields' spread (median 0.24 -> 0.39 %); an image-wide highlight term (the angular mean of an
+off-centre blurred Gaussian spot): as significant as the limb on highlight fields, and the
+limb, added first, left it insignificant; each profile bin's grey as the median of its 8
+angular sectors (to reject a highlight or a neighbour's light): at 10 px/d the blurred
+highlight spans most sectors, the highlight's error grew (0.83 -> 1.13 %); the limb told
+from the largest particles (R / sigma >= 3, profiles 70 % whole) where the median-sized
+ones are too blurred: right at 20 px/d (+0.34 fitted as +0.33, +4.1 -> +1.6 %), wrong at
+10 px/d, where those are the large partners of touching pairs (+0.6 -> +5.1 %); the halo
+parametrised by its light ``eta w`` instead of ``eta``; a narrower halo bound (``w >= 0.2-0.3
+sigma``), which fixed some fields and moved others further; leaving the profile's centre
+out of the fits (deeper than 2 sigma inside the search range), which halved the highlight's
+error but raised the limb's and the all-effects scene's at 20 px/d (1.14 -> 2.12 %).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
 
 from katimage._threads import n_threads
 
-__all__ = ["EdgeOptics", "HALO_MAX", "OPTICS_SAMPLE", "RHO_MIN", "SIGMA_MIN_PX", "fit_optics", "fit_radii", "profile_window"]
+__all__ = ["EdgeOptics", "HALO_MAX", "LIMB_MAX", "OPTICS_SAMPLE", "RHO_LIMB", "RHO_MIN", "SIGMA_MIN_PX", "TERM_ALPHA", "fit_optics",
+           "fit_radii", "profile_window"]
 
 #: least R / sigma at which the edge of a blurred disc is located (module notes)
 RHO_MIN = 1.5
@@ -99,12 +133,20 @@ RHO_MIN = 1.5
 #: sharper profile is a hard (binary, thresholded) rendering whose edge the model does not describe
 SIGMA_MIN_PX = 0.3
 _LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 160)
-_V = np.linspace(-10.0, 10.0, 321)
+_V = np.linspace(-14.0, 14.0, 449)  # v = (r - R) / sigma; the window reaches -(span + half) / sigma ~ -12
+_GL_POINTS, _GL_REACH = 40, 8.5  # quadrature of the tables (_disc_tables)
 _CHUNK = 1024  # particles per fitting block (bounds the (n, K, bins) temporaries; the unit of the threads)
 OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
 _NM_EVALS = 150
 #: largest halo amplitude (share of the contrast) taken for a halo (fit_optics)
 HALO_MAX = 0.6
+#: significance level of the optics' halo and limb terms (fit_optics: a term the profiles do not call for is left out)
+TERM_ALPHA = 0.01
+_CHI2_1 = {0.01: 6.634896601021214, 0.05: 3.841458820694124}  # chi-square(1) quantiles at 1 - alpha
+#: least R / sigma of the optics sample for a limb term (fit_optics)
+RHO_LIMB = 3.0
+#: largest limb shading (rim contrast / centre contrast - 1) fitted
+LIMB_MAX = 1.0
 
 
 @dataclass(frozen=True)
@@ -119,11 +161,15 @@ class EdgeOptics:
         Halo amplitude as a share of the particle's contrast (0: none).
     halo_w_px : float
         Halo decay length [px].
+    limb_amp : float
+        Limb shading: the contrast at the rim is ``1 + limb_amp`` times the contrast at the
+        centre, in between it follows the sphere's projected thickness (0: a flat disc).
     """
 
     sigma_px: float
     halo_amp: float = 0.0
     halo_w_px: float = 1.0
+    limb_amp: float = 0.0
 
 
 def profile_window(sigma_px: float) -> tuple[float, float, float]:
@@ -134,91 +180,167 @@ def profile_window(sigma_px: float) -> tuple[float, float, float]:
 
 
 @lru_cache(maxsize=1)
-def _disc_tables() -> tuple[np.ndarray, np.ndarray]:
-    """``P(rho, v)``, a unit-sigma blurred disc of radius ``rho`` at distance ``|rho + v|``, and
-    ``dP/d rho - dP/dv`` (sigma times the derivative with respect to the radius at fixed distance).
+def _disc_tables() -> tuple[np.ndarray, ...]:
+    """Unit-sigma blurred shapes of radius ``rho`` at distance ``|rho + v|``, and sigma times
+    their derivative with respect to the radius at fixed distance: ``(P, dP, D, dD)``.
 
-    ``P(rho, t) = int_0^rho s exp(-(s - t)^2 / 2) I0e(s t) ds`` (the non-central chi-square cdf
-    ``F(rho^2; 2, t^2)``), by 64-point Gauss-Legendre over ``|s - t| <= 9`` (the rest weighs
-    below 1e-18), all entries at once.
+    ``P(rho, t) = int_0^rho s exp(-(s - t)^2 / 2) I0e(s t) ds``, the uniform disc (the
+    non-central chi-square cdf ``F(rho^2; 2, t^2)``); ``D`` the same integral weighted by
+    the sphere's projected thickness ``z = sqrt(1 - s^2 / rho^2)`` (a dome, 1 at the centre,
+    0 at the rim), by the substitution ``s = rho (1 - u^2)`` that takes the square root out
+    of the integrand. ``_GL_POINTS``-point Gauss-Legendre over ``|s - t| <= _GL_REACH`` (the
+    rest weighs below 1e-15; 1e-10 of the 64-point rule), all entries at once.
     """
     from scipy.special import i0e
 
-    rho = np.exp(_LOG_RHO)[:, None]
+    rho = np.broadcast_to(np.exp(_LOG_RHO)[:, None], (_LOG_RHO.size, _V.size))
     t = np.abs(rho + _V[None, :])
-    x, wq = np.polynomial.legendre.leggauss(64)
-    lo = np.maximum(t - 9.0, 0.0)
-    hi = np.clip(t + 9.0, None, rho)
-    half = 0.5 * np.maximum(hi - lo, 0.0)
-    sq = (lo + half)[..., None] + half[..., None] * x
-    P = (wq * sq * np.exp(-0.5 * (sq - t[..., None]) ** 2) * i0e(sq * t[..., None])).sum(-1) * half
-    dP = np.gradient(P, _LOG_RHO, axis=0) / rho - np.gradient(P, _V, axis=1)
-    return P, dP
+    x, wq = np.polynomial.legendre.leggauss(_GL_POINTS)
+    lo = np.maximum(t - _GL_REACH, 0.0)
+    hi = np.minimum(t + _GL_REACH, rho)
+    # the disc: 1 or 0 (to 1e-16) farther than the reach from its rim, the integral near it
+    P = (t < rho).astype(np.float64)
+    m = np.abs(t - rho) <= _GL_REACH
+    half = 0.5 * np.maximum(hi[m] - lo[m], 0.0)
+    sq = (lo[m] + half)[:, None] + half[:, None] * x
+    tm = t[m][:, None]
+    P[m] = (wq * sq * np.exp(-0.5 * (sq - tm) ** 2) * i0e(sq * tm)).sum(-1) * half
+    # the dome, where it reaches: u = sqrt(1 - s / rho) from u(hi) to u(lo); ds = -2 rho u du,
+    # z = u sqrt(2 - u^2)
+    D = np.zeros_like(P)
+    m = t - rho <= _GL_REACH
+    rm, tm = rho[m][:, None], t[m][:, None]
+    u_lo = np.sqrt(np.clip(1.0 - hi[m][:, None] / rm, 0.0, 1.0))
+    u_hi = np.sqrt(np.clip(1.0 - lo[m][:, None] / rm, 0.0, 1.0))
+    hu = 0.5 * np.maximum(u_hi - u_lo, 0.0)
+    uq = (u_lo + hu) + hu * x
+    su = rm * (1.0 - uq * uq)
+    f = su * uq * np.sqrt(2.0 - uq * uq) * np.exp(-0.5 * (su - tm) ** 2) * i0e(su * tm)
+    D[m] = (wq * f * 2.0 * rm * uq).sum(-1) * hu[:, 0]
+    rho = rho[:, :1]
+    dP, dD = (np.gradient(T, _LOG_RHO, axis=0) / rho - np.gradient(T, _V, axis=1) for T in (P, D))
+    return P, dP, D, dD
+
+
+def _coeffs(X: np.ndarray) -> np.ndarray:
+    """Bilinear coefficients of the cells of a (rho, v) grid: (rho, v, 4), ``f = c0 + c1 wv +
+    c2 wr + c3 wr wv`` inside a cell (the last row and column are never indexed)."""
+    cells = np.zeros(X.shape + (4,))
+    a, b, c, d = X[:-1, :-1], X[:-1, 1:], X[1:, :-1], X[1:, 1:]
+    cells[:-1, :-1] = np.stack([a, b - a, c - a, a - b - c + d], -1)
+    return cells
 
 
 @lru_cache(maxsize=1)
-def _pairs() -> np.ndarray:
-    """(rho x v, 2) table of ``(P, dP)`` pairs: one gather fetches both."""
-    P, dP = _disc_tables()
-    return np.stack([P.ravel(), dP.ravel()], -1)
+def _base_cells() -> tuple[np.ndarray, np.ndarray]:
+    """Cell coefficients (:func:`_coeffs`) of the disc ``(P, dP)`` and of the dome ``(D, dD)``
+    (:func:`_disc_tables`): two (rho x v, 8) arrays, the shape in columns 0-3, its radius
+    derivative in 4-7."""
+    P, dP, D, dD = _disc_tables()
+    return tuple(np.concatenate([_coeffs(X), _coeffs(dX)], -1).reshape(-1, 8) for X, dX in ((P, dP), (D, dD)))
 
 
-def _lookup(rho: np.ndarray, v: np.ndarray) -> list:
-    """Bilinear look-up of :func:`_disc_tables` (rho clipped to 0.3-300, v to +-10).
+def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
+    """The halo term and sigma times its radius derivative at ``v = (r - R) / sigma`` for
+    ``rho = R / sigma`` (broadcast).
 
-    ``rho`` may be (n, 1) (one radius per row of ``v``): its index is then computed per row.
+    ``H``: the exponential ring ``exp(-(s - R) / w)`` (``s > R``) blurred across a straight
+    edge, ``exp(k^2 / 2 - k v) Phi(v - k)`` with ``k = sigma / w``; the ring's perimeter grows
+    with ``r``: to first order the blurred ring is ``H + (sigma^2 / 2 r) dH/dr`` (``r`` kept
+    at least ``R / 2 + 1/2`` px).
     """
-    tab = _pairs()
-    fi = (np.clip(np.log(rho), _LOG_RHO[0], _LOG_RHO[-1]) - _LOG_RHO[0]) * (1.0 / (_LOG_RHO[1] - _LOG_RHO[0]))
-    i0 = np.minimum(fi.astype(np.int64), _LOG_RHO.size - 2)
-    wi = (fi - i0)[..., None]
-    fv = np.clip((v - _V[0]) * (1.0 / (_V[1] - _V[0])), 0.0, _V.size - 1.000001)
-    j0 = fv.astype(np.int64)
-    wj = (fv - j0)[..., None]
-    k = i0 * _V.size + j0
-    a, b, c, d = tab[k], tab[k + 1], tab[k + _V.size], tab[k + _V.size + 1]
-    lo = a + (b - a) * wj
-    out = lo + (c + (d - c) * wj - lo) * wi
-    return [out[..., 0], out[..., 1]]
-
-
-def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
-    """Model shape ``B`` and ``dB/dR`` at bin radii ``r`` (n, bins) for radii ``R`` (n,)."""
     from scipy.special import erfcx, ndtr
 
     s = o.sigma_px
-    v = (r - R[:, None]) / s
-    B, dB = _lookup((R / s)[:, None], v)
-    dB /= s
+    k = s / o.halo_w_px
+    phi = np.exp(-0.5 * v * v)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):  # each branch where it is finite
+        H = np.where(v < k, 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi,  # exp(k^2/2 - k v) Phi(v - k)
+                     np.exp(0.5 * k * k - k * v) * ndtr(v - k))
+    dH = k * H - phi / np.sqrt(2.0 * np.pi)  # sigma dH/dR (straight edge)
+    B = H - 0.5 * dH / np.maximum(rho + v, 0.5 * rho + 0.5 / s)
+    return o.halo_amp * B, o.halo_amp * dH
+
+
+@lru_cache(maxsize=4)
+def _cells(o: EdgeOptics) -> np.ndarray:
+    """Cell coefficients of the whole model shape ``(1 + limb_amp) P - limb_amp D + halo_amp H``
+    (:func:`_halo`) and of its radius derivative (the bilinear form is linear in the table):
+    one gather fetches both."""
+    P, D = _base_cells()
+    c = P if o.limb_amp == 0.0 else (1.0 + o.limb_amp) * P - o.limb_amp * D
     if o.halo_amp != 0.0:
-        k = s / o.halo_w_px
-        phi = np.exp(-0.5 * v * v)
-        with np.errstate(over="ignore", invalid="ignore", under="ignore"):  # each branch where it is finite
-            H = np.where(v < k, 0.5 * erfcx((k - v) / np.sqrt(2.0)) * phi,  # exp(k^2/2 - k v) Phi(v - k)
-                         np.exp(0.5 * k * k - k * v) * ndtr(v - k))
-        dH = (k * H - phi / np.sqrt(2.0 * np.pi)) / s  # dH/dR (straight edge)
-        # the ring's perimeter grows with r: to first order the blurred ring is H + (s^2 / 2r) dH/dr
-        B += o.halo_amp * (H - (0.5 * s * s) * dH / np.maximum(r, 0.5 * R[:, None] + 0.5))
-        dB += o.halo_amp * dH
-    return B, dB
+        Hb, dHb = _halo(np.exp(_LOG_RHO)[:, None], _V[None, :], o)
+        c = c + np.concatenate([_coeffs(Hb), _coeffs(np.broadcast_to(dHb, Hb.shape))], -1).reshape(-1, 8)
+    return c
 
 
-def _solve2(w, g, B):
-    """Weighted least squares ``g = a B + b``: (sse, a, b) per row."""
-    s0 = w.sum(-1)
-    WB = w * B
-    s1 = WB.sum(-1)
-    s11 = (WB * B).sum(-1)
-    y0 = (w * g).sum(-1)
-    y1 = (WB * g).sum(-1)
-    det = s0 * s11 - s1 * s1
-    det = np.where(det > 1e-12 * np.maximum(s0 * s11, 1e-300), det, np.nan)
-    a = (s0 * y1 - s1 * y0) / det
-    b = (s11 * y0 - s1 * y1) / det
-    return (w * g * g).sum(-1) - a * y1 - b * y0, a, b
+def _lookup(rho: np.ndarray, v: np.ndarray, tab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear look-up in the cell table ``tab`` (:func:`_base_cells`, :func:`_cells`) of a
+    shape and of sigma times its radius derivative, at ``rho = R / sigma`` (clipped to 0.3-300)
+    and ``v = (r - R) / sigma`` (clipped to +-14).
+
+    ``rho`` may be (n, 1) (one radius per row of ``v``): its index is then computed per row.
+    """
+    fi = (np.clip(np.log(rho), _LOG_RHO[0], _LOG_RHO[-1]) - _LOG_RHO[0]) * (1.0 / (_LOG_RHO[1] - _LOG_RHO[0]))
+    i0 = np.minimum(fi.astype(np.int64), _LOG_RHO.size - 2)
+    wi = fi - i0
+    fv = np.clip((v - _V[0]) * (1.0 / (_V[1] - _V[0])), 0.0, _V.size - 1.000001)
+    j0 = fv.astype(np.int64)
+    wj = fv - j0
+    c = tab[i0 * _V.size + j0]  # (..., 8)
+    wij = wi * wj
+    return (c[..., 0] + c[..., 1] * wj + c[..., 2] * wi + c[..., 3] * wij,
+            c[..., 4] + c[..., 5] * wj + c[..., 6] * wi + c[..., 7] * wij)
 
 
-def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int = 6):
+def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Model shape ``B`` and ``dB/dR`` at bin radii ``r`` (n, bins) for radii ``R`` (n,).
+
+    ``tabulated``: from one table of the whole model (:func:`_cells`, built once per optics:
+    for many profiles); else the disc and dome tables and the halo evaluated at the bins (for
+    a few profiles under many trial optics). The two agree to the tables' interpolation
+    (1e-5 px in ``R``).
+    """
+    s = o.sigma_px
+    rho, v = (R / s)[:, None], (r - R[:, None]) / s
+    if tabulated:
+        B, dB = _lookup(rho, v, _cells(o))
+        return B, dB / s
+    P, D = _base_cells()
+    B, dB = _lookup(rho, v, P)
+    if o.limb_amp != 0.0:  # rim 1 + limb_amp, centre 1: (1 + limb_amp) disc - limb_amp dome
+        Bd, dBd = _lookup(rho, v, D)
+        B, dB = (1.0 + o.limb_amp) * B - o.limb_amp * Bd, (1.0 + o.limb_amp) * dB - o.limb_amp * dBd
+    if o.halo_amp != 0.0:
+        Bh, dBh = _halo(rho, v, o)
+        B, dB = B + Bh, dB + dBh
+    return B, dB / s
+
+
+def _lsq(w, g, cols):
+    """Weighted least squares ``g = sum_i c_i cols[i]`` per row: (sse, c (n, k))."""
+    k = len(cols)
+    n = g.shape[0]
+    A = np.empty((n, k, k))
+    y = np.empty((n, k))
+    for i in range(k):
+        wi = w * cols[i]
+        y[:, i] = (wi * g).sum(1)
+        for j in range(i, k):
+            A[:, i, j] = A[:, j, i] = (wi * cols[j]).sum(1)
+    scale = np.sqrt(np.einsum("nii->ni", A))
+    scale = np.where(scale > 0, scale, 1.0)
+    An = A / scale[:, :, None] / scale[:, None, :]
+    good = np.abs(np.linalg.det(An)) > 1e-12
+    An[~good] = np.eye(k)
+    c = np.linalg.solve(An, (y / scale)[..., None])[..., 0] / scale
+    c[~good] = np.nan
+    sse = (w * g * g).sum(1) - (c * y).sum(1)
+    return sse, c
+
+
+def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int = 6, tabulated: bool = False):
     """Radius by a coarse grid and Gauss-Newton steps (the linear contrast and background
     solved with it at each step); ``at_edge`` where it leaves ``r0 +- span``."""
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -226,13 +348,14 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
     mean = np.where(np.isfinite(mean), mean, 0.0)
     g = g - mean[:, None]  # residuals as small differences, not of squared grey values
     n = r0.size
+    one = np.ones_like(g)
     if R_start is None:
         offs = np.linspace(-span, span, 7)
         best = np.full(n, np.inf)
         R = r0.copy()
         for off in offs:
             Rt = np.maximum(r0 + off, 0.3)
-            e, _, _ = _solve2(w, g, _basis(r, Rt, o)[0])
+            e, _ = _lsq(w, g, [one, _basis(r, Rt, o, tabulated)[0]])
             e = np.where(np.isfinite(e), e, np.inf)
             take = e < best
             best[take], R[take] = e[take], Rt[take]
@@ -240,28 +363,17 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
         R = R_start.copy()
     step_max = 0.5 * max(o.sigma_px, 0.5)
     for _ in range(iters):
-        B, dB = _basis(r, R, o)
-        # g = b + a B + c dB (c = a dR), normal equations of the three columns
-        cols = (np.ones_like(B), B, dB)
-        A = np.empty((n, 3, 3))
-        y = np.empty((n, 3))
-        for i in range(3):
-            wi = w * cols[i]
-            y[:, i] = (wi * g).sum(1)
-            for j in range(i, 3):
-                A[:, i, j] = A[:, j, i] = (wi * cols[j]).sum(1)
-        good = np.abs(np.linalg.det(A)) > 1e-300
-        A[~good] = np.eye(3)
-        c = np.linalg.solve(A, y[..., None])[..., 0]
+        B, dB = _basis(r, R, o, tabulated)
+        _, c = _lsq(w, g, [one, B, dB])  # g = b + a B + c dB, c = a dR
         with np.errstate(invalid="ignore", divide="ignore"):
-            d = np.where(good & (c[:, 1] != 0), c[:, 2] / c[:, 1], 0.0)
+            d = np.where(np.isfinite(c[:, 2]) & (c[:, 1] != 0), c[:, 2] / c[:, 1], 0.0)
         d = np.clip(np.nan_to_num(d), -step_max, step_max)
         R = np.maximum(R + d, 0.3)
         if np.max(np.abs(d)) < 1e-4:
             break
-    e, a, b = _solve2(w, g, _basis(r, R, o)[0])
+    e, c = _lsq(w, g, [one, _basis(r, R, o, tabulated)[0]])
     at_edge = np.abs(R - r0) > span
-    return R, a, b + mean, e, at_edge
+    return R, c[:, 1], c[:, 0] + mean, e, at_edge
 
 
 def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.ndarray, optics: EdgeOptics,
@@ -305,7 +417,8 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     def fit(sl):
         used = np.flatnonzero((w[sl] > 0).any(0))  # bins empty in every profile of the block: left out (exact)
         cols = slice(used[0], used[-1] + 1) if used.size else slice(0, 0)
-        return _fit_block(w[sl, cols], g[sl, cols], r[sl, cols], np.asarray(r0_px[sl], np.float64), optics, span_px)
+        return _fit_block(w[sl, cols], g[sl, cols], r[sl, cols], np.asarray(r0_px[sl], np.float64), optics, span_px,
+                          tabulated=True)
 
     if threads > 1 and len(blocks) > 1:
         from concurrent.futures import ThreadPoolExecutor
@@ -374,17 +487,61 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
         return float(np.sum(c)) if c.size else np.inf
 
     lo, hi = 0.5 * s0, 3.0 * s0
+    x_start = {"sigma": np.log(s0), "halo_amp": 0.0, "halo_w": np.log(0.7 * s0), "limb": 0.0}
+    steps = {"sigma": 0.2, "halo_amp": 0.15, "halo_w": 0.5, "limb": 0.15}
+    f0 = cost(EdgeOptics(s0))
 
-    def optics(x) -> EdgeOptics:
-        sig = float(np.clip(np.exp(x[0]), lo, hi))
-        # a ring narrower than half the blur is an edge shift, not a halo: it is not fitted
-        return EdgeOptics(sig, float(np.clip(x[1], -1.0, 1.0)), float(np.clip(np.exp(x[2]), 0.5 * sig, 3.0 * sig)))
+    def fit(terms: frozenset, start: dict) -> tuple[EdgeOptics, float, dict]:
+        """Optics with the terms ``terms`` (Nelder-Mead from ``start``): (optics, cost, parameters)."""
+        names = ["sigma"] + [k for k in ("halo_amp", "halo_w") if "halo" in terms] + (["limb"] if "limb" in terms else [])
 
-    x0 = np.array([np.log(s0), 0.0, np.log(0.7 * s0)])
-    simplex = x0 + np.vstack([np.zeros(3), np.diag([0.2, 0.15, 0.5])])
-    f0 = cost(optics(x0))
-    o = optics(_nelder_mead(lambda x: cost(optics(x)), simplex, xatol=0.005, fatol=1e-4 * f0, maxfev=_NM_EVALS))
-    return o if abs(o.halo_amp) <= HALO_MAX else EdgeOptics(o.sigma_px)  # the blur alone
+        def optics(x) -> EdgeOptics:
+            p = dict(x_start, **dict(zip(names, x)))
+            sig = float(np.clip(np.exp(p["sigma"]), lo, hi))
+            # a ring narrower than half the blur is an edge shift, not a halo: it is not fitted
+            return EdgeOptics(sig, float(np.clip(p["halo_amp"], -1.0, 1.0)) if "halo" in terms else 0.0,
+                              float(np.clip(np.exp(p["halo_w"]), 0.5 * sig, 3.0 * sig)),
+                              float(np.clip(p["limb"], -LIMB_MAX, LIMB_MAX)) if "limb" in terms else 0.0)
+
+        x0 = np.array([start[k] for k in names])
+        simplex = x0 + np.vstack([np.zeros(x0.size), np.diag([steps[k] for k in names])])
+        x = _nelder_mead(lambda x: cost(optics(x)), simplex, xatol=0.005, fatol=1e-4 * f0, maxfev=_NM_EVALS)
+        o = optics(x)
+        return o, cost(o), dict(start, **dict(zip(names, x)))
+
+    # forward selection: from the blur alone, add the term (halo or limb) whose F test against
+    # the current model has the smallest p-value, while that p-value is under TERM_ALPHA
+    # (F(k, dof) with dof in the thousands: its chi-square limit, k F ~ chi2(k)); each larger
+    # model starts from the current one's optics
+    from scipy.special import gammaincc
+
+    n_s = w.shape[0]
+    k_of = {"halo": 2, "limb": 1}
+    cur = frozenset()
+    fits = {cur: fit(cur, x_start)}
+    # the limb is told from the blur only where the sample's particles have an unblurred
+    # interior (R / sigma >= RHO_LIMB); below, it trades against the blur and the neighbours' light
+    o0 = fits[cur][0]
+    if o0.sigma_px < SIGMA_MIN_PX:  # a hard rendering: the edge model is not used (fit_radii)
+        return o0
+    rho = float(np.median(_fit_block(w, g, r, r0, o0, span_px, R_start=R_warm, iters=3)[0])) / o0.sigma_px
+    cand = set(k_of) if rho >= RHO_LIMB else {"halo"}
+    while cand:
+        dof = max(int((w > 0).sum()) - 3 * n_s - 2 - sum(k_of[t] for t in cur), 1)
+        pv = {}
+        for t in sorted(cand):
+            nxt = cur | {t}
+            fits[nxt] = fit(nxt, fits[cur][2])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                chi = (fits[cur][1] - fits[nxt][1]) / (fits[nxt][1] / (dof - k_of[t]))
+            pv[t] = float(gammaincc(0.5 * k_of[t], 0.5 * max(chi, 0.0))) if np.isfinite(chi) else 1.0
+        t = min(pv, key=pv.get)
+        if pv[t] >= TERM_ALPHA:
+            break
+        cur = cur | {t}
+        cand.discard(t)
+    o = fits[cur][0]
+    return o if abs(o.halo_amp) <= HALO_MAX else replace(o, halo_amp=0.0)  # without the halo
 
 
 class _Budget(Exception):
