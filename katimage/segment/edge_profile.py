@@ -262,6 +262,12 @@ def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np
     return o.halo_amp * B, o.halo_amp * dH
 
 
+@lru_cache(maxsize=1)
+def _disc_dome_cells() -> np.ndarray:
+    """The disc's and the dome's cells side by side (rho x v, 16): one gather fetches both."""
+    return np.ascontiguousarray(np.concatenate(_base_cells(), -1))
+
+
 @lru_cache(maxsize=4)
 def _cells(o: EdgeOptics) -> np.ndarray:
     """Cell coefficients of the whole model shape ``(1 + limb_amp) P - limb_amp D + halo_amp H``
@@ -275,10 +281,10 @@ def _cells(o: EdgeOptics) -> np.ndarray:
     return c
 
 
-def _lookup(rho: np.ndarray, v: np.ndarray, tab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Bilinear look-up in the cell table ``tab`` (:func:`_base_cells`, :func:`_cells`) of a
-    shape and of sigma times its radius derivative, at ``rho = R / sigma`` (clipped to 0.3-300)
-    and ``v = (r - R) / sigma`` (clipped to +-14).
+def _lookup(rho: np.ndarray, v: np.ndarray, tab: np.ndarray) -> list:
+    """Bilinear look-up in the cell table ``tab`` (:func:`_base_cells`, :func:`_cells`) at
+    ``rho = R / sigma`` (clipped to 0.3-300) and ``v = (r - R) / sigma`` (clipped to +-14):
+    the values of its k functions (a shape, sigma times its radius derivative, ...).
 
     ``rho`` may be (n, 1) (one radius per row of ``v``): its index is then computed per row.
     """
@@ -288,10 +294,9 @@ def _lookup(rho: np.ndarray, v: np.ndarray, tab: np.ndarray) -> tuple[np.ndarray
     fv = np.clip((v - _V[0]) * (1.0 / (_V[1] - _V[0])), 0.0, _V.size - 1.000001)
     j0 = fv.astype(np.int64)
     wj = fv - j0
-    c = tab[i0 * _V.size + j0]  # (..., 8)
+    c = tab[i0 * _V.size + j0]  # (..., 4 k): k tabulated functions, 4 coefficients each
     wij = wi * wj
-    return (c[..., 0] + c[..., 1] * wj + c[..., 2] * wi + c[..., 3] * wij,
-            c[..., 4] + c[..., 5] * wj + c[..., 6] * wi + c[..., 7] * wij)
+    return [c[..., q] + c[..., q + 1] * wj + c[..., q + 2] * wi + c[..., q + 3] * wij for q in range(0, tab.shape[1], 4)]
 
 
 def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -307,11 +312,11 @@ def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False)
     if tabulated:
         B, dB = _lookup(rho, v, _cells(o))
         return B, dB / s
-    P, D = _base_cells()
-    B, dB = _lookup(rho, v, P)
     if o.limb_amp != 0.0:  # rim 1 + limb_amp, centre 1: (1 + limb_amp) disc - limb_amp dome
-        Bd, dBd = _lookup(rho, v, D)
-        B, dB = (1.0 + o.limb_amp) * B - o.limb_amp * Bd, (1.0 + o.limb_amp) * dB - o.limb_amp * dBd
+        P, dP, D, dD = _lookup(rho, v, _disc_dome_cells())
+        B, dB = (1.0 + o.limb_amp) * P - o.limb_amp * D, (1.0 + o.limb_amp) * dP - o.limb_amp * dD
+    else:
+        B, dB = _lookup(rho, v, _base_cells()[0])
     if o.halo_amp != 0.0:
         Bh, dBh = _halo(rho, v, o)
         B, dB = B + Bh, dB + dBh
