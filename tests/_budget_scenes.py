@@ -34,8 +34,11 @@ def _dc_m(gamma, v, K, rho):
 
 
 def _sizing_table(px_per_d):
-    """Bias and median |error| (fractions) of the default pipeline at each px/d on the realistic
-    independent scenes (docs/accuracy_vs_time.md, "default pipeline | realistic" rows)."""
+    """Bias and median |error| (fractions) the drawn diameters carry at each px/d: the default
+    pipeline's on the realistic independent scenes as docs/accuracy_vs_time.md gave them when
+    this scene was written (commit bd7a570, "default pipeline | realistic" rows), 2-6 x
+    today's: a harder case for the budget than the sizing it now has
+    (katimage.physics.uncertainty.SIZING_ACCURACY)."""
     pts = np.log([5, 7, 10, 15, 20, 40.0])
     bias = np.array([6.53, 2.85, -0.17, 0.59, -1.83, 0.36])
     mae = np.array([7.35, 4.67, 4.43, 4.87, 3.57, 5.26])

@@ -66,16 +66,16 @@ MC_TOLERANCE = 0.05
 #: realistic"): px per diameter -> (bias %, median |error| %). Scenes drawn by code that shares
 #: nothing with katimage (tests/_truth_fields.py): highlight, limb shading, texture, halo,
 #: gradient and vignetting, PSF 0.10-0.25 d, 35 % touching pairs, dust, shot and read noise.
-#: On flat discs the same pipeline does better (-0.26 / 0.38 % at 10 px/d); the
+#: On flat discs the same pipeline does better (-0.00 / 0.29 % at 10 px/d); the
 #: realistic rows are used because the user's images are not flat discs. Regenerate both
 #: together (``python benchmarks/accuracy_vs_time.py --quick``).
 SIZING_ACCURACY = {
-    5.0: (2.43, 2.71),
-    7.0: (1.98, 2.19),
-    10.0: (0.49, 1.10),
-    15.0: (1.07, 1.38),
-    20.0: (-0.66, 1.42),
-    40.0: (-0.21, 2.75),
+    5.0: (1.25, 2.08),
+    7.0: (-0.20, 2.17),
+    10.0: (0.40, 1.11),
+    15.0: (0.66, 1.87),
+    20.0: (-0.76, 1.45),
+    40.0: (-0.75, 2.86),
 }
 
 
