@@ -533,8 +533,8 @@ Interior particles, matched one to one by centroid (within 0.35 d).
 Notes: the pixel-count ECD's error is set by the threshold level and the pixel grid; the sub-pixel
 grey-level ECD integrates the grey values around each particle, so whatever is not flat disc
 (halo, limb shading, a wide PSF) enters it; the edge fit (the default measure) locates the step of
-each particle's radial profile with the image's fitted blur and halo, and falls back to the
-integral where no edge is seen (PSF wider than 0.4 r); the contour ECD follows the half-intensity iso-line.
+each particle's radial profile with the image's fitted blur, halo and limb shading, and falls back to the
+integral where no edge is seen (blur sd above r / 1.5); the contour ECD follows the half-intensity iso-line.
 Without watershed, touching pairs are merged and lost (recall). The table below separates the
 effects: each added alone to flat discs at 10 px/d. {notes.get('imagej', '')}
 
