@@ -447,7 +447,8 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
 
 def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.ndarray, sigma0_px: float,
                sample: np.ndarray, span_px: float) -> EdgeOptics:
-    """The image's blur and halo from the profiles of the particles ``sample`` (module notes).
+    """The image's blur, halo and limb shading from the profiles of the particles ``sample``
+    (module notes: the blur always, the halo and the limb by forward selection with F tests).
 
     Parameters
     ----------
@@ -465,10 +466,12 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     EdgeOptics
         ``sigma_px`` within ``[0.5, 3] x sigma0_px``; ``halo_w_px`` within ``[0.5, 3] x
         sigma_px`` (a narrower ring is, once blurred, an edge shift: fitted, it would move
-        every edge); a halo only where its fitted amplitude
-        is at most ``HALO_MAX`` of the contrast (beyond, the ring stands for something else,
-        e.g. a highlight or a rim brighter than the interior, and the fitted blur is kept
-        without it).
+        every edge); a halo or a limb only where its F test passes at ``TERM_ALPHA``, a limb
+        only where the sample's ``R / sigma >= RHO_LIMB``, within ``+-LIMB_MAX``; a halo only
+        where its fitted amplitude is at most ``HALO_MAX`` of the contrast (beyond, the ring
+        stands for something else, e.g. a highlight or a rim brighter than the interior, and
+        the fitted blur is kept without it); the blur alone where it is under
+        ``SIGMA_MIN_PX`` (the edge model is not used there).
     """
     s0 = float(sigma0_px) if np.isfinite(sigma0_px) and sigma0_px > 0 else 1.0
     if not len(sample):
