@@ -351,7 +351,7 @@ def test_tabulated_model_agrees_with_the_direct_one():
 
     rng = np.random.default_rng(5)
     R = rng.uniform(3.0, 30.0, 200)
-    r = np.clip(R[:, None] + rng.uniform(-12, 12, (200, 60)), 0.05, None)
+    r = np.clip(R[:, None] + rng.uniform(-20, 20, (200, 60)), 0.05, None)  # |v| up to 22: the window's reach
     for o in (EdgeOptics(1.3), EdgeOptics(2.1, -0.3, 1.2), EdgeOptics(0.9, 0.25, 0.6, limb_amp=0.3)):
         B, dB = _basis(r, R, o)
         Bt, dBt = _basis(r, R, o, tabulated=True)
@@ -392,7 +392,8 @@ def test_edge_fit_fits_the_limb_shading_of_resolved_spheres(d_px, psf_share, lim
 def test_flat_discs_get_no_limb_nor_halo(psf_share):
     """Flat discs without a halo: the optics' halo and limb terms fail their F test (noise alone
     does not add them: an unwanted narrow halo moved every edge by +0.5 %), and under a PSF of
-    0.25 d (R / sigma 2, below RHO_LIMB) the limb is not fitted (there it ran to its bound, +17 %)."""
+    0.25 d (R / sigma 2, below RHO_LIMB) the limb is not fitted (there it ran to its bound, +17 %):
+    there ``limb_amp == 0`` holds by that gate, and the bias is what tests it."""
     for pol in ("bright", "dark"):
         rel, t = _rel_err(_limb_field(10, psf_share, 0.0, pol, seed=22))
         assert float(t["limb_amp"][0]) == 0.0 and float(t["halo_amp"][0]) == 0.0, (t["limb_amp"][0], t["halo_amp"][0])

@@ -41,9 +41,10 @@ spread about its mean (a fixed, model-independent weight), by Nelder-Mead from t
 edge-gradient blur estimate. The blur is always fitted; the halo (2 parameters) and the
 limb (1) are added by forward selection, each only when an F test against the current
 model says the profiles call for it (``TERM_ALPHA`` = 1 %, the chi-square limit of
-``F(k, dof)``, dof = bins - 3 per profile: thousands); a fitted halo above ``HALO_MAX`` of
-the contrast is dropped (it stands for a highlight or a bright rim, not a halo). The limb
-is a candidate only where the sample's ``R / sigma`` is at least ``RHO_LIMB`` = 3. Nothing
+``F(k, dof)``, dof = bins - 3 per profile - 1 - the terms': thousands; a nominal level, the
+residuals being weighted by each profile's spread, not by the noise); a halo fitted above
+``HALO_MAX`` of the contrast is not taken (it stands for a highlight or a bright rim, not a
+halo) and the selection goes on without it. The limb is a candidate only where the sample's ``R / sigma`` is at least ``RHO_LIMB`` = 3. Nothing
 is told: not the PSF, the polarity, the halo, the limb, nor the sizes.
 
 Why the tests and the limit (measured, ``tests/_truth_fields.py`` scenes, 768^2, 15 %
@@ -93,7 +94,7 @@ What it does not model (measured; the remaining error):
 - the off-centre highlight: its angular mean is a bump inside the particle that the limb
   term partly takes up (bright particles: ``lambda`` about -0.2, dark ones +0.26 with no
   limb drawn), so ``R`` is +0.7 % (bright) and -0.9 % (dark) on highlight-only fields at
-  10 px/d (the flat model: +1.2 %), and -0.8 to -1.5 % on the dark fields with a highlight,
+  10 px/d (the flat model: +1.2 %), and -0.8 to -1.3 % on the dark fields with a highlight,
   a bright halo and a small limb of issue 13's scenes.
 
 Tried and not kept (this module's history): a per-particle interior shape term (``(r/R)^2``,
@@ -132,8 +133,10 @@ RHO_MIN = 1.5
 #: least image blur [px] of the model: the pixel box alone has sd sqrt(1/12) = 0.29 px; a
 #: sharper profile is a hard (binary, thresholded) rendering whose edge the model does not describe
 SIGMA_MIN_PX = 0.3
-_LOG_RHO = np.linspace(np.log(0.3), np.log(300.0), 160)
-_V = np.linspace(-14.0, 14.0, 449)  # v = (r - R) / sigma; the window reaches -(span + half) / sigma ~ -12
+_LOG_RHO = np.linspace(np.log(0.3), np.log(1000.0), 188)
+# v = (r - R) / sigma: the window (profile_window of the first blur guess sigma0) reaches
+# (span + half) / sigma <= 5 / sigma0 + 14.4 for a fitted sigma >= sigma0 / 2 (fit_optics)
+_V = np.linspace(-24.0, 24.0, 769)
 _GL_POINTS, _GL_REACH = 40, 8.5  # quadrature of the tables (_disc_tables)
 _CHUNK = 1024  # particles per fitting block (bounds the (n, K, bins) temporaries; the unit of the threads)
 OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
@@ -142,7 +145,6 @@ _NM_EVALS = 150
 HALO_MAX = 0.6
 #: significance level of the optics' halo and limb terms (fit_optics: a term the profiles do not call for is left out)
 TERM_ALPHA = 0.01
-_CHI2_1 = {0.01: 6.634896601021214, 0.05: 3.841458820694124}  # chi-square(1) quantiles at 1 - alpha
 #: least R / sigma of the optics sample for a limb term (fit_optics)
 RHO_LIMB = 3.0
 #: largest limb shading (rim contrast / centre contrast - 1) fitted
@@ -219,7 +221,7 @@ def _disc_tables() -> tuple[np.ndarray, ...]:
     D[m] = (wq * f * 2.0 * rm * uq).sum(-1) * hu[:, 0]
     rho = rho[:, :1]
     dP, dD = (np.gradient(T, _LOG_RHO, axis=0) / rho - np.gradient(T, _V, axis=1) for T in (P, D))
-    return P, dP, D, dD
+    return tuple(_frozen(a) for a in (P, dP, D, dD))
 
 
 def _coeffs(X: np.ndarray) -> np.ndarray:
@@ -237,7 +239,18 @@ def _base_cells() -> tuple[np.ndarray, np.ndarray]:
     (:func:`_disc_tables`): two (rho x v, 8) arrays, the shape in columns 0-3, its radius
     derivative in 4-7."""
     P, dP, D, dD = _disc_tables()
-    return tuple(np.concatenate([_coeffs(X), _coeffs(dX)], -1).reshape(-1, 8) for X, dX in ((P, dP), (D, dD)))
+    return tuple(_frozen(np.concatenate([_coeffs(X), _coeffs(dX)], -1).reshape(-1, 8)) for X, dX in ((P, dP), (D, dD)))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a``, read-only (a cached table shared by every call and thread)."""
+    a.flags.writeable = False
+    return a
+
+
+def _limb_mix(disc, dome, limb_amp: float):
+    """The limb-shaded shape ``(1 + limb_amp) disc - limb_amp dome`` (rim ``1 + limb_amp``, centre 1)."""
+    return disc if limb_amp == 0.0 else (1.0 + limb_amp) * disc - limb_amp * dome
 
 
 def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
@@ -265,7 +278,7 @@ def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np
 @lru_cache(maxsize=1)
 def _disc_dome_cells() -> np.ndarray:
     """The disc's and the dome's cells side by side (rho x v, 16): one gather fetches both."""
-    return np.ascontiguousarray(np.concatenate(_base_cells(), -1))
+    return _frozen(np.ascontiguousarray(np.concatenate(_base_cells(), -1)))
 
 
 @lru_cache(maxsize=4)
@@ -273,17 +286,16 @@ def _cells(o: EdgeOptics) -> np.ndarray:
     """Cell coefficients of the whole model shape ``(1 + limb_amp) P - limb_amp D + halo_amp H``
     (:func:`_halo`) and of its radius derivative (the bilinear form is linear in the table):
     one gather fetches both."""
-    P, D = _base_cells()
-    c = P if o.limb_amp == 0.0 else (1.0 + o.limb_amp) * P - o.limb_amp * D
+    c = _limb_mix(*_base_cells(), o.limb_amp)
     if o.halo_amp != 0.0:
         Hb, dHb = _halo(np.exp(_LOG_RHO)[:, None], _V[None, :], o)
         c = c + np.concatenate([_coeffs(Hb), _coeffs(np.broadcast_to(dHb, Hb.shape))], -1).reshape(-1, 8)
-    return c
+    return _frozen(c)
 
 
 def _lookup(rho: np.ndarray, v: np.ndarray, tab: np.ndarray) -> list:
     """Bilinear look-up in the cell table ``tab`` (:func:`_base_cells`, :func:`_cells`) at
-    ``rho = R / sigma`` (clipped to 0.3-300) and ``v = (r - R) / sigma`` (clipped to +-14):
+    ``rho = R / sigma`` (clipped to 0.3-1000) and ``v = (r - R) / sigma`` (clipped to +-24):
     the values of its k functions (a shape, sigma times its radius derivative, ...).
 
     ``rho`` may be (n, 1) (one radius per row of ``v``): its index is then computed per row.
@@ -304,17 +316,18 @@ def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False)
 
     ``tabulated``: from one table of the whole model (:func:`_cells`, built once per optics:
     for many profiles); else the disc and dome tables and the halo evaluated at the bins (for
-    a few profiles under many trial optics). The two agree to the tables' interpolation
-    (1e-5 px in ``R``).
+    a few profiles under many trial optics). The two agree to the tables' interpolation (2e-4
+    of the contrast in the shape; in ``R``, 2e-6 px median and 1.2e-5 px at most on 4096
+    profiles with a halo).
     """
     s = o.sigma_px
     rho, v = (R / s)[:, None], (r - R[:, None]) / s
     if tabulated:
         B, dB = _lookup(rho, v, _cells(o))
         return B, dB / s
-    if o.limb_amp != 0.0:  # rim 1 + limb_amp, centre 1: (1 + limb_amp) disc - limb_amp dome
+    if o.limb_amp != 0.0:
         P, dP, D, dD = _lookup(rho, v, _disc_dome_cells())
-        B, dB = (1.0 + o.limb_amp) * P - o.limb_amp * D, (1.0 + o.limb_amp) * dP - o.limb_amp * dD
+        B, dB = _limb_mix(P, D, o.limb_amp), _limb_mix(dP, dD, o.limb_amp)
     else:
         B, dB = _lookup(rho, v, _base_cells()[0])
     if o.halo_amp != 0.0:
@@ -392,7 +405,7 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     r0_px : (n,) ndarray
         Centre of the radius search [px] (the bins are laid around it).
     optics : EdgeOptics
-        The image's blur and halo.
+        The image's blur, halo and limb shading (:func:`fit_optics`).
     span_px : float
         The search covers ``r0 +- span_px``.
     rho_min : float, optional
@@ -466,12 +479,13 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     EdgeOptics
         ``sigma_px`` within ``[0.5, 3] x sigma0_px``; ``halo_w_px`` within ``[0.5, 3] x
         sigma_px`` (a narrower ring is, once blurred, an edge shift: fitted, it would move
-        every edge); a halo or a limb only where its F test passes at ``TERM_ALPHA``, a limb
+        every edge); a halo or a limb only where its F test passes at ``TERM_ALPHA`` (a nominal level: the residuals are
+        weighted by each profile's own spread, not by the noise), a limb
         only where the sample's ``R / sigma >= RHO_LIMB``, within ``+-LIMB_MAX``; a halo only
         where its fitted amplitude is at most ``HALO_MAX`` of the contrast (beyond, the ring
-        stands for something else, e.g. a highlight or a rim brighter than the interior, and
-        the fitted blur is kept without it); the blur alone where it is under
-        ``SIGMA_MIN_PX`` (the edge model is not used there).
+        stands for something else, e.g. a highlight or a rim brighter than the interior: that
+        model is not selected, and the selection goes on without it); the blur alone where it
+        is under ``SIGMA_MIN_PX`` (the edge model is not used there).
     """
     s0 = float(sigma0_px) if np.isfinite(sigma0_px) and sigma0_px > 0 else 1.0
     if not len(sample):
@@ -535,7 +549,7 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     rho = float(np.median(_fit_block(w, g, r, r0, o0, span_px, R_start=R_warm, iters=3)[0])) / o0.sigma_px
     cand = set(k_of) if rho >= RHO_LIMB else {"halo"}
     while cand:
-        dof = max(int((w > 0).sum()) - 3 * n_s - 2 - sum(k_of[t] for t in cur), 1)
+        dof = max(int((w > 0).sum()) - 3 * n_s - 1 - sum(k_of[t] for t in cur), 1)  # bins - (b, a, R) - sigma - terms
         pv = {}
         for t in sorted(cand):
             nxt = cur | {t}
@@ -543,13 +557,14 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
             with np.errstate(invalid="ignore", divide="ignore"):
                 chi = (fits[cur][1] - fits[nxt][1]) / (fits[nxt][1] / (dof - k_of[t]))
             pv[t] = float(gammaincc(0.5 * k_of[t], 0.5 * max(chi, 0.0))) if np.isfinite(chi) else 1.0
+            if abs(fits[nxt][0].halo_amp) > HALO_MAX:  # not a halo (a highlight, a bright rim): not taken
+                pv[t] = 1.0
         t = min(pv, key=pv.get)
         if pv[t] >= TERM_ALPHA:
             break
         cur = cur | {t}
         cand.discard(t)
-    o = fits[cur][0]
-    return o if abs(o.halo_amp) <= HALO_MAX else replace(o, halo_amp=0.0)  # without the halo
+    return fits[cur][0]
 
 
 class _Budget(Exception):

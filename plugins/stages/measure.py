@@ -80,11 +80,11 @@ two fields). Before the limb term (last round's notes): limb 0.85 (10 px/d) and 
 On issue 13's realistic fields (``tests/test_accuracy_independent.py``, four 1024^2 fields
 per resolution: PSF 0.10, 0.15, 0.20, 0.25 d, every effect) the edge fit against the
 integral of the same labels, median / p95 %, on three seed sets (the test's, +7000,
-+9000): 10 px/d 1.17 / 5.2, 1.31 / 7.3, 1.38 / 8.1 against 6.45 / 14.6, 4.08 / 13.5,
-3.93 / 14.3; 20 px/d 2.09 / 8.8, 1.03 / 3.5, 0.75 / 4.6 against 5.55 / 15.9, 4.48 / 12.4,
++9000): 10 px/d 1.18 / 5.2, 1.32 / 7.3, 1.36 / 8.1 against 6.45 / 14.6, 4.08 / 13.5,
+3.93 / 14.3; 20 px/d 1.89 / 8.8, 1.03 / 3.5, 0.76 / 4.6 against 5.55 / 15.9, 4.48 / 12.4,
 2.90 / 11.7. What the edge fit does not fix (its module notes): a limb under ``R / sigma``
 3 (fields at 0.2-0.25 d: about 10 x the limb amplitude, up to +4 %), a halo narrower than
-half the blur (+2 to +3.5 %) and the highlight (-1.5 to +0.7 %).
+half the blur (+2 to +3.5 %) and the highlight (-1.3 to +0.7 %).
 
 So ``d_um`` is the edge-profile diameter (``diameter = "edge"``): it is 2-6 x closer than
 the integral on every kind but one pair of fields, and where it does not hold it says so
