@@ -827,8 +827,9 @@ def iter_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
     A multi-page TIFF stack of 2-D grey pages is decoded page by page, so a 100-frame
     stack holds one frame in memory (the pixel budget applies per frame) and its first
     frame is ready after one page; any other file is read by :func:`read_micrographs`.
-    ``frames`` (frame indices) keeps only those frames (the pages of the others are not
-    decoded): several processes share the frames of one stack.
+    ``frames`` (frame indices) keeps only those frames (of a page-by-page stack, the pages
+    of the others are not decoded; any other file is read whole and filtered): several
+    processes share the frames of one stack.
 
     Raises
     ------

@@ -4,7 +4,10 @@ Scenes: ``tests/_truth_fields.py`` (independent of katimage), the look of
 ``benchmarks/bench_segmentation.py``'s acceptance scene (random, 35 % touching and
 overlapping, 8 bits, blur 2.6 px, 4096^2, 5600 particles), on another seed. Peak traced
 by ``tracemalloc`` over one run, in units of the image's bytes (the image itself not
-counted, as in the benchmark).
+counted, as in the benchmark). ``tracemalloc`` sees the allocations of Python and NumPy
+(scikit-image's and OpenCV's arrays included), not the C heaps inside those libraries
+(scikit-image's flood queue, OpenCV's work buffers): the benchmark reports the process's
+RSS growth beside it (13x).
 """
 
 from __future__ import annotations

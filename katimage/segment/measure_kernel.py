@@ -274,13 +274,17 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
     pending: dict[int, np.ndarray] = {}  # u8: (3, 256) histograms of particles that span strips
     samples: list[tuple] = []  # other dtypes: (row, median class, grey)
     nk = n * N_CLASSES
+    # float grey values are not whole numbers: their sums keep the order of one pass per strip
+    chunk = _PX_PER_CHUNK if image.dtype.kind in "ui" else max(W * (_ROWS_PER_STRIP + 2 * reach), 1)
 
     def strip(r0: int):
         """The sums of one row strip (None when no particle reaches it), in chunks of its pixels.
 
-        The integer-valued sums (counts, grey sums, coordinates: exact in float64) are added
-        chunk by chunk; the distances of the profile, in the order of the strip's pixels
-        (``np.add.at``, as one ``np.bincount`` of the strip would add them).
+        The integer-valued sums (counts, coordinates, the grey sums of an integer image: exact
+        in float64) are added chunk by chunk; a float image's strip is one chunk (its grey
+        sums in the order one ``np.bincount`` of the strip adds them); the distances of the
+        profile, in the order of the strip's pixels (``np.add.at``, as one ``np.bincount`` of
+        the strip would add them).
         """
         r1 = min(r0 + _ROWS_PER_STRIP, H)
         hit = (ey0 < r1) & (ey1 > r0)
@@ -315,8 +319,8 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             res["present"] = present
             res["prof_n"], res["prof_grey"], res["prof_r"] = np.zeros(npb), np.zeros(npb), np.zeros(npb)
         meds = []
-        for i in range(0, px_all.size, _PX_PER_CHUNK):
-            sl = slice(i, i + _PX_PER_CHUNK)
+        for i in range(0, px_all.size, chunk):
+            sl = slice(i, i + chunk)
             px, j, c, g = px_all[sl], j_all[sl], c_all[sl].astype(np.int64), g_all[sl]
             key = j * N_CLASSES + c
             res["grey_sum"] += np.bincount(key, weights=g.astype(np.float64), minlength=nk)

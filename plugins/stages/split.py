@@ -121,6 +121,8 @@ def _flood(neg_dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, connecti
         from skimage.segmentation._watershed_cy import watershed_raveled
     except ImportError:  # pragma: no cover - another scikit-image layout
         watershed_raveled = None
+    if not (neg_dist.flags.c_contiguous and markers.flags.c_contiguous and mask.flags.c_contiguous):
+        raise ValueError("_flood needs C-contiguous arrays: it floods markers in place through a flat view")
     if watershed_raveled is not None:
         conn, offset = _validate_connectivity(2, connectivity, None)
         neighbours = _offsets_to_raveled_neighbors(neg_dist.shape, conn, center=offset)

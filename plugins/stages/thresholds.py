@@ -341,16 +341,17 @@ def valley_level(image: np.ndarray, polarity: str, *, floor_sd: float = 5.0, spl
 def _far_local_sd(crop: np.ndarray, mode: float, bright: bool, size_px: int = 7) -> np.ndarray:
     """Local sd (:func:`~katimage.segment.polarity.local_sd`) of the pixels of ``crop`` on the far side of ``mode``, in raster order.
 
-    For integer images in row strips with a halo of ``size_px // 2`` rows (the window sums
-    of whole numbers are exact, so the strips give the values of the whole crop): about 20
-    bytes a pixel of the crop less at the peak. Float images in one piece.
+    For 8- and 16-bit integer images in row strips with a halo of ``size_px // 2`` rows (the
+    strips give the values of the whole crop there; for 32-bit integers a strip's values
+    differ by up to 128 from the whole crop's): about 20 bytes a pixel of the crop less at the
+    peak. Wider integers and float images in one piece.
     """
     from katimage.segment.polarity import local_sd
 
     def far(a):
         return a <= mode if bright else a >= mode
 
-    if crop.dtype.kind not in "ui":
+    if crop.dtype.kind not in "ui" or crop.dtype.itemsize > 2:
         return local_sd(crop, size_px)[far(crop)]
     h, half = crop.shape[0], size_px // 2
     out = []
