@@ -808,10 +808,26 @@ def _page_stack(path: Path):
     return tif, pages
 
 
+def _tiff_stack(path: Path):
+    """:func:`_page_stack` of a TIFF file, None for any other path."""
+    return _page_stack(path) if path.suffix.lower() in (".tif", ".tiff") and path.is_file() else None
+
+
 def stack_frames(path: str | os.PathLike) -> int:
-    """Frames of a multi-page TIFF stack that :func:`iter_micrographs` reads page by page, else 1."""
+    """Frames of a multi-page TIFF stack that :func:`iter_micrographs` reads page by page.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        An image file.
+
+    Returns
+    -------
+    int
+        The number of pages of a page-by-page stack, else 1 (any other file, read whole).
+    """
     path = Path(path)
-    stack = _page_stack(path) if path.suffix.lower() in (".tif", ".tiff") and path.is_file() else None
+    stack = _tiff_stack(path)
     if stack is None:
         return 1
     tif, pages = stack
@@ -837,7 +853,7 @@ def iter_micrographs(path: str | os.PathLike, px_um: float | None = None, *,
         As :func:`read_micrographs`; a page that cannot be decoded names its frame.
     """
     path = Path(path)
-    stack = _page_stack(path) if path.suffix.lower() in (".tif", ".tiff") and path.is_file() else None
+    stack = _tiff_stack(path)
     if stack is None:
         for mg in read_micrographs(path, px_um=px_um, magnification_table=magnification_table):
             if frames is None or mg.frame in frames:
