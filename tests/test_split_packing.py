@@ -73,7 +73,7 @@ def test_packed_cut_is_the_cut_of_the_crop(seed, connectivity):
 
 
 @pytest.mark.parametrize("connectivity", [1, 2])
-def test_flood_in_place_is_scikit_image_watershed(connectivity):
+def test_flood_in_place_is_scikit_image_watershed(connectivity, monkeypatch):
     # the split's flood calls scikit-image's priority flood on its own arrays (no float64,
     # int8 and padded copies): the labels must be those of the public function, ties included
     from skimage.segmentation import watershed
@@ -90,6 +90,11 @@ def test_flood_in_place_is_scikit_image_watershed(connectivity):
     markers[ys[pick], xs[pick]] = np.arange(1, 41)
     ref = watershed(-dist, markers, mask=own, connectivity=connectivity)
     got = markers.copy()
+
+    def no_fallback(*a, **k):
+        raise AssertionError("_flood fell back on skimage.segmentation.watershed (its copies: issue 16's memory)")
+
+    monkeypatch.setattr("skimage.segmentation.watershed", no_fallback)  # the in-place flood, not the public function
     _flood(-dist.astype(np.float64), got, own, connectivity)
     assert np.count_nonzero(ref) > 1000
     assert np.array_equal(got, ref)
