@@ -160,8 +160,7 @@ class Table:
             if col.dtype.kind == "f" and not np.all(np.isfinite(col)):
                 if name not in MAY_BE_EMPTY or np.any(np.isinf(col)):
                     raise InputError(f"column {name!r} has NaN or inf values; a table file never stores them")
-        for i in range(self._n):
-            w.writerow([_fmt(c[i], float_format) for c in cols])
+        w.writerows(zip(*[_fmt_column(c, float_format) for c in cols]))
         from katimage.imageio import atomic_write, display_name
 
         # a file name that is not valid UTF-8 is written with backslash escapes (\xff): the file stays UTF-8
@@ -170,6 +169,20 @@ class Table:
             with atomic_write(path, "w", encoding="utf-8", newline="") as fh:
                 fh.write(text)
         return text
+
+
+def _fmt_column(col: np.ndarray, float_format: str) -> list[str]:
+    """The cells of one column as :func:`_fmt` writes them, a column at a time (one Python
+    value per cell from ``tolist``, not a NumPy scalar)."""
+    if col.dtype.kind == "b":
+        return ["true" if v else "false" for v in col.tolist()]
+    if col.dtype.kind == "f":
+        fmt = float_format.format
+        cells = ["" if v != v else fmt(v) for v in col.tolist()]
+        return [t if ("." in t or "e" in t or "E" in t or "n" in t or not t) else t + ".0" for t in cells]
+    if col.dtype.kind in "iu":
+        return [str(v) for v in col.tolist()]
+    return [_fmt(v, float_format) for v in col]
 
 
 def _fmt(v: Any, float_format: str) -> str:
