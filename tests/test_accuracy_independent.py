@@ -71,8 +71,8 @@ def realistic(ppd: int):
 
 #: Targets the default pipeline misses today, with the figure measured (re-measured at each commit).
 MISSES = {
-    "ecd10": "median 1.18 %, p95 5.19 % (bias -0.2 %) misses 0.5 % / 2 %",
-    "ecd20": "median 1.89 %, p95 8.78 % (bias +0.7 %) misses 0.3 % / 1 %",
+    "ecd10": "median 1.19 %, p95 5.23 % (bias -0.3 %) misses 0.5 % / 2 %",
+    "ecd20": "median 1.81 %, p95 8.56 % (bias +0.8 %) misses 0.3 % / 1 %",
 }
 
 

@@ -311,19 +311,28 @@ def test_edge_fit_flags_a_blob_blurred_over_its_width():
     assert np.all(np.isfinite(np.asarray(t["d_um"])))
 
 
-def test_nelder_mead_steps_as_scipy():
-    """The edge fit's Nelder-Mead (kept out of the measure command's imports) takes scipy's steps."""
-    from scipy.optimize import minimize
+def test_levenberg_marquardt_finds_scipy_least_squares_minimum_within_bounds():
+    """The optics fit's Levenberg-Marquardt (kept out of the measure command's imports)
+    reaches scipy's bounded least-squares minimum, inside the box and on its bound."""
+    from scipy.optimize import least_squares
 
-    from katimage.segment.edge_profile import _nelder_mead
+    from katimage.segment.edge_profile import _levenberg_marquardt
 
-    f = lambda x: (1 - x[0]) ** 2 + 5 * (x[1] - x[0] ** 2) ** 2 + 0.3 * (x[2] - 0.5) ** 2  # noqa: E731
-    x0 = np.array([-0.5, 1.2, 2.0])
-    simplex = x0 + np.vstack([np.zeros(3), np.diag([0.2, 0.15, 0.5])])
-    for maxfev in (40, 400):
-        ref = minimize(f, x0, method="Nelder-Mead",
-                       options={"initial_simplex": simplex, "xatol": 1e-6, "fatol": 1e-9, "maxfev": maxfev}).x
-        np.testing.assert_allclose(_nelder_mead(f, simplex, xatol=1e-6, fatol=1e-9, maxfev=maxfev), ref, rtol=0, atol=1e-12)
+    t = np.linspace(0.0, 4.0, 60)
+    y = 2.0 * np.exp(-0.7 * t) + 0.3 * np.cos(2.0 * t) + 0.01 * np.random.default_rng(3).standard_normal(t.size)
+
+    def resid(x):
+        return x[0] * np.exp(-x[1] * t) + x[2] * np.cos(2.0 * t) - y
+
+    for hi in (np.inf, 0.2):  # the third parameter free, then held by its bound
+        lo_b, hi_b = np.array([0.0, 0.0, -1.0]), np.array([10.0, 5.0, hi])
+        x, cost = _levenberg_marquardt(resid, np.array([1.0, 0.2, 0.0]), lambda x: np.clip(x, lo_b, hi_b),
+                                       xtol=1e-9, ftol=1e-14, max_iter=200)
+        ref = least_squares(resid, [1.0, 0.2, 0.0], bounds=(lo_b, hi_b), xtol=1e-12, ftol=1e-14).x
+        np.testing.assert_allclose(x, ref, atol=2e-5)
+        assert cost == pytest.approx(float(resid(x) @ resid(x)), rel=1e-12)
+        assert np.all(x <= hi_b) and np.all(x >= lo_b)
+    assert x[2] == 0.2
 
 
 def test_dome_table_is_the_blurred_projected_thickness():

@@ -37,8 +37,18 @@ The optics (``sigma``, ``eta``, ``w``, ``lambda``) are shared by the whole image
 estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized particles
 whose profile is whole (no neighbour, frame or two-label zone takes pixels out of it; the
 caller picks them), on the sum of their fits' residuals, each divided by its profile's own
-spread about its mean (a fixed, model-independent weight), by Nelder-Mead from the
-edge-gradient blur estimate. The blur is always fitted; the halo (2 parameters) and the
+spread about its mean (a fixed, model-independent weight), by bounded Levenberg-Marquardt
+steps (:func:`_levenberg_marquardt`) from the edge-gradient blur estimate: the cost is a sum
+of squares whose residuals are smooth in the optics (the sample's radii take a fixed
+``_OPTICS_STEPS`` = 3 Gauss-Newton steps from one warm start per trial), so a step costs one
+evaluation per parameter plus one. On a crowded 4096^2 field (80 particles, blur + halo +
+limb) that is 89 evaluations of the sample's fits where Nelder-Mead took 295 (and stopped
+at its budget of 150 in the four-parameter fit, short of its minimum): 2.65 -> 0.79 s of CPU,
+each fit's cost equal or lower. The test scenes' figures moved within their noise
+(10 px/d 1.18 / 5.19 -> 1.19 / 5.23 %, 20 px/d 1.89 / 8.78 -> 1.81 / 8.56 %; seed sets
++7000 and +9000: 1.32, 1.36 -> 1.33, 1.38 % and 1.03, 0.76 -> 0.95, 0.76 %). A sample of
+240 instead of 80 moved the 10 px/d fields by -0.3 to +0.6 % with no consistent sign (1.05,
+1.43, 1.59 %) and was not kept. The blur is always fitted; the halo (2 parameters) and the
 limb (1) are added by forward selection, each only when an F test against the current
 model says the profiles call for it (``TERM_ALPHA`` = 1 %, the chi-square limit of
 ``F(k, dof)``, dof = bins - 3 per profile - 1 - the terms': thousands; a nominal level, the
@@ -140,7 +150,8 @@ _V = np.linspace(-24.0, 24.0, 769)
 _GL_POINTS, _GL_REACH = 40, 8.5  # quadrature of the tables (_disc_tables)
 _CHUNK = 1024  # particles per fitting block (bounds the (n, K, bins) temporaries; the unit of the threads)
 OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
-_NM_EVALS = 150
+_OPTICS_STEPS = 3  # Gauss-Newton steps of the sample's radii per trial optics (fit_optics)
+_LM_ITER = 30  # most Levenberg-Marquardt steps of one optics fit
 #: largest halo amplitude (share of the contrast) taken for a halo (fit_optics)
 HALO_MAX = 0.6
 #: significance level of the optics' halo and limb terms (fit_optics: a term the profiles do not call for is left out)
@@ -358,9 +369,15 @@ def _lsq(w, g, cols):
     return sse, c
 
 
-def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int = 6, tabulated: bool = False):
+def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int = 6, tabulated: bool = False,
+               tol_px: float = 1e-4, resid: bool = False):
     """Radius by a coarse grid and Gauss-Newton steps (the linear contrast and background
-    solved with it at each step); ``at_edge`` where it leaves ``r0 +- span``."""
+    solved with it at each step); ``at_edge`` where it leaves ``r0 +- span``.
+
+    The steps stop once every radius moves by less than ``tol_px`` (0: always ``iters``
+    steps, which makes the result a smooth function of the optics). ``resid``: the
+    (n, bins) residuals ``g - b - a B(R)`` are returned as a sixth item.
+    """
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = (w * g).sum(1) / w.sum(1)
     mean = np.where(np.isfinite(mean), mean, 0.0)
@@ -387,10 +404,13 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
             d = np.where(np.isfinite(c[:, 2]) & (c[:, 1] != 0), c[:, 2] / c[:, 1], 0.0)
         d = np.clip(np.nan_to_num(d), -step_max, step_max)
         R = np.maximum(R + d, 0.3)
-        if np.max(np.abs(d)) < 1e-4:
+        if np.max(np.abs(d)) < tol_px:
             break
-    e, c = _lsq(w, g, [one, _basis(r, R, o, tabulated)[0]])
+    B = _basis(r, R, o, tabulated)[0]
+    e, c = _lsq(w, g, [one, B])
     at_edge = np.abs(R - r0) > span
+    if resid:
+        return R, c[:, 1], c[:, 0] + mean, e, at_edge, g - c[:, :1] - c[:, 1:2] * B
     return R, c[:, 1], c[:, 0] + mean, e, at_edge
 
 
@@ -500,36 +520,42 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
         mean = (w * g).sum(1) / w.sum(1)
         sst = (w * (g - mean[:, None]) ** 2).sum(1)  # each profile's own spread: model-independent
     R_warm = _fit_block(w, g, r, r0, EdgeOptics(s0), span_px)[0]
+    root_w = np.sqrt(w / sst[:, None])
 
-    def cost(o: EdgeOptics) -> float:
-        _, a, _, e, _ = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=3)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            c = e / sst
-        c = c[np.isfinite(c)]
-        return float(np.sum(c)) if c.size else np.inf
+    def residuals(o: EdgeOptics) -> np.ndarray:
+        """Each profile's residuals, weighted by its pixels over its own spread: the cost is
+        their sum of squares. The radii take ``_OPTICS_STEPS`` Gauss-Newton steps from
+        ``R_warm`` (a fixed number: the residuals are a smooth function of the optics)."""
+        res = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=_OPTICS_STEPS, tol_px=0.0, resid=True)[5]
+        res = root_w * res
+        return np.where(np.isfinite(res), res, 0.0).ravel()  # a singular profile weighs nothing
 
     lo, hi = 0.5 * s0, 3.0 * s0
     x_start = {"sigma": np.log(s0), "halo_amp": 0.0, "halo_w": np.log(0.7 * s0), "limb": 0.0}
-    steps = {"sigma": 0.2, "halo_amp": 0.15, "halo_w": 0.5, "limb": 0.15}
-    f0 = cost(EdgeOptics(s0))
 
     def fit(terms: frozenset, start: dict) -> tuple[EdgeOptics, float, dict]:
-        """Optics with the terms ``terms`` (Nelder-Mead from ``start``): (optics, cost, parameters)."""
+        """Optics with the terms ``terms`` (Levenberg-Marquardt from ``start``): (optics, cost, parameters)."""
         names = ["sigma"] + [k for k in ("halo_amp", "halo_w") if "halo" in terms] + (["limb"] if "limb" in terms else [])
+
+        def box(x) -> np.ndarray:
+            """``x`` within the bounds (log sigma in [lo, hi]; a halo narrower than half the
+            blur is an edge shift, not a halo: log w in [log 0.5 sigma, log 3 sigma])."""
+            p = dict(zip(names, x))
+            p["sigma"] = float(np.clip(p["sigma"], np.log(lo), np.log(hi)))
+            if "halo" in terms:
+                p["halo_amp"] = float(np.clip(p["halo_amp"], -1.0, 1.0))
+                p["halo_w"] = float(np.clip(p["halo_w"], p["sigma"] + np.log(0.5), p["sigma"] + np.log(3.0)))
+            if "limb" in terms:
+                p["limb"] = float(np.clip(p["limb"], -LIMB_MAX, LIMB_MAX))
+            return np.array([p[k] for k in names])
 
         def optics(x) -> EdgeOptics:
             p = dict(x_start, **dict(zip(names, x)))
-            sig = float(np.clip(np.exp(p["sigma"]), lo, hi))
-            # a ring narrower than half the blur is an edge shift, not a halo: it is not fitted
-            return EdgeOptics(sig, float(np.clip(p["halo_amp"], -1.0, 1.0)) if "halo" in terms else 0.0,
-                              float(np.clip(np.exp(p["halo_w"]), 0.5 * sig, 3.0 * sig)),
-                              float(np.clip(p["limb"], -LIMB_MAX, LIMB_MAX)) if "limb" in terms else 0.0)
+            return EdgeOptics(float(np.exp(p["sigma"])), float(p["halo_amp"]) if "halo" in terms else 0.0,
+                              float(np.exp(p["halo_w"])), float(p["limb"]) if "limb" in terms else 0.0)
 
-        x0 = np.array([start[k] for k in names])
-        simplex = x0 + np.vstack([np.zeros(x0.size), np.diag([steps[k] for k in names])])
-        x = _nelder_mead(lambda x: cost(optics(x)), simplex, xatol=0.005, fatol=1e-4 * f0, maxfev=_NM_EVALS)
-        o = optics(x)
-        return o, cost(o), dict(start, **dict(zip(names, x)))
+        x, f = _levenberg_marquardt(lambda x: residuals(optics(x)), box(np.array([start[k] for k in names])), box)
+        return optics(x), f, dict(start, **dict(zip(names, x)))
 
     # forward selection: from the blur alone, add the term (halo or limb) whose F test against
     # the current model has the smallest p-value, while that p-value is under TERM_ALPHA
@@ -546,7 +572,8 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     o0 = fits[cur][0]
     if o0.sigma_px < SIGMA_MIN_PX:  # a hard rendering: the edge model is not used (fit_radii)
         return o0
-    rho = float(np.median(_fit_block(w, g, r, r0, o0, span_px, R_start=R_warm, iters=3)[0])) / o0.sigma_px
+    rho = float(np.median(_fit_block(w, g, r, r0, o0, span_px, R_start=R_warm, iters=_OPTICS_STEPS, tol_px=0.0)[0])) \
+        / o0.sigma_px
     cand = set(k_of) if rho >= RHO_LIMB else {"halo"}
     while cand:
         dof = max(int((w > 0).sum()) - 3 * n_s - 1 - sum(k_of[t] for t in cur), 1)  # bins - (b, a, R) - sigma - terms
@@ -567,68 +594,63 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     return fits[cur][0]
 
 
-class _Budget(Exception):
-    pass
+def _levenberg_marquardt(resid, x0: np.ndarray, box, *, h: float = 1e-4, xtol: float = 1e-3, ftol: float = 1e-7,
+                         max_iter: int = _LM_ITER) -> np.ndarray:
+    """Least squares ``min |resid(x)|^2`` by Levenberg-Marquardt steps (Marquardt 1963;
+    Nocedal & Wright 2006, ch. 10) within the bounds that ``box`` projects onto.
 
+    The Jacobian is taken by forward differences of step ``h``, pointed away from an upper
+    bound; a parameter on its bound that the step would push outward is held there for that
+    step (the step is solved for the others). The damping scales the normal matrix's diagonal. Stops when an accepted step moves every
+    parameter by less than ``xtol``, or lowers the cost by less than ``ftol`` of it, or
+    after ``max_iter`` steps (each costs ``len(x) + 1`` evaluations of ``resid``).
 
-def _nelder_mead(f, simplex: np.ndarray, *, xatol: float, fatol: float, maxfev: int) -> np.ndarray:
-    """Nelder-Mead (Nelder & Mead 1965; the steps and stopping rule of ``scipy.optimize``'s
-    ``Nelder-Mead``, which the measure command does not import for its start-up time).
-
-    Returns the best vertex when the simplex is within ``xatol`` and its values within
-    ``fatol``, or after ``maxfev`` evaluations.
+    Returns
+    -------
+    x : ndarray
+        The best parameters found.
+    cost : float
+        ``|resid(x)|^2``.
     """
-    calls = [0]
-
-    def fun(x):
-        if calls[0] >= maxfev:
-            raise _Budget
-        calls[0] += 1
-        return f(x)
-
-    sim = np.array(simplex, dtype=np.float64)
-    n = sim.shape[1]
-    fsim = np.full(n + 1, np.inf)
-    try:
-        for k in range(n + 1):
-            fsim[k] = fun(sim[k])
-        order = np.argsort(fsim)
-        sim, fsim = sim[order], fsim[order]
-        it = 0
-        while calls[0] < maxfev and it < 200 * n:
-            if np.max(np.abs(sim[1:] - sim[0])) <= xatol and np.max(np.abs(fsim[0] - fsim[1:])) <= fatol:
+    x = np.asarray(x0, np.float64)
+    r = resid(x)
+    f = float(r @ r)
+    lam = 1e-3
+    for _ in range(max_iter):
+        J = np.empty((r.size, x.size))
+        for k in range(x.size):
+            xk = x.copy()
+            xk[k] += h
+            if box(xk)[k] != xk[k]:  # at the upper bound: step down
+                xk[k] -= 2.0 * h
+            J[:, k] = (resid(xk) - r) / (xk[k] - x[k])
+        A = J.T @ J
+        gr = J.T @ r
+        while True:
+            free = np.ones(x.size, bool)
+            for _ in range(2):  # a parameter on its bound that the step pushes outward is held there
+                step = np.zeros_like(x)
+                Af = A[np.ix_(free, free)]
+                try:
+                    step[free] = np.linalg.solve(Af + lam * np.diag(np.maximum(np.diag(Af), 1e-12)), -gr[free])
+                except np.linalg.LinAlgError:
+                    pass
+                x_new = box(x + step)
+                held = (x_new != x + step) & (x_new == x)
+                if not (held & free).any():
+                    break
+                free &= ~held
+            r_new = resid(x_new)
+            f_new = float(r_new @ r_new)
+            if f_new < f:
+                lam = max(lam / 3.0, 1e-9)
                 break
-            xbar = sim[:-1].mean(0)
-            xr = 2.0 * xbar - sim[-1]
-            fxr = fun(xr)
-            shrink = False
-            if fxr < fsim[0]:
-                xe = 3.0 * xbar - 2.0 * sim[-1]
-                fxe = fun(xe)
-                sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
-            elif fxr < fsim[-2]:
-                sim[-1], fsim[-1] = xr, fxr
-            elif fxr < fsim[-1]:
-                xc = 1.5 * xbar - 0.5 * sim[-1]
-                fxc = fun(xc)
-                if fxc <= fxr:
-                    sim[-1], fsim[-1] = xc, fxc
-                else:
-                    shrink = True
-            else:
-                xcc = 0.5 * xbar + 0.5 * sim[-1]
-                fxcc = fun(xcc)
-                if fxcc < fsim[-1]:
-                    sim[-1], fsim[-1] = xcc, fxcc
-                else:
-                    shrink = True
-            if shrink:
-                for j in range(1, n + 1):
-                    sim[j] = sim[0] + 0.5 * (sim[j] - sim[0])
-                    fsim[j] = fun(sim[j])
-            it += 1
-            order = np.argsort(fsim)
-            sim, fsim = sim[order], fsim[order]
-    except _Budget:
-        pass
-    return sim[int(np.argmin(fsim))]
+            lam *= 4.0
+            if lam > 1e8:  # no downhill step: at the minimum to the Jacobian's accuracy
+                return x, f
+        moved = np.max(np.abs(x_new - x))
+        gain = f - f_new
+        x, r, f = x_new, r_new, f_new
+        if moved < xtol or gain < ftol * f:
+            break
+    return x, f
