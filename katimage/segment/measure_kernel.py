@@ -326,26 +326,28 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             res["grey_sum"] += np.bincount(key, weights=g.astype(np.float64), minlength=nk)
             res["n_px"] += np.bincount(key, minlength=nk)
             del key
+            yy = px // W  # row in the strip, column: once per chunk
+            xx = px - yy * W
             part = (c >= 2) & (c <= 4)
-            jp, pp = j[part], px[part]
-            res["sy"] += np.bincount(jp, weights=(pp // W + r0).astype(np.float64), minlength=n)
-            res["sx"] += np.bincount(jp, weights=(pp % W).astype(np.float64), minlength=n)
-            del part, jp, pp
+            jp = j[part]
+            res["sy"] += np.bincount(jp, weights=(yy[part] + r0).astype(np.float64), minlength=n)
+            res["sx"] += np.bincount(jp, weights=xx[part].astype(np.float64), minlength=n)
+            del part, jp
             if profile is not None:
-                rr = np.hypot(px // W + (r0 - pcy[j]), px % W - pcx[j])
+                cy, cx = pcy[j], pcx[j]
+                rr = np.hypot(yy + (r0 - cy), xx - cx)
                 kb = np.floor((rr - pr0[j] + half) / bin_px)
                 inb = (kb >= 0) & (kb < nb)
                 if mixed is not None and crowd_strip:  # near two particles, or mirroring such a pixel
-                    yy, xx = px // W + r0, px % W
+                    yy += r0
                     bad = _bit(mixed, yy, xx)
-                    my = np.clip(np.rint(2.0 * pcy[j] - yy), 0, H - 1).astype(np.int64)
-                    del yy
-                    mx = np.clip(np.rint(2.0 * pcx[j] - xx), 0, W - 1).astype(np.int64)
-                    del xx
+                    my = np.clip(np.rint(2.0 * cy - yy), 0, H - 1).astype(np.int64)
+                    mx = np.clip(np.rint(2.0 * cx - xx), 0, W - 1).astype(np.int64)
                     bad |= _bit(mixed, my, mx)
                     del my, mx
                     inb &= ~bad
                     del bad
+                del cy, cx
                 kk = local[j[inb]] * nb + kb[inb].astype(np.int64)
                 res["prof_n"] += np.bincount(kk, minlength=npb)
                 res["prof_grey"] += np.bincount(kk, weights=g[inb].astype(np.float64), minlength=npb)
@@ -353,7 +355,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
                 del rr, kb, inb, kk
             med = c >= 3
             meds.append((j[med], c[med] - 3, g[med]))
-            del px, j, c, g, med
+            del px, j, c, g, med, yy, xx
         jm, cm, gm = (np.concatenate(v) for v in zip(*meds)) if meds else (j_all, c_all.astype(np.int64), g_all)
         del meds, px_all, j_all, c_all, g_all  # before the next strip's (bounded temporaries)
         if not u8:
