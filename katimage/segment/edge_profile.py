@@ -293,6 +293,13 @@ def _disc_dome_cells() -> np.ndarray:
 
 
 @lru_cache(maxsize=4)
+def _shape_cells(o: EdgeOptics) -> np.ndarray:
+    """The shape's columns of :func:`_cells` alone (contiguous: a look-up of the shape
+    without its derivative gathers half the bytes)."""
+    return _frozen(np.ascontiguousarray(_cells(o)[:, :4]))
+
+
+@lru_cache(maxsize=4)
 def _cells(o: EdgeOptics) -> np.ndarray:
     """Cell coefficients of the whole model shape ``(1 + limb_amp) P - limb_amp D + halo_amp H``
     (:func:`_halo`) and of its radius derivative (the bilinear form is linear in the table):
@@ -322,8 +329,10 @@ def _lookup(rho: np.ndarray, v: np.ndarray, tab: np.ndarray) -> list:
     return [c[..., q] + c[..., q + 1] * wj + c[..., q + 2] * wi + c[..., q + 3] * wij for q in range(0, tab.shape[1], 4)]
 
 
-def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Model shape ``B`` and ``dB/dR`` at bin radii ``r`` (n, bins) for radii ``R`` (n,).
+def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False,
+           deriv: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """Model shape ``B`` and ``dB/dR`` at bin radii ``r`` (n, bins) for radii ``R`` (n,)
+    (``deriv=False``: ``dB/dR`` is None, and a tabulated look-up fetches the shape only).
 
     ``tabulated``: from one table of the whole model (:func:`_cells`, built once per optics:
     for many profiles); else the disc and dome tables and the halo evaluated at the bins (for
@@ -334,6 +343,8 @@ def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False)
     s = o.sigma_px
     rho, v = (R / s)[:, None], (r - R[:, None]) / s
     if tabulated:
+        if not deriv:
+            return _lookup(rho, v, _shape_cells(o))[0], None
         B, dB = _lookup(rho, v, _cells(o))
         return B, dB / s
     if o.limb_amp != 0.0:
@@ -390,7 +401,7 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
         R = r0.copy()
         for off in offs:
             Rt = np.maximum(r0 + off, 0.3)
-            e, _ = _lsq(w, g, [one, _basis(r, Rt, o, tabulated)[0]])
+            e, _ = _lsq(w, g, [one, _basis(r, Rt, o, tabulated, deriv=False)[0]])
             e = np.where(np.isfinite(e), e, np.inf)
             take = e < best
             best[take], R[take] = e[take], Rt[take]
@@ -406,7 +417,7 @@ def _fit_block(w, g, r, r0, o: EdgeOptics, span: float, R_start=None, iters: int
         R = np.maximum(R + d, 0.3)
         if np.max(np.abs(d)) < tol_px:
             break
-    B = _basis(r, R, o, tabulated)[0]
+    B = _basis(r, R, o, tabulated, deriv=False)[0]
     e, c = _lsq(w, g, [one, B])
     at_edge = np.abs(R - r0) > span
     if resid:
