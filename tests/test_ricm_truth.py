@@ -180,6 +180,17 @@ def test_summary_counts_flags_and_refuses_without_accepted_contacts():
                             + ["not resolvable: fringe contrast too low (amplitude/noise = 0.2)"]))
     assert blobs["n"] == 0 and blobs["status"] == "refused" and blobs["findings"][0]["code"] == "not_ricm"
     assert summarize(table([]))["status"] == "refused"
+    # one accepted contact: no spread, no interval of the mean; its own uncertainty instead (never "+- 0")
+    from katimage.ricm.measure import summary_line
+
+    one = table(["ok", "flagged: poor fit (reduced chi2 = 9.1: ...)"])
+    one = Table({**{c: one[c] for c in one.columns}, "gamma_err_J_m2": np.array([0.25, 0.5])})
+    s1 = summarize(one)
+    assert s1["n"] == 1 and s1["sd"] is None and s1["ci_low"] is None and s1["u_one"] == 0.25
+    line = summary_line(s1)
+    assert "Gamma = 1 +- 0.25 J/m2" in line and "one contact" in line and "+- 0 " not in line, line
+    assert "no interval" in summary_line(summarize(table(["ok"])))  # no _err_ column: no uncertainty claimed
+    assert "sd between contacts" in summary_line(s) and "n = 2" in summary_line(s)
 
 
 def test_not_an_ricm_image_gives_no_gamma():
@@ -216,7 +227,8 @@ def test_cli_psf_from_reference_image_and_honest_summary(tmp_path, capsys):
     t = read_csv(out)
     assert t["status"][0] == "ok" and abs(t["a0_um"][0] / 2.8 - 1) < 0.02
     assert t["psf_sigma_um"][0] == pytest.approx(sigma, abs=5e-4) and t["psf_err_um"][0] > 0
-    assert "1 contacts: 1 ok, 0 flagged, 0 not resolvable" in text and "Gamma (Eq. 14, 1 ok contacts)" in text
+    assert "1 contacts: 1 ok, 0 flagged, 0 not resolvable" in text and "Eq. 14 over 1 ok contact: Gamma = " in text
+    assert "from one contact, n = 1: no spread" in text and "+/- 0 " not in text
     # an image without fringes: a verdict, never a Gamma
     flat = np.random.default_rng(0).poisson(2000, (150, 150)).astype(np.uint16)
     write_tiff(tmp_path / "flat.tif", flat, 0.2)

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from katimage.batch.contacts import MIN_CONTACT_SIDE_PX
     from katimage.errors import KatimageError, OutputError
     from katimage.imageio import atomic_path, check_measurable, check_writable, read_micrographs
-    from katimage.ricm.measure import calibrate_psf, measure_contacts, summarize
+    from katimage.ricm.measure import calibrate_psf, measure_contacts, summarize, summary_line
     from katimage.ricm.optics import Optics
     from katimage.table import Table
 
@@ -127,9 +127,8 @@ def run(args: argparse.Namespace) -> int:
     for f in summary["findings"]:
         print(f"  {f['severity']} [{f['code']}]: {f['message']}" + (f"; fix: {f['fix']}" if f["fix"] else ""))
     if summary["n"] and pair is not None:
-        print(f"Gamma (Eq. 14, {summary['n']} ok contacts) = {summary['mean']:.4g} +/- {summary['sd']:.3g} J/m2 (sd), "
-              f"median {summary['median']:.4g}, {summary['level']:.0%} interval of the mean "
-              f"[{summary['ci_low']:.4g}, {summary['ci_high']:.4g}]")
+        n = summary["n"]
+        print(f"Eq. 14 over {n} ok contact{'' if n == 1 else 's'}: {summary_line(summary)}")
     elif summary["status"] == "refused":
         print("Gamma: refused (no accepted contact)")
     if failed:

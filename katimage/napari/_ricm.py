@@ -73,7 +73,7 @@ def _reasons(codes: dict[str, int]) -> str:
 
 
 def summary_text(table: Table, accepted: np.ndarray) -> str:
-    """Gamma (Eq. 14) over the accepted contacts only (mean, sd, median, n, 95 % interval),
+    """Gamma (Eq. 14) over the accepted contacts only (:func:`katimage.ricm.measure.summary_line`),
     and how many contacts were flagged or not resolvable, and why.
 
     The verdict is the batch's (:func:`katimage.ricm.measure.summarize` of the whole
@@ -83,7 +83,7 @@ def summary_text(table: Table, accepted: np.ndarray) -> str:
     the flagged ones accepted by hand (said so). With no accepted contact the summary is
     a verdict, not a number.
     """
-    from katimage.ricm.measure import summarize
+    from katimage.ricm.measure import summarize, summary_line
 
     acc = np.asarray(accepted, dtype=bool)
     whole = summarize(table)
@@ -106,6 +106,5 @@ def summary_text(table: Table, accepted: np.ndarray) -> str:
     hand = f", {by_hand} of them flagged and accepted by hand" if by_hand else ""
     # the accepted contacts, and only they: a flagged one is in the set only when accepted by hand
     s = summarize(table.filter(acc), include_flagged=by_hand > 0)
-    return (f"{head}.\n{int(acc.sum())} accepted{hand}: Gamma = {s['mean']:.4g} +- {s['sd']:.3g} J/m2 "
-            f"(median {s['median']:.4g} J/m2, n = {s['n']}, 95 % CI of the mean [{s['ci_low']:.4g}, "
-            f"{s['ci_high']:.4g}] J/m2); flagged contacts are excluded unless accepted by hand")
+    return (f"{head}.\n{int(acc.sum())} accepted{hand}: {summary_line(s)}; flagged contacts are excluded unless "
+            "accepted by hand")

@@ -46,7 +46,8 @@ from katimage.ricm.optics import Optics, first_ring_radius_um
 from katimage.table import Table
 
 __all__ = ["ContactResult", "window_radius_um", "measure_contact", "measure_contacts", "summarize", "results_table",
-           "status_reasons", "REASON_CODES", "A0_INTERVAL_LEVEL", "calibrate_psf", "gamma_rel_uncertainty"]
+           "status_reasons", "REASON_CODES", "A0_INTERVAL_LEVEL", "calibrate_psf", "gamma_rel_uncertainty",
+           "summary_line"]
 
 #: Level of the a0 interval of the contact table (columns ``a0_p05_um``, ``a0_p95_um``). The
 #: errors are not Gaussian over contacts: on independently rendered contacts (PSF estimated,
@@ -380,7 +381,9 @@ def summarize(table: Table, *, column: str = "gamma_J_m2", include_flagged: bool
     dict
         ``n, mean, sd, median, sem, ci_low, ci_high, level`` over the accepted contacts
         (zeros when n = 0 -- then ``status`` is ``"refused"``: a verdict, not a number; sd,
-        sem and the interval are 0 for n = 1), and
+        sem and the interval are None for n = 1: one contact has no spread), ``u_one``
+        (for n = 1, the contact's own standard uncertainty from the ``_err_`` column of
+        ``column``, e.g. ``gamma_err_J_m2``, when the table has it; else None), and
 
         - ``n_total, n_ok, n_flagged, n_not_resolvable``;
         - ``flag_reasons``, ``not_resolvable_reasons``: ``{reason code: count}``
@@ -444,13 +447,35 @@ def summarize(table: Table, *, column: str = "gamma_J_m2", include_flagged: bool
              "findings": [as_dict(f) for f in findings], "verdict": "; ".join(f.line() for f in findings)}
     if n == 0:
         return {"n": 0, "mean": 0.0, "sd": 0.0, "median": 0.0, "sem": 0.0, "ci_low": 0.0, "ci_high": 0.0,
-                "level": level, **extra}
+                "level": level, "u_one": None, **extra}
     mean, med = float(v.mean()), float(np.median(v))
-    sd = float(v.std(ddof=1)) if n > 1 else 0.0
+    if n == 1:  # no spread between contacts to measure: no sd, no interval of the mean
+        head, _, tail = column.partition("_")
+        err = f"{head}_err_{tail}"
+        u = float(np.asarray(table[err], np.float64)[use][0]) if err in table.columns else None
+        return {"n": 1, "mean": mean, "sd": None, "median": med, "sem": None, "ci_low": None, "ci_high": None,
+                "level": level, "u_one": u if u is not None and math.isfinite(u) else None, **extra}
+    sd = float(v.std(ddof=1))
     sem = sd / math.sqrt(n)
-    t = float(stats.t.ppf(0.5 + level / 2, n - 1)) if n > 1 else 0.0
+    t = float(stats.t.ppf(0.5 + level / 2, n - 1))
     return {"n": n, "mean": mean, "sd": sd, "median": med, "sem": sem, "ci_low": mean - t * sem,
-            "ci_high": mean + t * sem, "level": level, **extra}
+            "ci_high": mean + t * sem, "level": level, "u_one": None, **extra}
+
+
+def summary_line(s: dict, *, name: str = "Gamma", unit: str = "J/m2") -> str:
+    """One line for a :func:`summarize` result with ``n >= 1`` (CLI, napari).
+
+    ``n >= 2``: the mean, the sd between contacts, the median and the interval of the mean.
+    ``n = 1``: the value and that contact's own standard uncertainty, saying that one
+    contact gives no spread and no interval of the mean (never a "+- 0").
+    """
+    if s["n"] == 1:
+        u = f" +- {s['u_one']:.3g} {unit} (its own standard uncertainty)" if s.get("u_one") is not None \
+            else f" {unit} (no uncertainty: the table has none for it)"
+        return (f"{name} = {s['mean']:.4g}{u} from one contact, n = 1: no spread between contacts, no interval "
+                f"of the mean; measure more contacts for one")
+    return (f"{name} = {s['mean']:.4g} +- {s['sd']:.3g} {unit} (sd between contacts), median {s['median']:.4g} {unit}, "
+            f"n = {s['n']}, {s['level']:.0%} interval of the mean [{s['ci_low']:.4g}, {s['ci_high']:.4g}] {unit}")
 
 
 def calibrate_psf(table: Table, *, where: str = "reference image") -> tuple[float, float, int]:
