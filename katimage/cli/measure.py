@@ -112,6 +112,20 @@ def frame_chunks(paths, workers: int) -> list[tuple[int, range | None]]:
     One task per file (``frames`` None), but for fewer files than ``workers`` a multi-page
     stack is cut into runs of frames (two per worker it is given), so that the processes
     share its frames; each process starts once, not once a frame.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        The files, in the order of the output.
+    workers : int
+        Worker processes of the run.
+
+    Returns
+    -------
+    list of (int, range or None)
+        ``(index into paths, frames)``: ``None`` for the whole file, else a run of frame
+        indices; a file's runs are consecutive and in frame order (:func:`merge_records`
+        joins their records).
     """
     from katimage.imageio import stack_frames
 
@@ -134,6 +148,18 @@ def merge_records(recs: list[dict]) -> dict:
     """One file's record from the records of its runs of frames (in frame order), as one task gives it.
 
     A run that failed ends the file there: its record, with the lines of the runs before it.
+
+    Parameters
+    ----------
+    recs : list of dict
+        The records of one file's runs (:func:`frame_chunks`), each with ``tables``,
+        ``images``, ``verdicts``, ``lines`` (lists) and ``failed``.
+
+    Returns
+    -------
+    dict
+        The lists joined in frame order and ``failed`` False; or the first failed run's
+        record, its ``lines`` preceded by those of the runs before it.
     """
     for k, r in enumerate(recs):
         if r["failed"]:
