@@ -98,3 +98,22 @@ def test_flood_in_place_is_scikit_image_watershed(connectivity, monkeypatch):
     _flood(-dist.astype(np.float64), got, own, connectivity)
     assert np.count_nonzero(ref) > 1000
     assert np.array_equal(got, ref)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_regional_maxima_are_scikit_image_local_maxima(seed):
+    # the split finds the distance maxima itself (importing skimage.morphology costs 0.3-0.45 s):
+    # the same pixels as local_maxima, plateaus included (integer heights and the exact distance)
+    from skimage.morphology import local_maxima
+
+    from katimage.plugins.stages.split import _regional_maxima, exact_distance
+
+    rng = np.random.default_rng(seed)
+    own = np.zeros((70, 90), bool)
+    own[1:-1, 1:-1] = cv2.GaussianBlur(rng.random((68, 88)).astype(np.float32), (0, 0), 2.5) > 0.5
+    heights = (rng.integers(1, 4, own.shape) * own).astype(np.float32)  # many plateaus, some not maxima
+    for dist in (heights, exact_distance(own)):
+        ref = local_maxima(dist, footprint=np.ones((3, 3), bool), allow_borders=True) & own
+        got = _regional_maxima(dist, own)
+        assert np.count_nonzero(ref) > 20
+        assert np.array_equal(got, ref)

@@ -156,18 +156,19 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
         del lab_cv
         ring &= grown > 0  # 2 px either side of the outlines
         at = np.flatnonzero(ring)  # flat gathers: several times faster than (ys, xs) fancy indexing
-        lab_ring = np.take(grown, at).astype(np.int64)
+        lab_ring = np.take(grown, at)
+        if lab_ring.dtype != np.uint16:
+            lab_ring = lab_ring.astype(np.int64)
         del grown, ring
-        gx, gy = _sobel_rows(img, r0, r1, row0=a, height=H)
-        g_ring = np.hypot(np.take(gx, at), np.take(gy, at)) * np.float32(0.125)
-        del gx, gy
-        del img, at
-        # the largest gradient of each label: sort by label, reduce each run
+        gx, gy = _sobel_at(img, r0 - a + at // labels.shape[1], at % labels.shape[1])  # rows of img
+        g_ring = np.hypot(gx, gy) * np.float32(0.125)
+        del gx, gy, img, at
+        # the largest gradient of each label: sort by label (uint16: numpy's radix sort), reduce each run
         order = np.argsort(lab_ring, kind="stable")
         lab_ring, g_ring = lab_ring[order], g_ring[order]
         if lab_ring.size:
             starts = np.flatnonzero(np.r_[True, lab_ring[1:] != lab_ring[:-1]])
-            got = lab_ring[starts]
+            got = lab_ring[starts].astype(np.int64)
             per[got] = np.maximum(per[got], np.maximum.reduceat(g_ring, starts))
     ids = np.asarray(table["label"], np.int64)[use]
     gmax = per[ids]
@@ -181,29 +182,51 @@ def _edge_blur(image: np.ndarray, labels: np.ndarray, table) -> float:
     return float(np.median(sd / d_px[ok]))
 
 
-def _sobel_rows(img: np.ndarray, r0: int, r1: int, *, row0: int = 0, height: int | None = None):
-    """3 x 3 Sobel gradients ``gx, gy`` (float32, not scaled) of the image rows ``r0 .. r1``.
+def _sobel_at(img: np.ndarray, y: np.ndarray, x: np.ndarray):
+    """3 x 3 Sobel gradients ``gx, gy`` (float32, not scaled) of the float32 image ``img`` at the pixels ``(y, x)``.
 
-    ``img`` holds rows ``row0 ..`` of an image of ``height`` rows, including the rows above
-    and below ``r0 .. r1`` (borders reflected, ``BORDER_REFLECT_101``, as ``cv2.Sobel``; the
-    sums are taken in a fixed order, in float32). Whole-row arithmetic: no full-image
-    gradient images, and no per-pixel gathers.
+    ``img`` is a strip of an image: the rows above and below each pixel are in it, or the
+    pixel is on the image's first or last row. Borders are reflected (``BORDER_REFLECT_101``,
+    as ``cv2.Sobel``) and the sums are taken in a fixed order, in float32:
+    ``gx = (R0 + 2 R1 + R2) - (L0 + 2 L1 + L2)`` and ``gy = (L2 + 2 M2 + R2) - (L0 + 2 M0 + R0)``
+    (rows 0, 1, 2 above, at and below; columns L, M, R left, at and right). Each bracket is
+    a 1-2-1 sum of the strip (vertical for ``gx``, horizontal for ``gy``), taken once for
+    the strip with a reflected frame; the differences are taken at the pixels only (the
+    edge-blur figure needs the gradient on the rings around the outlines, a fifth of a
+    crowded field).
     """
     h, w = img.shape
-    h = h if height is None else int(height)
-    y = np.arange(r0, r1)
-    ym = np.where(y > 0, y - 1, min(1, h - 1)) - row0
-    yp = np.where(y < h - 1, y + 1, max(h - 2, 0)) - row0
-    # the rows above, at and below, each with its reflected left and right neighbour column
-    pad = np.empty((3, y.size, w + 2), np.float32)
-    for k, rows in enumerate((ym, y - row0, yp)):
-        pad[k, :, 1:-1] = img[rows]
-        pad[k, :, 0] = img[rows, min(1, w - 1)]
-        pad[k, :, -1] = img[rows, max(w - 2, 0)]
-    left, mid, right = pad[:, :, :-2], pad[:, :, 1:-1], pad[:, :, 2:]
-    gx = (right[0] + 2 * right[1] + right[2]) - (left[0] + 2 * left[1] + left[2])
-    gy = (left[2] + 2 * mid[2] + right[2]) - (left[0] + 2 * mid[0] + right[0])
+    i_up, i_dn = min(1, h - 1), max(h - 2, 0)  # the reflected rows above row 0 and below row h - 1
+    j_lf, j_rt = min(1, w - 1), max(w - 2, 0)
+    # vertical 1-2-1 sums (rows of img), a reflected column on each side
+    vert = np.empty((h, w + 2), np.float32)
+    _sum_121(img[:-2], img[1:-1], img[2:], vert[1:-1, 1:-1])
+    vert[0, 1:-1] = img[i_up] + 2 * img[0] + img[1 if h > 1 else 0]
+    vert[-1, 1:-1] = img[h - 2 if h > 1 else 0] + 2 * img[-1] + img[i_dn]
+    vert[:, 0] = vert[:, 1 + j_lf]
+    vert[:, -1] = vert[:, 1 + j_rt]
+    # horizontal 1-2-1 sums (columns of img), a reflected row above and below
+    horiz = np.empty((h + 2, w), np.float32)
+    _sum_121(img[:, :-2], img[:, 1:-1], img[:, 2:], horiz[1:-1, 1:-1])
+    horiz[1:-1, 0] = img[:, j_lf] + 2 * img[:, 0] + img[:, 1 if w > 1 else 0]
+    horiz[1:-1, -1] = img[:, w - 2 if w > 1 else 0] + 2 * img[:, -1] + img[:, j_rt]
+    horiz[0] = horiz[1 + i_up]
+    horiz[-1] = horiz[1 + i_dn]
+    at_v = y * (w + 2) + x + 1
+    at_h = (y + 1) * w + x
+    gx = vert.reshape(-1)[at_v + 1] - vert.reshape(-1)[at_v - 1]
+    gy = horiz.reshape(-1)[at_h + w] - horiz.reshape(-1)[at_h - w]
     return gx, gy
+
+
+def _sum_121(a: np.ndarray, b: np.ndarray, c: np.ndarray, out: np.ndarray) -> None:
+    """``out[...] = a + 2 * b + c`` (float32, in this order), without temporaries.
+
+    ``2 * b + a`` is ``a + 2 * b`` exactly (IEEE addition commutes), then ``+ c``.
+    """
+    np.multiply(b, 2, out=out)
+    out += a
+    out += c
 
 
 def _background_connected(labels: np.ndarray) -> float:

@@ -104,28 +104,40 @@ def exact_distance(mask: np.ndarray) -> np.ndarray:
     return np.sqrt(d, out=d)
 
 
+def _neighbour_offsets(width: int, connectivity: int) -> np.ndarray:
+    """(4,) or (8,) intp: flat offsets of the neighbours of a pixel in a C-ordered image ``width`` wide.
+
+    In the order of ``skimage.morphology._util._offsets_to_raveled_neighbors`` (by distance
+    from the centre, stable: the 4-neighbours up, left, right, down, then the diagonals),
+    the order in which the priority flood pushes a pixel's neighbours (its ties depend on
+    it). Computed here: importing ``skimage.morphology`` costs 0.3-0.45 s (``scipy.spatial``).
+    """
+    w = int(width)
+    four = [-w, -1, 1, w]
+    return np.array(four if connectivity == 1 else four + [-w - 1, -w + 1, w - 1, w + 1], dtype=np.intp)
+
+
 def _flood(neg_dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, connectivity: int) -> None:
     """``skimage.segmentation.watershed(neg_dist, markers, mask=mask, connectivity=connectivity)``, in place in ``markers``.
 
     ``neg_dist`` (h, w) float64, ``markers`` (h, w) int32 (0 outside ``mask``), ``mask``
     (h, w) bool with a background frame (every pixel of ``mask`` has its neighbours in the
-    array). The public function makes float64, int8 and padded copies of all three
-    (22 bytes a pixel); this calls the same priority flood of scikit-image on the arrays
-    themselves. The flood depends only on the values, the neighbourhood and the raster
-    order of the markers, which the missing pad leaves as they are: the same labels
-    (test ``tests/test_split_packing.py``). Falls back on the public function when
-    scikit-image's internals are not those of 0.21-0.26.
+    array, and h, w >= 3). The public function makes float64, int8 and padded copies of all
+    three (22 bytes a pixel); this calls the same priority flood of scikit-image on the
+    arrays themselves, with the neighbour offsets of :func:`_neighbour_offsets`. The flood
+    depends only on the values, the neighbourhood and the raster order of the markers,
+    which the missing pad leaves as they are: the same labels (test
+    ``tests/test_split_packing.py``). Falls back on the public function when scikit-image's
+    internals are not those of 0.21-0.26.
     """
     try:
-        from skimage.morphology._util import _offsets_to_raveled_neighbors, _validate_connectivity
         from skimage.segmentation._watershed_cy import watershed_raveled
     except ImportError:  # pragma: no cover - another scikit-image layout
         watershed_raveled = None
     if not (neg_dist.flags.c_contiguous and markers.flags.c_contiguous and mask.flags.c_contiguous):
         raise ValueError("_flood needs C-contiguous arrays: it floods markers in place through a flat view")
     if watershed_raveled is not None:
-        conn, offset = _validate_connectivity(2, connectivity, None)
-        neighbours = _offsets_to_raveled_neighbors(neg_dist.shape, conn, center=offset)
+        neighbours = _neighbour_offsets(neg_dist.shape[1], connectivity)
         strides = np.array(neg_dist.strides, dtype=np.intp) // neg_dist.itemsize
         try:
             watershed_raveled(neg_dist.reshape(-1), np.flatnonzero(markers), neighbours,
@@ -136,6 +148,57 @@ def _flood(neg_dist: np.ndarray, markers: np.ndarray, mask: np.ndarray, connecti
     from skimage.segmentation import watershed
 
     markers[...] = watershed(neg_dist, markers, mask=mask, connectivity=connectivity)
+
+
+def _regional_maxima(dist: np.ndarray, own: np.ndarray) -> np.ndarray:
+    """(h, w) bool: the pixels of ``own`` on a regional maximum of ``dist`` (8-connected plateaus).
+
+    ``skimage.morphology.local_maxima(dist, footprint=np.ones((3, 3)), allow_borders=True) & own``
+    for ``dist`` > 0 on ``own`` and ``own`` with a background frame, without importing
+    ``skimage.morphology`` (0.3-0.45 s, for ``scipy.spatial``). A pixel that is the largest
+    of its 3 x 3 neighbourhood is a candidate (few: a plateau's pixels); 8-adjacent
+    candidates have equal values, so each 8-connected piece of candidates lies on one
+    plateau. A piece is the whole plateau, hence a maximum, unless one of its pixels has an
+    8-neighbour of its value that is no candidate (the rest of the plateau, which has a
+    higher neighbour). The pieces are found among the candidates only (no full-frame
+    labelling).
+    """
+    dist = np.ascontiguousarray(dist, np.float32)
+    cand = (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & own
+    idx = np.flatnonzero(cand)
+    if idx.size < 2:
+        return cand
+    W = dist.shape[1]
+    flat_d, flat_c = dist.reshape(-1), cand.reshape(-1)
+    val = flat_d[idx]
+    bad = np.zeros(idx.size, bool)
+    us, vs = [], []
+    for off in (1, W - 1, W, W + 1):  # the frame keeps idx +- off inside the array
+        for o in (off, -off):
+            nb = idx + o
+            same = flat_d[nb] == val
+            bad |= same & ~flat_c[nb]
+        nb = idx + off
+        k = np.minimum(np.searchsorted(idx, nb), idx.size - 1)
+        hit = idx[k] == nb
+        us.append(np.flatnonzero(hit))
+        vs.append(k[hit])
+    u, v = np.concatenate(us), np.concatenate(vs)
+    root = np.arange(idx.size)
+    while u.size:  # minimum label over each piece: propagate along the edges, then jump
+        low = np.minimum(root[u], root[v])
+        new = root.copy()
+        np.minimum.at(new, u, low)
+        np.minimum.at(new, v, low)
+        new = new[new]
+        if np.array_equal(new, root):
+            break
+        root = new
+    drop = np.zeros(idx.size, bool)
+    drop[root[bad]] = True
+    cand.reshape(-1)[idx[drop[root]]] = False
+    return cand
+
 
 def _take_neighbours(flat: np.ndarray, idx: np.ndarray, width: int) -> None:
     """Give the pixels ``idx`` of the raveled label image ``flat`` (0 there) the label of a 4-neighbour, in place.
@@ -298,11 +361,8 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     array are those of each component on its own: the result is the per-component cut,
     without a Python loop over components.
     """
-    from skimage.morphology import local_maxima
-
     dist = exact_distance(own)
-    footprint = ndimage.generate_binary_structure(2, 2)
-    peaks = local_maxima(dist, footprint=footprint, allow_borders=True) & own
+    peaks = _regional_maxima(dist, own)
     nm, markers = cv2.connectedComponents(peaks.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     nm -= 1
     # only components with two maxima or more need a flood; the others are one part each
@@ -335,15 +395,21 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     sl = ndimage.find_objects(comp)
     boxes = [sl[i - 1] for i in ids]
     pos, packed_shape = _shelf_pack([(b[0].stop - b[0].start, b[1].stop - b[1].start) for b in boxes])
+    # one scatter of the components' pixels, by the shift of each component (no per-component copies)
+    shift_y, shift_x = np.zeros(n_comp, np.int64), np.zeros(n_comp, np.int64)
+    shift_y[ids] = [y - b[0].start for (y, _), b in zip(pos, boxes)]
+    shift_x[ids] = [x - b[1].start for (_, x), b in zip(pos, boxes)]
+    idx = np.flatnonzero(multi[comp])
+    j = comp.reshape(-1)[idx]
+    yy, xx = np.divmod(idx, comp.shape[1])
+    pidx = (yy + shift_y[j]) * packed_shape[1] + xx + shift_x[j]
+    del j, yy, xx, shift_y, shift_x
     own_p = np.zeros(packed_shape, bool)
+    own_p.reshape(-1)[pidx] = True
     dist_p = np.zeros(packed_shape, np.float64)
+    dist_p.reshape(-1)[pidx] = dist.reshape(-1)[idx]
     mark_p = np.zeros(packed_shape, np.int32)
-    for (y, x), b, i in zip(pos, boxes, ids.tolist()):
-        win = (slice(y, y + b[0].stop - b[0].start), slice(x, x + b[1].stop - b[1].start))
-        m = comp[b] == i
-        own_p[win] = m
-        dist_p[win] = np.where(m, dist[b], 0)
-        mark_p[win] = np.where(m, markers[b], 0)
+    mark_p.reshape(-1)[pidx] = markers.reshape(-1)[idx]
     del dist, markers
     np.negative(dist_p, out=dist_p)  # the flood descends -D (negation is exact, undone below)
     _flood(dist_p, mark_p, own_p, connectivity)
@@ -352,10 +418,8 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     edges, sad = _saddles(mark_p, dist_p, connectivity)  # whole components have no neighbours
     del dist_p
     basins = lut_c[comp]
-    for (y, x), b, i in zip(pos, boxes, ids.tolist()):
-        win = (slice(y, y + b[0].stop - b[0].start), slice(x, x + b[1].stop - b[1].start))
-        m = comp[b] == i
-        basins[b][m] = mark_p[win][m]
+    basins.reshape(-1)[idx] = mark_p.reshape(-1)[pidx]
+    del idx, pidx
     del comp, mark_p
     parent = np.arange(nm_all + 1)
 

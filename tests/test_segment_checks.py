@@ -1,0 +1,37 @@
+"""The image checks' figures: the edge-blur gradient taken at the ring pixels only."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from katimage.segment.checks import _sobel_at
+
+
+def _sobel_reference(img: np.ndarray):
+    """Full-frame 3 x 3 Sobel in float32, in the documented order, borders reflected (reflect 101)."""
+    p = np.pad(img, 1, mode="reflect")  # numpy's "reflect" is OpenCV's BORDER_REFLECT_101
+    L, M, R = p[:, :-2], p[:, 1:-1], p[:, 2:]
+    gx = (R[:-2] + 2 * R[1:-1] + R[2:]) - (L[:-2] + 2 * L[1:-1] + L[2:])
+    gy = (L[2:] + 2 * M[2:] + R[2:]) - (L[:-2] + 2 * M[:-2] + R[:-2])
+    return gx, gy
+
+
+@pytest.mark.parametrize("shape", [(2, 2), (3, 7), (40, 33), (61, 5)])
+def test_sobel_at_is_the_full_frame_sobel_bit_for_bit(shape):
+    rng = np.random.default_rng(sum(shape))
+    img = cv2.GaussianBlur((rng.random(shape) * 255).astype(np.float32), (0, 0), 1.0)
+    gx, gy = _sobel_reference(img)
+    if min(shape) >= 3:
+        assert np.allclose(gx, cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3), atol=1e-3)
+        assert np.allclose(gy, cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3), atol=1e-3)
+    H, W = shape
+    for r0, r1 in ((0, H), (0, max(H // 3, 1)), (H // 3, H), (H // 3, max(2 * H // 3, H // 3 + 1))):
+        a, b = max(r0 - 5, 0), min(r1 + 5, H)  # the strip: its rows and 5 on either side
+        y, x = np.mgrid[r0:r1, 0:W]
+        keep = rng.random(y.shape) < 0.5  # some pixels of the strip, in raster order
+        got_x, got_y = _sobel_at(np.ascontiguousarray(img[a:b]), y[keep] - a, x[keep])
+        assert got_x.dtype == got_y.dtype == np.float32
+        assert np.array_equal(got_x.view(np.uint32), gx[y[keep], x[keep]].view(np.uint32))
+        assert np.array_equal(got_y.view(np.uint32), gy[y[keep], x[keep]].view(np.uint32))
