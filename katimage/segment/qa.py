@@ -54,9 +54,9 @@ def hull_fragments(labels: np.ndarray, *, min_px: int = 10) -> tuple[np.ndarray,
     step = max(1, (1 << 20) // max(lab.shape[1], 1))
     for r0 in range(0, lab.shape[0], step):
         strip = lab[r0:r0 + step].ravel()
-        area += np.bincount(strip, minlength=n + 1)
         idx = np.flatnonzero(strip)
         own = strip[idx]
+        area += np.bincount(own, minlength=n + 1)  # the objects' pixels only (area[0] is not used)
         rows, cols = np.divmod(idx, lab.shape[1])
         sy += np.bincount(own, weights=rows + r0, minlength=n + 1)
         sx += np.bincount(own, weights=cols, minlength=n + 1)
