@@ -328,6 +328,46 @@ def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int,
     return own, comp, idx, pidx
 
 
+def _moved_pixels(comp: np.ndarray, pick: np.ndarray, shift_y: np.ndarray, shift_x: np.ndarray, width_to: int,
+                  rows: int = 64):
+    """Flat indices ``(idx, pidx)`` of the pixels of the picked components of ``comp``, before and after a shift.
+
+    Parameters
+    ----------
+    comp : (h, w) int ndarray
+        Component labels.
+    pick : (n,) bool ndarray
+        Components to move, by label.
+    shift_y, shift_x : (n,) int ndarray
+        Shift of each component [px].
+    width_to : int
+        Width of the array the pixels move into.
+    rows : int, optional
+        Rows of ``comp`` per strip.
+
+    Yields
+    ------
+    idx, pidx : (p,) int64 ndarray
+        One strip of rows at a time (bounded temporaries): flat index of each pixel in
+        ``comp`` and in the array it moves into, in raster order.
+    """
+    W = comp.shape[1]
+    for r0 in range(0, comp.shape[0], rows):
+        blk = comp[r0:r0 + rows]
+        idx = np.flatnonzero(pick[blk])
+        if idx.size == 0:
+            continue
+        j = blk.reshape(-1)[idx]
+        y, x = np.divmod(idx, W)
+        y += r0
+        y += shift_y[j]
+        y *= width_to
+        x += shift_x[j]
+        y += x
+        idx += r0 * W
+        yield idx, y
+
+
 def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivity: int = 2,
                      notch: float = 0.0, *, comp: np.ndarray | None = None) -> np.ndarray:
     """Cut every component of ``own`` at its real necks, in one pass over the whole array.
@@ -395,21 +435,17 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     sl = ndimage.find_objects(comp)
     boxes = [sl[i - 1] for i in ids]
     pos, packed_shape = _shelf_pack([(b[0].stop - b[0].start, b[1].stop - b[1].start) for b in boxes])
-    # one scatter of the components' pixels, by the shift of each component (no per-component copies)
+    # the components' pixels scattered by the shift of each (no per-component copies), in row strips
     shift_y, shift_x = np.zeros(n_comp, np.int64), np.zeros(n_comp, np.int64)
     shift_y[ids] = [y - b[0].start for (y, _), b in zip(pos, boxes)]
     shift_x[ids] = [x - b[1].start for (_, x), b in zip(pos, boxes)]
-    idx = np.flatnonzero(multi[comp])
-    j = comp.reshape(-1)[idx]
-    yy, xx = np.divmod(idx, comp.shape[1])
-    pidx = (yy + shift_y[j]) * packed_shape[1] + xx + shift_x[j]
-    del j, yy, xx, shift_y, shift_x
     own_p = np.zeros(packed_shape, bool)
-    own_p.reshape(-1)[pidx] = True
     dist_p = np.zeros(packed_shape, np.float64)
-    dist_p.reshape(-1)[pidx] = dist.reshape(-1)[idx]
     mark_p = np.zeros(packed_shape, np.int32)
-    mark_p.reshape(-1)[pidx] = markers.reshape(-1)[idx]
+    for idx, pidx in _moved_pixels(comp, multi, shift_y, shift_x, packed_shape[1]):
+        own_p.reshape(-1)[pidx] = True
+        dist_p.reshape(-1)[pidx] = dist.reshape(-1)[idx]
+        mark_p.reshape(-1)[pidx] = markers.reshape(-1)[idx]
     del dist, markers
     np.negative(dist_p, out=dist_p)  # the flood descends -D (negation is exact, undone below)
     _flood(dist_p, mark_p, own_p, connectivity)
@@ -418,8 +454,8 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     edges, sad = _saddles(mark_p, dist_p, connectivity)  # whole components have no neighbours
     del dist_p
     basins = lut_c[comp]
-    basins.reshape(-1)[idx] = mark_p.reshape(-1)[pidx]
-    del idx, pidx
+    for idx, pidx in _moved_pixels(comp, multi, shift_y, shift_x, packed_shape[1]):
+        basins.reshape(-1)[idx] = mark_p.reshape(-1)[pidx]
     del comp, mark_p
     parent = np.arange(nm_all + 1)
 
