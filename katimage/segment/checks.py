@@ -192,8 +192,8 @@ def _sobel_at(img: np.ndarray, y: np.ndarray, x: np.ndarray):
     (rows 0, 1, 2 above, at and below; columns L, M, R left, at and right). Each bracket is
     a 1-2-1 sum of the strip (vertical for ``gx``, horizontal for ``gy``), taken once for
     the strip with a reflected frame; the differences are taken at the pixels only (the
-    edge-blur figure needs the gradient on the rings around the outlines, a fifth of a
-    crowded field).
+    edge-blur figure needs the gradient on the rings around the outlines: 14 % of the
+    pixels of a crowded 4096 x 4096 field of 5600 particles).
     """
     h, w = img.shape
     i_up, i_dn = min(1, h - 1), max(h - 2, 0)  # the reflected rows above row 0 and below row h - 1
