@@ -70,12 +70,12 @@ MC_TOLERANCE = 0.05
 #: realistic rows are used because the user's images are not flat discs. Regenerate both
 #: together (``python benchmarks/accuracy_vs_time.py --quick``).
 SIZING_ACCURACY = {
-    5.0: (1.28, 2.09),
-    7.0: (-0.17, 2.15),
-    10.0: (0.29, 1.11),
-    15.0: (0.65, 1.87),
-    20.0: (-0.89, 1.54),
-    40.0: (-0.84, 2.86),
+    5.0: (1.15, 1.99),
+    7.0: (-0.14, 2.17),
+    10.0: (0.55, 1.11),
+    15.0: (0.59, 1.96),
+    20.0: (-0.47, 1.34),
+    40.0: (-0.64, 2.81),
 }
 
 

@@ -530,16 +530,17 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = (w * g).sum(1) / w.sum(1)
         sst = (w * (g - mean[:, None]) ** 2).sum(1)  # each profile's own spread: model-independent
+        root_w = np.sqrt(w / sst[:, None])  # a flat profile (sst 0) gives inf: its residuals are dropped below
     R_warm = _fit_block(w, g, r, r0, EdgeOptics(s0), span_px)[0]
-    root_w = np.sqrt(w / sst[:, None])
 
     def residuals(o: EdgeOptics) -> np.ndarray:
         """Each profile's residuals, weighted by its pixels over its own spread: the cost is
         their sum of squares. The radii take ``_OPTICS_STEPS`` Gauss-Newton steps from
         ``R_warm`` (a fixed number: the residuals are a smooth function of the optics)."""
         res = _fit_block(w, g, r, r0, o, span_px, R_start=R_warm, iters=_OPTICS_STEPS, tol_px=0.0, resid=True)[5]
-        res = root_w * res
-        return np.where(np.isfinite(res), res, 0.0).ravel()  # a singular profile weighs nothing
+        with np.errstate(invalid="ignore"):
+            res = root_w * res
+        return np.where(np.isfinite(res), res, 0.0).ravel()  # a singular or flat profile weighs nothing
 
     lo, hi = 0.5 * s0, 3.0 * s0
     x_start = {"sigma": np.log(s0), "halo_amp": 0.0, "halo_w": np.log(0.7 * s0), "limb": 0.0}
