@@ -607,15 +607,16 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
 
 
 def _levenberg_marquardt(resid, x0: np.ndarray, box, *, h: float = 1e-4, xtol: float = 1e-3, ftol: float = 1e-7,
-                         max_iter: int = _LM_ITER) -> np.ndarray:
+                         max_iter: int = _LM_ITER) -> tuple[np.ndarray, float]:
     """Least squares ``min |resid(x)|^2`` by Levenberg-Marquardt steps (Marquardt 1963;
     Nocedal & Wright 2006, ch. 10) within the bounds that ``box`` projects onto.
 
     The Jacobian is taken by forward differences of step ``h``, pointed away from an upper
     bound; a parameter on its bound that the step would push outward is held there for that
-    step (the step is solved for the others). The damping scales the normal matrix's diagonal. Stops when an accepted step moves every
-    parameter by less than ``xtol``, or lowers the cost by less than ``ftol`` of it, or
-    after ``max_iter`` steps (each costs ``len(x) + 1`` evaluations of ``resid``).
+    step (the step is solved for the others). The damping scales the normal matrix's
+    diagonal. Stops when an accepted step moves every parameter by less than ``xtol``, or
+    lowers the cost by less than ``ftol`` of it, or after ``max_iter`` steps (each costs
+    ``len(x) + 1`` evaluations of ``resid``, and one more per rejected trial step).
 
     Returns
     -------
