@@ -45,7 +45,8 @@ evaluation per parameter plus one. On a crowded 4096^2 field (80 particles, blur
 limb) that is 89 evaluations of the sample's fits where Nelder-Mead took 295 (and stopped
 at its budget of 150 in the four-parameter fit, short of its minimum): 2.65 -> 0.79 s of CPU,
 three of its four fits at a lower cost, the halo fit 6e-5 above Nelder-Mead's. The test
-scenes' figures moved within their noise (10 px/d 1.18 / 5.19 -> 1.19 / 5.23 %, 20 px/d 1.89 / 8.78 -> 1.81 / 8.56 %; seed sets
+scenes' figures moved within their noise (10 px/d 1.18 / 5.19 -> 1.19 / 5.23 %,
+20 px/d 1.89 / 8.78 -> 1.81 / 8.56 %; seed sets
 +7000 and +9000: 1.32, 1.36 -> 1.33, 1.38 % and 1.03, 0.76 -> 0.95, 0.76 %). A sample of
 240 instead of 80 moved the 10 px/d fields by -0.3 to +0.6 % with no consistent sign (1.05,
 1.43, 1.59 %) and was not kept. The blur is always fitted; the halo (2 parameters) and the
