@@ -407,3 +407,46 @@ def test_flat_discs_get_no_limb_nor_halo(psf_share):
         rel, t = _rel_err(_limb_field(10, psf_share, 0.0, pol, seed=22))
         assert float(t["limb_amp"][0]) == 0.0 and float(t["halo_amp"][0]) == 0.0, (t["limb_amp"][0], t["halo_amp"][0])
         assert abs(np.median(rel)) < 0.005, np.median(rel)
+
+
+def _pairs_under_wide_psf(seed: int, sigma_px: float = 5.0):
+    """Nine large discs (R 24-28 px), each with a small one (R 8-10 px) touching it at a random
+    angle, and 18 isolated discs (R 9-11 px) for the optics; 4 x 4 area-sampled discs, a
+    Gaussian PSF of ``sigma_px``, noise; labels: the true discs (drawn here, not by katimage)."""
+    rng = np.random.default_rng(seed)
+    H = W = 600
+    discs = []
+    for cy, cx in [(y, x) for y in (80, 230, 380) for x in (80, 230, 380)]:
+        a, R, r = rng.uniform(0, 2 * np.pi), 26.0 + rng.uniform(-2, 2), 9.0 + rng.uniform(-1, 1)
+        discs += [(cy, cx, R), (cy + (R + r) * np.sin(a), cx + (R + r) * np.cos(a), r)]
+    discs += [(cy, 520 + rng.uniform(-3, 3), 10.0 + rng.uniform(-1, 1)) for cy in range(60, 560, 55)]
+    discs += [(510 + rng.uniform(-3, 3), cx, 10.0 + rng.uniform(-1, 1)) for cx in range(60, 460, 55)]
+    yy, xx = np.mgrid[:H, :W]
+    lab = np.zeros((H, W), np.int32)
+    cover = np.zeros((H, W))
+    s = 4
+    sub = (np.arange(H * s) + 0.5) / s - 0.5
+    for i, (cy, cx, r) in enumerate(discs):
+        lab[(yy - cy) ** 2 + (xx - cx) ** 2 <= r * r] = i + 1
+        y0, y1, x0, x1 = int(cy - r - 2), int(cy + r + 3), int(cx - r - 2), int(cx + r + 3)
+        m = (sub[y0 * s:y1 * s, None] - cy) ** 2 + (sub[None, x0 * s:x1 * s] - cx) ** 2 <= r * r
+        cover[y0:y1, x0:x1] += m.reshape(y1 - y0, s, x1 - x0, s).mean((1, 3))
+    img = 40.0 + 160.0 * ndimage.gaussian_filter(np.clip(cover, 0, 1), sigma_px) + rng.normal(0, 2.0, (H, W))
+    return img, lab, 2.0 * np.array([r for _, _, r in discs])
+
+
+def test_small_particle_touching_a_large_one_keeps_its_interior_under_a_wide_psf():
+    """Under a PSF of 5 px the pixels near the large label and their mirror images cover a small
+    partner's whole interior; its profile then keeps the mirror images (measure stage,
+    ``_profiles_with_interior``), and its edge diameter stays within 1 % (median) of the truth.
+    With the symmetric profile alone the same partners came out 2.1-3.0 % (median) large, up to +9.6 %."""
+    from katimage.registry import create
+
+    img, lab, d_px = _pairs_under_wide_psf(5)
+    t = create("stage", {"use": "measure"}).apply(img, lab, 1.0)
+    e = np.asarray(t["d_um"]) / d_px - 1
+    small, large = e[1:18:2], e[0:18:2]
+    assert np.all(np.asarray(t["edge_ok"])[:18])
+    assert abs(float(np.asarray(t["edge_sigma_px"])[0]) - 5.0) < 0.25
+    assert np.median(np.abs(small)) <= 0.01 and np.max(np.abs(small)) <= 0.04, np.round(100 * small, 2)
+    assert np.max(np.abs(large)) <= 0.005, np.round(100 * large, 2)

@@ -47,6 +47,7 @@ N_CLASSES = 6  # 0 (unused) + the five classes of the module notes
 _ROWS_PER_STRIP = 512  # strips bound the temporaries (about 30 bytes per strip pixel)
 _PX_PER_CHUNK = 1 << 17  # a strip's classed pixels are reduced in chunks of this many (bounded temporaries)
 _MEDIANS = ("ring", "deep", "core", "annulus")
+_PROFILES = ("prof_n", "prof_grey", "prof_r", "mirror_n", "mirror_grey", "mirror_r")  # sums, then means
 
 
 @dataclass
@@ -76,6 +77,10 @@ class ParticleSums:
         Radial profiles (when asked for): pixels, mean grey and mean distance from the
         given centre of the classed pixels each particle owns, in bins of ``bin_px`` of
         ``r - r0`` over ``[-half_px, half_px)`` (NaN in empty bins).
+    mirror_n, mirror_grey, mirror_r : (n, bins) float64 ndarray or None
+        The same of the pixels left out of ``prof_*`` only as mirror images of pixels near
+        two labels (:func:`particle_sums`, ``profile``): ``prof_*`` and ``mirror_*``
+        together are the profile with only the pixels near two labels left out.
     """
 
     ids: np.ndarray
@@ -91,6 +96,9 @@ class ParticleSums:
     prof_n: np.ndarray | None = None
     prof_grey: np.ndarray | None = None
     prof_r: np.ndarray | None = None
+    mirror_n: np.ndarray | None = None
+    mirror_grey: np.ndarray | None = None
+    mirror_r: np.ndarray | None = None
 
 
 def reach_px(margin_px: float, bg_width_px: float, core_depth_px: float, ring_px: float) -> int:
@@ -229,7 +237,9 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         labels within ``apart_px`` (Chebyshev) are left out of every profile: there the
         grey is a mix of two particles' light; so are their mirror images through the
         particle's centre, so that the angles kept stay symmetric and a centroid pulled
-        toward the neighbour moves no edge (a particle without neighbours keeps all).
+        toward the neighbour moves no edge (a particle without neighbours keeps all). The
+        mirror images are summed apart (``mirror_*``), for particles whose symmetric
+        profile lost its interior.
 
     Returns
     -------
@@ -271,6 +281,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         pcy, pcx, pr0 = (np.asarray(v, np.float64) for v in (pcy, pcx, pr0))
         nb = int(np.ceil(2.0 * half / bin_px))
         out.prof_n, out.prof_grey, out.prof_r = (np.zeros(n * nb) for _ in range(3))
+        out.mirror_n, out.mirror_grey, out.mirror_r = (np.zeros(n * nb) for _ in range(3))
     pending: dict[int, np.ndarray] = {}  # u8: (3, 256) histograms of particles that span strips
     samples: list[tuple] = []  # other dtypes: (row, median class, grey)
     nk = n * N_CLASSES
@@ -317,7 +328,8 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             local[present] = np.arange(present.size)
             npb = present.size * nb
             res["present"] = present
-            res["prof_n"], res["prof_grey"], res["prof_r"] = np.zeros(npb), np.zeros(npb), np.zeros(npb)
+            for name in _PROFILES:
+                res[name] = np.zeros(npb)
         meds = []
         for i in range(0, px_all.size, chunk):
             sl = slice(i, i + chunk)
@@ -338,21 +350,27 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
                 rr = np.hypot(yy + (r0 - cy), xx - cx)
                 kb = np.floor((rr - pr0[j] + half) / bin_px)
                 inb = (kb >= 0) & (kb < nb)
+                mirror = None
                 if mixed is not None and crowd_strip:  # near two particles, or mirroring such a pixel
                     yy += r0
                     bad = _bit(mixed, yy, xx)
                     my = np.clip(np.rint(2.0 * cy - yy), 0, H - 1).astype(np.int64)
                     mx = np.clip(np.rint(2.0 * cx - xx), 0, W - 1).astype(np.int64)
-                    bad |= _bit(mixed, my, mx)
+                    mirror = _bit(mixed, my, mx) & ~bad & inb
                     del my, mx
                     inb &= ~bad
+                    inb &= ~mirror
                     del bad
                 del cy, cx
-                kk = local[j[inb]] * nb + kb[inb].astype(np.int64)
-                res["prof_n"] += np.bincount(kk, minlength=npb)
-                res["prof_grey"] += np.bincount(kk, weights=g[inb].astype(np.float64), minlength=npb)
-                np.add.at(res["prof_r"], kk, rr[inb])
-                del rr, kb, inb, kk
+                for sel, (n_, g_, r_) in ((inb, _PROFILES[:3]), (mirror, _PROFILES[3:])):
+                    if sel is None or not sel.any():
+                        continue
+                    kk = local[j[sel]] * nb + kb[sel].astype(np.int64)
+                    res[n_] += np.bincount(kk, minlength=npb)
+                    res[g_] += np.bincount(kk, weights=g[sel].astype(np.float64), minlength=npb)
+                    np.add.at(res[r_], kk, rr[sel])
+                    del kk
+                del rr, kb, inb, mirror
             med = c >= 3
             meds.append((j[med], c[med] - 3, g[med]))
             del px, j, c, g, med, yy, xx
@@ -380,7 +398,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         sx += res["sx"]
         if profile is not None:  # (a row's sum + 0 where the strip adds nothing: the same sums)
             rows = res["present"]
-            for name in ("prof_n", "prof_grey", "prof_r"):
+            for name in _PROFILES:
                 acc = getattr(out, name).reshape(n, nb)
                 acc[rows] += res[name].reshape(rows.size, nb)
         if not u8:
@@ -406,9 +424,11 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         out.cy = sy / out.count
         out.cx = sx / out.count
         if profile is not None:
-            out.prof_n = out.prof_n.reshape(n, nb)
-            out.prof_grey = (out.prof_grey / out.prof_n.ravel()).reshape(n, nb)
-            out.prof_r = (out.prof_r / out.prof_n.ravel()).reshape(n, nb)
+            for pre in ("prof", "mirror"):
+                cnt = getattr(out, pre + "_n")
+                setattr(out, pre + "_grey", (getattr(out, pre + "_grey") / cnt).reshape(n, nb))
+                setattr(out, pre + "_r", (getattr(out, pre + "_r") / cnt).reshape(n, nb))
+                setattr(out, pre + "_n", cnt.reshape(n, nb))
     return out
 
 

@@ -131,6 +131,51 @@ __all__ = ["ContourMeasure", "Measure", "crowded", "ml_weights", "shapes"]
 
 #: least share of a full annulus that the profile of an optics-sample particle holds outside its label
 PROFILE_WHOLE = 0.97
+#: least share of the band inside the edge that a symmetric profile keeps (_profiles_with_interior)
+INTERIOR_MIN = 0.05
+
+
+def _profiles_with_interior(s, r0: np.ndarray, half: float, bin_px: float, sigma_px: float):
+    """The profiles the radii are fitted on: ``prof_*`` of :func:`particle_sums`, or, where
+    those keep under ``INTERIOR_MIN`` of the band ``r0 - 2 sigma .. r0`` inside the edge,
+    ``prof_*`` and ``mirror_*`` together (the pixels near two labels left out, not their
+    mirror images).
+
+    Why (measured): a small particle touching a large one under a wide PSF (20 px/d, PSF
+    0.25 d: ``apart`` 8 px) loses its whole interior to the symmetric rule: the pixels near
+    the large label and their mirror images cover it. The fit then found its step in the
+    large particle's light, outside: +30 to +51 % on the worst particles of issue 13's fields
+    (``tests/_truth_fields.py``), with ``edge_ok`` True. Keeping the mirror images there:
+    10 px/d median / p95 1.19 / 5.23 -> 1.19 / 4.96 %, 20 px/d 1.81 / 8.56 -> 1.72 / 6.07 %;
+    on the seed sets +7000 and +9000 (not looked at while choosing): p95 7.36 -> 5.82 and
+    8.13 -> 6.75 % at 10 px/d, 3.45 -> 3.46 and 4.56 -> 3.28 % at 20 px/d, medians equal or
+    lower. Why only where the band is nearly empty: swapping wherever it keeps under 25 %
+    took in the centroid's pull toward the neighbour that the symmetric rule is there to
+    cancel (10 px/d: p95 5.23 -> 6.14 %, the small partners' bias -0.7 -> -1.1 %).
+    Other ``apart`` rules, tried before this one on the same fields (10 / 20 px/d, median /
+    p95): 1.5 sigma (kept) 1.19 / 5.23, 1.81 / 8.56 %; 1 sigma 1.22 / 5.14, 1.91 / 6.50 %
+    (medians higher); 2.5 sigma 1.17 / 12.83, 2.02 / 15.19 %; no mirror images 1.24 / 7.17,
+    1.98 / 7.19 %; no pixel left out 1.30 / 9.87, 2.26 / 11.47 %.
+    """
+    if s.mirror_n is None or not s.mirror_n.any():
+        return s.prof_n, s.prof_grey, s.prof_r
+    nb = s.prof_n.shape[1]
+    lo = r0[:, None] - half + bin_px * np.arange(nb)[None, :]
+    band = (lo >= np.maximum(r0 - 2.0 * sigma_px, 0.0)[:, None]) & (lo + bin_px <= r0[:, None])
+    full = (np.pi * ((lo + bin_px) ** 2 - np.maximum(lo, 0.0) ** 2) * band).sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = (s.prof_n * band).sum(1) / full
+    swap = np.flatnonzero((share < INTERIOR_MIN) & (s.mirror_n.sum(1) > 0))
+    if not swap.size:
+        return s.prof_n, s.prof_grey, s.prof_r
+    n_px, grey, r_px = s.prof_n.copy(), s.prof_grey.copy(), s.prof_r.copy()
+    n1, n2 = s.prof_n[swap], s.mirror_n[swap]
+    n = n1 + n2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for out, a, b in ((grey, s.prof_grey, s.mirror_grey), (r_px, s.prof_r, s.mirror_r)):
+            out[swap] = (np.where(n1 > 0, a[swap] * n1, 0.0) + np.where(n2 > 0, b[swap] * n2, 0.0)) / n
+    n_px[swap] = n
+    return n_px, grey, r_px
 
 
 def _all_outlines(labels: np.ndarray, ids: np.ndarray, box: np.ndarray, crowd: np.ndarray) -> list:
@@ -276,7 +321,8 @@ class Measure(MeasureStage):
         sample = order[max(mid - OPTICS_SAMPLE // 2, 0): mid + OPTICS_SAMPLE // 2]  # the median-sized ones
         optics = fit_optics(s.prof_n, s.prof_grey, s.prof_r, r0, sigma, sample, span) if sample.size else \
             EdgeOptics(sigma if np.isfinite(sigma) else 1.0)
-        return fit_radii(s.prof_n, s.prof_grey, s.prof_r, r0, optics, span), optics
+        n_px, grey, r_px = _profiles_with_interior(s, r0, half, bin_px, optics.sigma_px)
+        return fit_radii(n_px, grey, r_px, r0, optics, span), optics
 
     def _table(self, s, shaped, px_um, image_name, H, W, edge_res=None) -> Table:
         n = s.ids.size
