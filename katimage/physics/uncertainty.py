@@ -70,12 +70,12 @@ MC_TOLERANCE = 0.05
 #: realistic rows are used because the user's images are not flat discs. Regenerate both
 #: together (``python benchmarks/accuracy_vs_time.py --quick``).
 SIZING_ACCURACY = {
-    5.0: (1.15, 1.99),
-    7.0: (-0.14, 2.17),
-    10.0: (0.55, 1.11),
-    15.0: (0.59, 1.96),
-    20.0: (-0.47, 1.34),
-    40.0: (-0.64, 2.81),
+    5.0: (1.09, 1.97),
+    7.0: (-0.12, 2.20),
+    10.0: (0.49, 1.13),
+    15.0: (0.40, 1.83),
+    20.0: (-0.68, 1.34),
+    40.0: (-0.67, 2.81),
 }
 
 
