@@ -17,7 +17,9 @@ diameters), 8-bit, ``--size`` squared (default 4096 x 4096 = 16.8 MP):
 Tools, each as a whole process with its imports and file reading, in the same run,
 interleaved run by run so that the load of other users hits all of them:
 
-- katimage: ``katimage measure FILES --px-um 1 --csv OUT`` (the default pipeline);
+- katimage: ``katimage measure FILES --px-um 1 --csv OUT`` (the default pipeline); its disk
+  cache of the edge-profile tables (:mod:`katimage._cache`) is warm from the second run on
+  (the first run of a fresh install computes them: about 1 s of CPU per process more);
 - ImageJ 1.x (``ij.jar`` under ``xvfb-run``, found as ``benchmarks/accuracy_vs_time.py``
   finds it): Gaussian Blur sigma=1, Otsu, Convert to Mask, Watershed, Analyze Particles
   (``stack`` for the ISO stack); the macro's own time (``getTime()``) is printed too;

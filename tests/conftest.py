@@ -15,11 +15,20 @@ switched off for the session.
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 
 import pytest
+
+# the disk cache of derived tables (katimage._cache): one per test session, not the user's,
+# shared with the CLI subprocesses the tests start
+if "KATIMAGE_CACHE_DIR" not in os.environ:
+    os.environ["KATIMAGE_CACHE_DIR"] = tempfile.mkdtemp(prefix="katimage-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["KATIMAGE_CACHE_DIR"], True)
 
 #: Debian/Ubuntu packages the viewer tests need (the same list as .ci/run)
 GUI_DEBS = ("xvfb xauth libgl1 libegl1 libxkbcommon-x11-0 libxcb-icccm4 libxcb-image0 libxcb-keysyms1 "

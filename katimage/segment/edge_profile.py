@@ -195,6 +195,15 @@ def profile_window(sigma_px: float) -> tuple[float, float, float]:
 
 @lru_cache(maxsize=1)
 def _disc_tables() -> tuple[np.ndarray, ...]:
+    """:func:`_compute_disc_tables`, once per process, from the disk cache when it holds them
+    (:mod:`katimage._cache`: about 1 s of CPU a process saved, the same bytes)."""
+    from katimage._cache import cached_arrays
+
+    grid = (_LOG_RHO, _V, np.array([_GL_POINTS, _GL_REACH], np.float64))
+    return tuple(_frozen(a) for a in cached_arrays("edge_disc_tables", _compute_disc_tables, grid))
+
+
+def _compute_disc_tables() -> tuple[np.ndarray, ...]:
     """Unit-sigma blurred shapes of radius ``rho`` at distance ``|rho + v|``, and sigma times
     their derivative with respect to the radius at fixed distance: ``(P, dP, D, dD)``.
 
@@ -233,7 +242,7 @@ def _disc_tables() -> tuple[np.ndarray, ...]:
     D[m] = (wq * f * 2.0 * rm * uq).sum(-1) * hu[:, 0]
     rho = rho[:, :1]
     dP, dD = (np.gradient(T, _LOG_RHO, axis=0) / rho - np.gradient(T, _V, axis=1) for T in (P, D))
-    return tuple(_frozen(a) for a in (P, dP, D, dD))
+    return P, dP, D, dD
 
 
 def _coeffs(X: np.ndarray) -> np.ndarray:
