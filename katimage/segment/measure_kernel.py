@@ -77,9 +77,10 @@ class ParticleSums:
         Radial profiles (when asked for): pixels, mean grey and mean distance from the
         given centre of the classed pixels each particle owns, in bins of ``bin_px`` of
         ``r - r0`` over ``[-half_px, half_px)`` (NaN in empty bins).
-    mirror_n, mirror_grey, mirror_r : (n, bins) float64 ndarray or None
+    mirror_n, mirror_grey, mirror_r : (k, bins) float32 ndarray or None
         The same of the pixels left out of ``prof_*`` only as mirror images of pixels near
-        two labels (:func:`particle_sums`, ``profile``): ``prof_*`` and ``mirror_*``
+        two labels (:func:`particle_sums`, ``profile``), for the ``k`` crowded particles
+        (rows in the order of ``np.flatnonzero(crowded)``): ``prof_*`` and ``mirror_*``
         together are the profile with only the pixels near two labels left out.
     """
 
@@ -281,7 +282,12 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         pcy, pcx, pr0 = (np.asarray(v, np.float64) for v in (pcy, pcx, pr0))
         nb = int(np.ceil(2.0 * half / bin_px))
         out.prof_n, out.prof_grey, out.prof_r = (np.zeros(n * nb) for _ in range(3))
-        out.mirror_n, out.mirror_grey, out.mirror_r = (np.zeros(n * nb) for _ in range(3))
+        # the mirror images' sums: crowded particles only (the others have no second label near),
+        # float32 (counts and integer grey sums exact below 2^24; distances to 1e-7): peak memory
+        m_rows = np.flatnonzero(crowd)
+        m_row = np.full(n, -1, np.int64)
+        m_row[m_rows] = np.arange(m_rows.size)
+        out.mirror_n, out.mirror_grey, out.mirror_r = (np.zeros(m_rows.size * nb, np.float32) for _ in range(3))
     pending: dict[int, np.ndarray] = {}  # u8: (3, 256) histograms of particles that span strips
     samples: list[tuple] = []  # other dtypes: (row, median class, grey)
     nk = n * N_CLASSES
@@ -398,9 +404,15 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         sx += res["sx"]
         if profile is not None:  # (a row's sum + 0 where the strip adds nothing: the same sums)
             rows = res["present"]
+            mr = m_row[rows]
+            mk = mr >= 0
             for name in _PROFILES:
-                acc = getattr(out, name).reshape(n, nb)
-                acc[rows] += res[name].reshape(rows.size, nb)
+                if name.startswith("prof"):
+                    acc = getattr(out, name).reshape(n, nb)
+                    acc[rows] += res[name].reshape(rows.size, nb)
+                elif mk.any():
+                    acc = getattr(out, name).reshape(m_rows.size, nb)
+                    acc[mr[mk]] += res[name].reshape(rows.size, nb)[mk]
         if not u8:
             samples.append(res["samples"])
             continue
@@ -424,11 +436,11 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         out.cy = sy / out.count
         out.cx = sx / out.count
         if profile is not None:
-            for pre in ("prof", "mirror"):
+            for pre, k in (("prof", n), ("mirror", m_rows.size)):
                 cnt = getattr(out, pre + "_n")
-                setattr(out, pre + "_grey", (getattr(out, pre + "_grey") / cnt).reshape(n, nb))
-                setattr(out, pre + "_r", (getattr(out, pre + "_r") / cnt).reshape(n, nb))
-                setattr(out, pre + "_n", cnt.reshape(n, nb))
+                setattr(out, pre + "_grey", (getattr(out, pre + "_grey") / cnt).reshape(k, nb))
+                setattr(out, pre + "_r", (getattr(out, pre + "_r") / cnt).reshape(k, nb))
+                setattr(out, pre + "_n", cnt.reshape(k, nb))
     return out
 
 

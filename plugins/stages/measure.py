@@ -139,7 +139,7 @@ def _profiles_with_interior(s, r0: np.ndarray, half: float, bin_px: float, sigma
     """The profiles the radii are fitted on: ``prof_*`` of :func:`particle_sums`, or, where
     those keep under ``INTERIOR_MIN`` of the band ``r0 - 2 sigma .. r0`` inside the edge,
     ``prof_*`` and ``mirror_*`` together (the pixels near two labels left out, not their
-    mirror images).
+    mirror images). The rows are replaced in ``s.prof_*`` (no copies: peak memory).
 
     Why (measured): a small particle touching a large one under a wide PSF (20 px/d, PSF
     0.25 d: ``apart`` 8 px) loses its whole interior to the symmetric rule: the pixels near
@@ -159,21 +159,24 @@ def _profiles_with_interior(s, r0: np.ndarray, half: float, bin_px: float, sigma
     """
     if s.mirror_n is None or not s.mirror_n.any():
         return s.prof_n, s.prof_grey, s.prof_r
-    nb = s.prof_n.shape[1]
-    lo = r0[:, None] - half + bin_px * np.arange(nb)[None, :]
+    # the band's bins: the same columns for every particle (bin k starts at r0 - half + k bin_px)
+    k0 = max(int(np.floor((half - 2.0 * sigma_px) / bin_px)), 0)
+    k1 = min(int(np.floor(half / bin_px)), s.prof_n.shape[1])
+    lo = r0[:, None] - half + bin_px * np.arange(k0, k1)[None, :]
     band = (lo >= np.maximum(r0 - 2.0 * sigma_px, 0.0)[:, None]) & (lo + bin_px <= r0[:, None])
     full = (np.pi * ((lo + bin_px) ** 2 - np.maximum(lo, 0.0) ** 2) * band).sum(1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        share = (s.prof_n * band).sum(1) / full
-    swap = np.flatnonzero((share < INTERIOR_MIN) & (s.mirror_n.sum(1) > 0))
-    if not swap.size:
-        return s.prof_n, s.prof_grey, s.prof_r
-    n_px, grey, r_px = s.prof_n.copy(), s.prof_grey.copy(), s.prof_r.copy()
-    n1, n2 = s.prof_n[swap], s.mirror_n[swap]
+        share = (s.prof_n[:, k0:k1] * band).sum(1) / full
+    del lo, band, full
+    crowded = np.flatnonzero(s.crowded)  # the rows of mirror_*
+    pick = (share[crowded] < INTERIOR_MIN) & (s.mirror_n.sum(1) > 0)
+    swap, m = crowded[pick], np.flatnonzero(pick)
+    n_px, grey, r_px = s.prof_n, s.prof_grey, s.prof_r  # rows ``swap`` replaced in place
+    n1, n2 = n_px[swap], s.mirror_n[m].astype(np.float64)
     n = n1 + n2
     with np.errstate(invalid="ignore", divide="ignore"):
-        for out, a, b in ((grey, s.prof_grey, s.mirror_grey), (r_px, s.prof_r, s.mirror_r)):
-            out[swap] = (np.where(n1 > 0, a[swap] * n1, 0.0) + np.where(n2 > 0, b[swap] * n2, 0.0)) / n
+        for out, b in ((grey, s.mirror_grey), (r_px, s.mirror_r)):
+            out[swap] = (np.where(n1 > 0, out[swap] * n1, 0.0) + np.where(n2 > 0, b[m] * n2, 0.0)) / n
     n_px[swap] = n
     return n_px, grey, r_px
 
@@ -322,6 +325,7 @@ class Measure(MeasureStage):
         optics = fit_optics(s.prof_n, s.prof_grey, s.prof_r, r0, sigma, sample, span) if sample.size else \
             EdgeOptics(sigma if np.isfinite(sigma) else 1.0)
         n_px, grey, r_px = _profiles_with_interior(s, r0, half, bin_px, optics.sigma_px)
+        s.mirror_n = s.mirror_grey = s.mirror_r = None  # taken in: not held through the fits
         return fit_radii(n_px, grey, r_px, r0, optics, span), optics
 
     def _table(self, s, shaped, px_um, image_name, H, W, edge_res=None) -> Table:
