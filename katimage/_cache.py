@@ -6,7 +6,7 @@ process, paid again by every worker process and every CLI run). :func:`cached_ar
 them in one ``.npz`` file per key under the cache directory:
 
 - ``$KATIMAGE_CACHE_DIR`` when set (``""`` or ``"none"``: no disk cache);
-- else ``$XDG_CACHE_HOME/katimage``, else ``~/.cache/katimage``.
+- else ``$XDG_CACHE_HOME/katimage``, else ``~/.cache/katimage`` (none without a home directory).
 
 The key hashes the table's name, the source of the function that computes it, the bytes of
 its inputs, and the versions of katimage, NumPy and SciPy, so a change in any of them
@@ -34,7 +34,12 @@ def cache_dir() -> Path | None:
     env = os.environ.get("KATIMAGE_CACHE_DIR")
     if env is not None:
         return None if env.strip().lower() in ("", "none") else Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        home = os.path.expanduser("~")
+        if home == "~":  # no home directory known: no disk cache (never one relative to the cwd)
+            return None
+        base = os.path.join(home, ".cache")
     return Path(base) / "katimage"
 
 

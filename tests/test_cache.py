@@ -70,3 +70,10 @@ def test_edge_tables_from_the_cache_are_the_computed_ones():
     fresh = ep._compute_disc_tables()
     assert all(c.tobytes() == f.tobytes() for c, f in zip(cached, fresh))
     assert not any(c.flags.writeable for c in cached)
+
+
+def test_no_home_directory_means_no_disk_cache(monkeypatch):
+    monkeypatch.delenv("KATIMAGE_CACHE_DIR", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setattr(_cache.os.path, "expanduser", lambda p: p)
+    assert _cache.cache_dir() is None

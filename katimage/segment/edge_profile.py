@@ -30,8 +30,9 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   grid search over ``r0 +- span``, then Gauss-Newton steps (:func:`_fit_block`).
 
 ``P`` and ``D`` are tabulated once per process in ``(R / sigma, (r - R) / sigma)``
-(:func:`_disc_tables`); :func:`fit_radii` folds the whole model of the image's optics,
-halo included, into one table of bilinear cell coefficients (one gather per bin).
+(:func:`_disc_tables`, or read from the disk cache of :mod:`katimage._cache`);
+:func:`fit_radii` folds the whole model of the image's optics, halo included, into one
+table of bilinear cell coefficients (one gather per bin).
 
 The optics (``sigma``, ``eta``, ``w``, ``lambda``) are shared by the whole image. They are
 estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized particles

@@ -282,7 +282,8 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         pcy, pcx, pr0 = (np.asarray(v, np.float64) for v in (pcy, pcx, pr0))
         nb = int(np.ceil(2.0 * half / bin_px))
         out.prof_n, out.prof_grey, out.prof_r = (np.zeros(n * nb) for _ in range(3))
-        # the mirror images' sums: crowded particles only (the others have no second label near),
+        # the mirror images' sums: crowded particles only (the interior rule of the measure stage is for
+        # particles with a neighbour; a pixel near two labels needs one),
         # float32 (counts and integer grey sums exact below 2^24; distances to 1e-7): peak memory
         m_rows = np.flatnonzero(crowd)
         m_row = np.full(n, -1, np.int64)
