@@ -439,7 +439,11 @@ def test_small_particle_touching_a_large_one_keeps_its_interior_under_a_wide_psf
     """Under a PSF of 5 px the pixels near the large label and their mirror images cover a small
     partner's whole interior; its profile then keeps the mirror images (measure stage,
     ``_profiles_with_interior``), and its edge diameter stays within 1 % (median) of the truth.
-    With the symmetric profile alone the same partners came out 2.1-3.0 % (median) large, up to +9.6 %."""
+    With the symmetric profile alone the same partners came out 2.1-3.0 % (median) large, up to +9.6 %.
+
+    A unit test of the measure stage: it is given the true partition (its input), so the split is
+    not tested here. Through the whole default pipeline the same small partners are -2 to +10 %
+    off (median |error| 3.6 %, seed 5): the split places their boundary elsewhere."""
     from katimage.registry import create
 
     img, lab, d_px = _pairs_under_wide_psf(5)
