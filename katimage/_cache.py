@@ -10,8 +10,8 @@ them in one ``.npz`` file per key under the cache directory:
 
 The key hashes the table's name, the source of the function that computes it, the bytes of
 its inputs, and the versions of katimage, NumPy and SciPy, so a change in any of them
-computes a new table. A file is written to a temporary name and renamed into place (two
-processes computing at once leave one whole file). A file that cannot be read is computed
+computes a new table. A file is written through :func:`katimage.imageio.atomic_write` (a
+temporary name renamed into place: two processes computing at once leave one whole file). A file that cannot be read is computed
 again; a directory that cannot be written leaves the table in memory only. The arrays loaded are the bytes that were saved:
 results do not depend on whether the cache was used.
 """
@@ -92,15 +92,11 @@ def cached_arrays(name: str, compute: Callable[[], tuple], inputs: tuple = ()) -
             pass
     arrays = tuple(np.asarray(a) for a in compute())
     if path is not None:
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        from katimage.imageio import atomic_write
+
         try:
-            d.mkdir(parents=True, exist_ok=True)
-            with open(tmp, "wb") as fh:
+            with atomic_write(path, "wb") as fh:
                 np.savez(fh, n=np.array(len(arrays)), **{f"a{i}": a for i, a in enumerate(arrays)})
-            os.replace(tmp, path)
-        except OSError:  # read-only or full: the table stays in memory only
-            try:
-                tmp.unlink()
-            except OSError:
-                pass
+        except OSError:  # OutputError included: read-only or full, the table stays in memory only
+            pass
     return arrays

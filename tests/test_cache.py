@@ -25,7 +25,7 @@ def test_second_call_loads_the_same_bytes_without_computing(tmp_path, monkeypatc
     b = _cache.cached_arrays("t", _table(calls), (np.arange(3),))
     assert len(calls) == 1
     assert all(x.tobytes() == y.tobytes() and x.shape == y.shape for x, y in zip(a, b))
-    assert len(list((tmp_path / "c").glob("t-*.npz"))) == 1 and not list((tmp_path / "c").glob(".*tmp"))
+    assert len(list((tmp_path / "c").glob("t-*.npz"))) == 1 and not list((tmp_path / "c").glob(".*.part"))
 
 
 def test_other_inputs_make_another_key(tmp_path, monkeypatch):
