@@ -11,9 +11,10 @@ them in one ``.npz`` file per key under the cache directory:
 The key hashes the table's name, the source of the function that computes it, the bytes of
 its inputs, and the versions of katimage, NumPy and SciPy, so a change in any of them
 computes a new table. A file is written through :func:`katimage.imageio.atomic_write` (a
-temporary name renamed into place: two processes computing at once leave one whole file). A file that cannot be read is computed
-again; a directory that cannot be written leaves the table in memory only. The arrays loaded are the bytes that were saved:
-results do not depend on whether the cache was used.
+temporary name renamed into place: two processes computing at once leave one whole file). A
+file that cannot be read is computed again; a directory that cannot be written leaves the
+table in memory only. The arrays loaded are the bytes that were saved: results do not depend
+on whether the cache was used.
 """
 
 from __future__ import annotations

@@ -335,7 +335,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
             local[present] = np.arange(present.size)
             npb = present.size * nb
             res["present"] = present
-            for name in _PROFILES:
+            for name in _PROFILES if mixed is not None and crowd_strip else _PROFILES[:3]:  # mirror: crowded strips
                 res[name] = np.zeros(npb)
         meds = []
         for i in range(0, px_all.size, chunk):
@@ -411,7 +411,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
                 if name.startswith("prof"):
                     acc = getattr(out, name).reshape(n, nb)
                     acc[rows] += res[name].reshape(rows.size, nb)
-                elif mk.any():
+                elif name in res and mk.any():
                     acc = getattr(out, name).reshape(m_rows.size, nb)
                     acc[mr[mk]] += res[name].reshape(rows.size, nb)[mk]
         if not u8:
