@@ -44,7 +44,8 @@ __all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "label_
            "particle_sums", "reach_px", "blur_sigma_px", "subpixel_area"]
 
 N_CLASSES = 6  # 0 (unused) + the five classes of the module notes
-_ROWS_PER_STRIP = 512  # strips bound the temporaries (about 30 bytes per strip pixel)
+_ROWS_PER_STRIP = 256  # strips bound the temporaries (about 30 bytes per strip pixel; 512 rows: peak 9.85x one
+# 4096^2 image on the crowded memory test, 256: 9.11x, the same time)
 _PX_PER_CHUNK = 1 << 17  # a strip's classed pixels are reduced in chunks of this many (bounded temporaries)
 _MEDIANS = ("ring", "deep", "core", "annulus")
 _PROFILES = ("prof_n", "prof_grey", "prof_r", "mirror_n", "mirror_grey", "mirror_r")  # sums, then means
