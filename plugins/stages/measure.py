@@ -131,6 +131,10 @@ __all__ = ["ContourMeasure", "Measure", "crowded", "ml_weights", "shapes"]
 
 #: least share of a full annulus that the profile of an optics-sample particle holds outside its label
 PROFILE_WHOLE = 0.97
+#: the same share when fewer than five particles have a whole profile (dense islands: the
+#: spheres on an island's rim have half of it; inside an island, the neighbours' light fills
+#: the annulus and widens the fitted PSF: 2.8 % small diameters on a field of ``dense_islands``)
+PROFILE_HALF = 0.5
 #: least share of the band inside the edge that a symmetric profile keeps (_profiles_with_interior)
 INTERIOR_MIN = 0.05
 
@@ -304,7 +308,8 @@ class Measure(MeasureStage):
 
         The optics are fitted on particles whose profile is whole: outside the label, out to
         the margin, the profile holds at least ``PROFILE_WHOLE`` of the pixels of a full
-        annulus (a neighbour's share, the pixels near two labels, the frame take them away).
+        annulus (a neighbour's share, the pixels near two labels, the frame take them away);
+        with fewer than five of them, on those that hold ``PROFILE_HALF`` of it, then on any.
         """
         r0 = np.sqrt(s.count / np.pi)
         y0, y1, x0, x1 = s.box.T
@@ -315,10 +320,12 @@ class Measure(MeasureStage):
         with np.errstate(invalid="ignore", divide="ignore"):
             whole = (s.prof_n * ring).sum(1) / (full * ring).sum(1)
         del lo, ring, full  # (n, bins) each: not held through the fits
-        inner = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (whole >= PROFILE_WHOLE) & (s.count >= 12)
-        cand = np.flatnonzero(inner)
-        if cand.size < 5:  # too few isolated particles: take any interior one
-            cand = np.flatnonzero((y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (s.count >= 12))
+        interior = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (s.count >= 12)
+        cand = np.flatnonzero(interior & (whole >= PROFILE_WHOLE))
+        if cand.size < 5:  # too few isolated particles: those with half their annulus or more
+            cand = np.flatnonzero(interior & (whole >= PROFILE_HALF))
+        if cand.size < 5:  # then any interior one
+            cand = np.flatnonzero(interior)
         order = cand[np.argsort(s.count[cand], kind="stable")]
         mid = order.size // 2
         sample = order[max(mid - OPTICS_SAMPLE // 2, 0): mid + OPTICS_SAMPLE // 2]  # the median-sized ones
