@@ -49,6 +49,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
@@ -649,3 +650,65 @@ def match_truth(truth: dict, y_px, x_px, d_px, *, edge=None, resolved=None, tol:
     return Match(truth_index=tru_idx, det_index=det_idx, rel_err=rel, n_true=int(interior.sum()),
                  n_counted=int(counted.sum()), false_index=np.flatnonzero(fp), missed_index=missed,
                  dust_counted=int(np.sum(fp & matched & t_dust[mt])))
+
+
+def dense_islands(seed: int, d_px: float = 20.0, cv: float = 0.03, size: int = 1536, n_islands: int = 40,
+                  fill: float = 0.9, sigma_px: float = 1.5, gradient: float = 0.3):
+    """Dense monolayer islands of nearly equal spheres, hexagonally packed (a latex-like TEM field).
+
+    Spheres of ``d_px`` (lognormal, ``cv``) in islands of 2-7 diameters' radius placed at
+    random, each lattice site filled with probability ``fill``; spheres of islands that meet
+    do not overlap (the first is kept). 4 x 4 area sampling, thickness shading
+    (transmission: darker at the centre), Gaussian PSF ``sigma_px``, an illumination
+    gradient and vignetting, shot and read noise, 8 bits.
+
+    Returns (image (size, size) uint8, centres (k, 2) [px], diameters (k,) [px],
+    interior (k,) bool: at least one diameter from the frame's edge).
+    """
+    rng = np.random.default_rng(seed)
+    cand = []
+    for _ in range(n_islands):
+        cy, cx = rng.uniform(0, size, 2)
+        R, ang = rng.uniform(2, 7) * d_px, rng.uniform(0, np.pi)
+        i, j = np.mgrid[-12:13, -12:13]
+        y, x = (i + 0.5 * (j % 2)) * d_px, j * d_px * np.sqrt(3) / 2  # a hexagonal lattice, touching
+        inside = (y * y + x * x < R * R) & (rng.uniform(size=y.shape) < fill)
+        y, x = y[inside], x[inside]
+        cand.append(np.c_[cy + y * np.cos(ang) - x * np.sin(ang), cx + y * np.sin(ang) + x * np.cos(ang)])
+    cand = np.concatenate(cand)
+    d_all = d_px * np.exp(rng.normal(0, cv, len(cand)))
+    tree, keep = cKDTree(cand), np.ones(len(cand), bool)
+    for a, b in sorted(tree.query_pairs(1.2 * d_px)):  # overlapping spheres (islands that meet): first kept
+        if keep[a] and keep[b] and np.hypot(*(cand[a] - cand[b])) < 0.5 * (d_all[a] + d_all[b]) - 0.3:
+            keep[b] = False
+    c, d = cand[keep], d_all[keep]
+    inb = (c[:, 0] > -d) & (c[:, 0] < size + d) & (c[:, 1] > -d) & (c[:, 1] < size + d)
+    c, d = c[inb], d[inb]
+    s = 4
+    sub = (np.arange(size * s) + 0.5) / s - 0.5
+    thick = np.zeros((size, size))
+    for (cy, cx), dd in zip(c, d):
+        r = dd / 2
+        y0, y1 = max(int(cy - r - 2), 0), min(int(cy + r + 3), size)
+        x0, x1 = max(int(cx - r - 2), 0), min(int(cx + r + 3), size)
+        if y1 <= y0 or x1 <= x0:
+            continue
+        yy, xx = sub[y0 * s:y1 * s, None] - cy, sub[None, x0 * s:x1 * s] - cx
+        t = np.sqrt(np.clip(1 - (yy**2 + xx**2) / r**2, 0, 1))
+        a = ((yy**2 + xx**2 <= r * r) * (0.6 + 0.4 * t)).reshape(y1 - y0, s, x1 - x0, s).mean((1, 3))
+        thick[y0:y1, x0:x1] = np.maximum(thick[y0:y1, x0:x1], a)
+    yy, xx = np.mgrid[:size, :size] / size
+    illum = 1.0 + gradient * (xx - 0.5) + 0.15 * ((yy - 0.5) ** 2 + (xx - 0.5) ** 2)
+    img = illum * (0.85 - 0.5 * ndimage.gaussian_filter(thick, sigma_px))
+    img = rng.poisson(img * 800) / 800 + rng.normal(0, 0.01, img.shape)
+    img = np.clip(img / img.max() * 255, 0, 255).astype(np.uint8)
+    interior = (c[:, 0] > d) & (c[:, 0] < size - d) & (c[:, 1] > d) & (c[:, 1] < size - d)
+    return img, c, d, interior
+
+
+def islands_truth(centres, diameters, interior) -> dict:
+    """The truth dict of :func:`match_truth` for a scene of :func:`dense_islands`."""
+    n = len(diameters)
+    return {"y_px": np.asarray(centres)[:, 0], "x_px": np.asarray(centres)[:, 1], "d_px": np.asarray(diameters),
+            "is_dust": np.zeros(n, bool), "edge": ~np.asarray(interior), "partner": np.full(n, -1),
+            "overlap_px": np.zeros(n)}

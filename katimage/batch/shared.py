@@ -56,7 +56,9 @@ def learn_threshold(pipeline, files: Iterable[tuple[str, float | None]], *, max_
         img = filtered = mg.data
         for stage in pipeline.filters:
             filtered = stage.apply(filtered, mg.px_um)
-        level, _, pol, info = th.segment(filtered, raw=img)
+        level, mask, pol, info = th.segment(filtered, raw=img)
+        # a weakly decided polarity is put to the segmentation's vote (Pipeline.settle_polarity)
+        level, _, pol, _, _ = pipeline.settle_polarity(filtered, img, info, (level, mask, pol, None, None))
         levels.append(float(level))
         pols.append(pol)
         confs.append(float(info.get("polarity_confidence", 1.0)))

@@ -83,6 +83,17 @@ Each check, with its threshold and the reason for it:
     0.4 % of the rows of the sem_sio2 images hold one); the split stage would cut a bar
     into squares, so it is found in the image, not among the objects.
 
+``count_fallback`` (warning)
+    More than :data:`COUNT_FALLBACK_SHARE` = 50 % of the resolved particles off the frame's
+    edge have neither an edge fit (``edge_ok``) nor a grey-level integral (``subpx_ok``): their
+    ``d_um`` is the pixel count at the threshold, which the blur and the threshold's place
+    bias by several % (the measure stage's notes: 7.5 % median at a PSF of 0.25 d). It
+    happens where the particles have no background around them (packed islands: on
+    ``tests/_truth_fields.dense_islands`` of 12 px spheres under a PSF of 0.21 d, 91 % of
+    them, +12 %) and on dense SEM clusters (two of the three ``sem_sio2`` images: 55 and
+    76 %). The six AMPIS SEM images: at most 1.1 %; the truth fields of the accuracy tests:
+    at most 1 %. Checked only when the measure stage's ``diameter`` is not ``"count"``.
+
 A nearly empty field alone is not a fault: the after fields of a KAT experiment are
 near-empty by design; it is reported only together with a threshold inside the noise.
 """
@@ -109,6 +120,7 @@ CONTRAST_MIN = 3.0
 NOISE_K = 3.0
 NEARLY_EMPTY = 0.01
 BLUR_MAX = 0.12
+COUNT_FALLBACK_SHARE = 0.5
 _ROWS_PER_STRIP = 256  # the edge-blur figure is measured in row strips (bounded temporaries)
 
 
@@ -316,7 +328,8 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         ``n_objects``, ``n_unresolved``, ``unresolved_share``, ``median_px_per_d``,
         ``min_px_per_d``, ``coverage``, ``background_connected``, ``n_fragments``,
         ``fragment_share``, ``noise_sd``, ``contrast_noise``, ``threshold_k``,
-        ``polarity_confidence``, ``n_scale_bar``; NaN / None where not defined.
+        ``polarity_confidence``, ``blur_per_d``, ``count_fallback_share``, ``n_scale_bar``; NaN /
+        None where not defined.
     """
     from katimage.segment.noise import background_stats, pixel_noise_sd
 
@@ -364,6 +377,13 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
     fig["polarity_confidence"] = (info.get("polarity_confidence")
                                   if info.get("polarity_source", "evidence") == "evidence" else None)
     fig["blur_per_d"] = _edge_blur(res.image, labels, t) if n else float("nan")
+    fig["count_fallback_share"] = float("nan")
+    if (n and "edge_ok" in t and "subpx_ok" in t and "edge" in t
+            and getattr(getattr(pipeline, "measure", None), "diameter", "count") != "count"):
+        use = resolved & ~np.asarray(t["edge"], bool)
+        if use.any():
+            sized = np.asarray(t["edge_ok"], bool) | np.asarray(t["subpx_ok"], bool)
+            fig["count_fallback_share"] = float(np.mean(~sized[use]))
     from katimage.segment.roi import find_scale_bars
 
     nbar = len(find_scale_bars(res.image))
@@ -443,6 +463,15 @@ def image_findings(fig: dict) -> list[Finding]:
             f"particle edges are blurred by a sd of {bl:.2f} x the median diameter (> {BLUR_MAX:g}): "
             "the diameters are biased (several %)",
             "focus, or image at a higher magnification so that the blur is a smaller share of the diameter"))
+    cf = fig.get("count_fallback_share", float("nan"))
+    if n and np.isfinite(cf) and cf > COUNT_FALLBACK_SHARE:
+        out.append(Finding(
+            "warning", "count_fallback",
+            f"{100 * cf:.0f} % of the resolved particles have neither an edge fit nor a grey-level integral "
+            f"(> {100 * COUNT_FALLBACK_SHARE:g} %): their diameters are pixel counts at the threshold, "
+            "biased by the blur (several %)",
+            "disperse the particles so that background surrounds them, or image at a higher magnification; "
+            "look at the overlay"))
     if fig["n_scale_bar"]:
         out.append(Finding(
             "warning", "scale_bar",

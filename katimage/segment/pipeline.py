@@ -51,7 +51,10 @@ real micrographs drawn by others (dense SEM powder):
   background peak and Otsu's level, never within 5 background sd of the background (the
   noise floor). On the AMPIS images Otsu lands at grey 74-100 inside the textured
   particles (20-31 % of the objects inside another one's hull), the valley at 37-47
-  (2-6 %); on a near-empty field the floor keeps the level out of the noise;
+  (2-6 %); on a near-empty field the floor keeps the level out of the noise. When the
+  cues nearly cancel (confidence under 0.3: a dense field of large, smooth, dark spheres),
+  the image is segmented both ways and the polarity whose objects are not fragments of one
+  another is kept (:meth:`Pipeline._polarity_vote`);
 - ``watershed h_px = 0.4, neck_ratio = 0.9``: touching spheres are cut at the neck of
   the distance transform, basins merged hierarchically from the highest saddle; a neck
   must be 0.4 px deep and narrower than 0.9 x the smaller inscribed radius. At 10 px per
@@ -63,7 +66,10 @@ real micrographs drawn by others (dense SEM powder):
   (30 + 8, 40 + 8 px), or any pair under a PSF of 0.2-0.25 d, has no distance maximum
   of its own once blur fills the contact; ``notch = 0.25`` then cuts between the two
   notches the contact leaves in the outline (plugins/stages/split.py): recall 0.98 at
-  10 and 20 px/d on the independent truth fields (0.89 without);
+  10 and 20 px/d on the independent truth fields (0.89 without). Its core pass
+  (``cores = true``) re-cuts large components at the grey-level cores of their particles
+  when the pieces are round: dense islands of packed spheres, whose mask is one solid blob
+  (recall 0.45 -> 0.999 on ``benchmarks/bench_dense_islands.py``);
 - ``label`` 8-connected, holes filled, ``min_size_px = 5`` (drops noise specks; they
   would be unresolved anyway), edge particles kept and flagged;
 - ``measure`` sub-pixel ECD, ``min_px_per_d = 10`` (the paper's resolution rule).
@@ -287,6 +293,112 @@ class Pipeline:
         return f"Pipeline({' -> '.join(s.name for s in self.stages)})"
 
     # running
+    def threshold_and_label(self, filtered: np.ndarray, image: np.ndarray, info: dict) -> tuple:
+        """The threshold, split and label stages on a filtered image.
+
+        Parameters
+        ----------
+        filtered : (M, N) ndarray
+            The image after the filter stages.
+        image : (M, N) ndarray
+            The unfiltered image (for the polarity's flatness cue).
+        info : dict
+            Updated in place with what the threshold stage measured (``polarity_confidence``,
+            ``polarity_source``, ...) and, when the polarity was put to the vote of
+            :meth:`_polarity_vote`, ``polarity_vote``.
+
+        Returns
+        -------
+        level : float or (M, N) ndarray
+        mask : (M, N) bool ndarray
+        polarity : {"bright", "dark"}
+        labels : (M, N) int32 ndarray
+        slices : list or None
+            ``scipy.ndimage.find_objects`` of ``labels`` when the label stage gives it.
+        """
+        if _owns(self.threshold, "segment", "level", "mask", "classify"):
+            level, mask, polarity, th_info = self.threshold.segment(filtered, raw=image)
+            info.update(th_info)
+        else:  # a third-party stage that overrides level/mask only
+            level = self.threshold.level(filtered)
+            mask, polarity = self.threshold.mask(filtered, level)
+        labels, slices = self._partition_and_label(mask, filtered, level, polarity)
+        return self.settle_polarity(filtered, image, info, (level, mask, polarity, labels, slices))
+
+    def settle_polarity(self, filtered: np.ndarray, image: np.ndarray, info: dict, first: tuple) -> tuple:
+        """``first`` = ``(level, mask, polarity, labels, slices)``, or the other polarity's when the vote says so.
+
+        The vote (:meth:`_polarity_vote`) runs only when the polarity was decided from the
+        image's cues with a confidence under ``checks.POLARITY_MIN`` and the threshold stage
+        has a ``polarity`` parameter; otherwise ``first`` is returned as it is. ``labels``
+        (and ``slices``) may be None: they are computed when the vote needs them.
+        """
+        if not self._vote_needed(info):
+            return first
+        level, mask, polarity, labels, slices = first
+        if labels is None:
+            labels, slices = self._partition_and_label(mask, filtered, level, polarity)
+        return self._polarity_vote(filtered, image, info, (level, mask, polarity, labels, slices))
+
+    def _partition_and_label(self, mask: np.ndarray, filtered: np.ndarray, level, polarity: str):
+        """(labels, slices or None) of the split and label stages on ``mask``."""
+        if self.split is None:
+            partition = None
+        elif self.split.accepts_image and _with_apply(self.split, "accepts_image"):
+            partition = self.split.apply(mask, self.label.connectivity, image=filtered, level=level,
+                                         polarity=polarity)
+        else:
+            partition = self.split.apply(mask, self.label.connectivity)
+        if _with_apply(self.label, "apply_with_slices"):
+            return self.label.apply_with_slices(mask, partition)
+        return self.label.apply(mask, partition), None
+
+    def _vote_needed(self, info: dict) -> bool:
+        """True when the polarity was decided from the image's cues, weakly, and can be forced."""
+        from katimage.segment.checks import POLARITY_MIN
+
+        fields = getattr(type(self.threshold), "__dataclass_fields__", {})
+        return (info.get("polarity_source") == "evidence" and "polarity" in fields
+                and float(info.get("polarity_confidence", 1.0)) < POLARITY_MIN)
+
+    def _polarity_vote(self, filtered: np.ndarray, image: np.ndarray, info: dict, first: tuple) -> tuple:
+        """Segment with the other polarity too and keep the one whose objects are not fragments.
+
+        When the cues of :func:`~katimage.segment.polarity.decide_polarity` nearly cancel
+        (confidence under ``checks.POLARITY_MIN``: a dense field of large, smooth, dark
+        spheres, whose shot noise is lower than the bright background's and which join in
+        networks), the wrong class segments into the background's pockets, nearly all of
+        them inside the hull of a network of particles (:func:`~katimage.segment.qa.fragment_share`).
+        Both polarities are segmented; the vote's confidence is ``min(1, |f_b - f_d| / 0.5)``
+        with ``f`` the fragment shares. The other polarity is taken when it has fewer
+        fragments and the vote's confidence reaches ``POLARITY_MIN``; the reported
+        ``polarity_confidence`` is the larger of the cues' and the vote's when they agree.
+        ``info`` gets ``polarity_vote`` (both shares, the vote's confidence, and the cues'
+        polarity and confidence).
+        """
+        import dataclasses
+
+        from katimage.segment.checks import POLARITY_MIN
+        from katimage.segment.qa import fragment_share
+
+        level, mask, polarity, labels, slices = first
+        other = "dark" if polarity == "bright" else "bright"
+        alt = dataclasses.replace(self.threshold, polarity=other)
+        level2, mask2, _, info2 = alt.segment(filtered, raw=image)
+        labels2, slices2 = self._partition_and_label(mask2, filtered, level2, other)
+        share = {polarity: fragment_share(labels), other: fragment_share(labels2)}
+        conf = min(1.0, abs(share[polarity] - share[other]) / 0.5)
+        cue_conf = float(info["polarity_confidence"])
+        info["polarity_vote"] = {"fragment_share": share, "confidence": conf, "cues_polarity": polarity,
+                                 "cues_confidence": cue_conf}
+        if share[other] < share[polarity] and conf >= POLARITY_MIN:
+            info.update({k: v for k, v in info2.items() if not k.startswith("polarity")})
+            info["polarity_confidence"] = conf
+            return level2, mask2, other, labels2, slices2
+        if share[polarity] <= share[other]:
+            info["polarity_confidence"] = max(cue_conf, conf)
+        return level, mask, polarity, labels, slices
+
     def run(self, image: np.ndarray, px_um: float, *, name: str = "", keep_intermediates: bool = True) -> SegmentationResult:
         """Segment and measure one 2-D image.
 
@@ -329,23 +441,12 @@ class Pipeline:
                 info.update(stage_info)
             else:
                 filtered = stage.apply(filtered, px_um)
-        if _owns(self.threshold, "segment", "level", "mask", "classify"):
-            level, mask, polarity, th_info = self.threshold.segment(filtered, raw=image)
-            info.update(th_info)
-        else:  # a third-party stage that overrides level/mask only
-            level = self.threshold.level(filtered)
-            mask, polarity = self.threshold.mask(filtered, level)
         # the checks need the filtered image (the noise floor of the threshold): kept, not
         # filtered again; for an 8-bit image it is one byte a pixel
         for_checks = filtered
         if not keep_intermediates:
             filtered = None
-        partition = self.split.apply(mask, self.label.connectivity) if self.split is not None else None
-        if _with_apply(self.label, "apply_with_slices"):
-            labels, slices = self.label.apply_with_slices(mask, partition)
-        else:
-            labels, slices = self.label.apply(mask, partition), None
-        del partition
+        level, mask, polarity, labels, slices = self.threshold_and_label(for_checks, image, info)
         if not keep_intermediates:
             mask = None
         # the checks' background level needs the filtered image and the particles: taken now,

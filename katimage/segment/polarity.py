@@ -28,6 +28,13 @@ confidence is ``min(1, |score| / 0.5)`` (a score of 0.5 needs the flat cue and o
 others to agree). On an image without structure (pure noise, a blank field) every cue
 is near 0 and the confidence says so.
 
+The cues can cancel on a dense field of large, smooth, dark spheres (transmission): their
+shot noise is lower than the bright background's, so their interiors are as flat as the
+background, and they join in networks, so the topology cue points the wrong way. Under a
+confidence of 0.3 the pipeline therefore segments the image both ways and keeps the
+polarity whose objects are not fragments of one another
+(:meth:`katimage.segment.pipeline.Pipeline._polarity_vote`).
+
 Examples
 --------
 >>> import numpy as np

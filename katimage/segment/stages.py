@@ -15,7 +15,8 @@ kind       method
 filter     ``apply(image, px_um) -> image`` (same shape; integer images stay integer)
 threshold  ``level(image) -> t`` (scalar or per-pixel array), ``mask(image, t)``,
            ``segment(image, raw=) -> (t, mask, polarity, info)``
-split      ``apply(mask, connectivity) -> labels`` ((M, N) int32 partition) or None
+split      ``apply(mask, connectivity) -> labels`` ((M, N) int32 partition) or None;
+           with ``accepts_image`` also ``image=, level=, polarity=`` (the filtered image)
 label      ``apply(mask, partition) -> labels`` ((M, N) int32, 1..n, 0 = background)
 measure    ``apply(image, labels, px_um, image_name) -> Table`` (particle table)
 =========  ==========================================================================
@@ -137,6 +138,9 @@ class SplitStage(Stage):
     """Mask -> partition of touching particles into separate regions."""
 
     stage_kind = "split"
+    #: True when ``apply`` takes ``image=`` (the filtered image), ``level=`` (the threshold
+    #: level, scalar or (M, N)) and ``polarity=`` ("bright" or "dark") as keywords
+    accepts_image: ClassVar[bool] = False
 
     def apply(self, mask: np.ndarray, connectivity: int) -> np.ndarray | None:  # pragma: no cover
         """(M, N) int32 partition (0 = background) or None for "no split"."""

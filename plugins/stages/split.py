@@ -22,7 +22,11 @@ maxima, component and basin images cost 26 bytes a pixel; packed, 0.2 of the fra
    (depth) **and** ``s <= neck_ratio * p_lo`` (scale-aware: the neck is narrower than
    a fraction of the smaller inscribed radius);
 4. each resulting part whose outline still has two notches is cut along the chord
-   between them when the chord is a neck of round pieces (:func:`notch_cuts`).
+   between them when the chord is a neck of round pieces (:func:`notch_cuts`);
+5. with the filtered image (``cores``), large components are cut again at the grey-level
+   cores of their particles when that makes at least three round pieces and more than the
+   shape split's (:func:`core_split`: dense islands of packed spheres, whose mask is one
+   solid blob without a distance maximum per sphere).
 
 For two touching disks of radius r the saddle is the half-width of the neck (near 0
 for a point contact, about 0.9 r when blur and threshold fill the contact); for the
@@ -54,7 +58,7 @@ from scipy import ndimage
 from katimage.registry import param, register
 from katimage.segment.stages import SplitStage
 
-__all__ = ["Watershed", "NoSplit", "candidate", "exact_distance", "split_components"]
+__all__ = ["Watershed", "NoSplit", "candidate", "core_split", "exact_distance", "split_components"]
 
 
 def candidate(area_px, bbox_w_px, bbox_h_px) -> np.ndarray:
@@ -627,6 +631,233 @@ def notch_cuts(parts: np.ndarray, notch: float, max_cuts: int = 16) -> None:
             nxt += 1
 
 
+#: core levels tried, as shares of the way from the threshold to a component's extreme grey level
+_CORE_LEVELS = (0.5, 0.7, 0.85)
+#: components this many times the median part area or more are searched for cores
+_CORE_MIN_AREA = 3.0
+#: a core piece is round: inscribed radius / equivalent radius at least this (a disc 1, a
+#: hexagonal cell of a packed island 0.95, half a disc 0.71)
+_CORE_MIN_FILL = 0.8
+#: a core (the seed of a piece) is round: inscribed radius / equivalent radius at least this
+_CORE_MIN_FILL_CORE = 0.7
+#: a part of the shape split that is a disc (inscribed / equivalent radius, solidity at least these)
+#: is one particle: the core cut leaves it whole (a textured sphere's patches flood into sectors
+#: that pass the piece tests: a quarter disc has 0.83)
+_CORE_DISC_FILL = 0.9
+_CORE_DISC_SOLIDITY = 0.95
+#: a core piece holds a disc of this radius [px] (6 px across)
+_CORE_MIN_R_PX = 3.0
+#: a core cut makes at least this many round pieces: islands hold many spheres, while a pair is
+#: the shape split's (necks, notches), and a textured particle's bright patches can flood into
+#: one round main piece and a roundish wedge of its rim (AMPIS Sc4Tile 008-004)
+_CORE_MIN_PIECES = 3
+#: the round pieces of a core cut are nearly equal spheres: a piece larger than this x their median
+#: area, or smaller than its inverse squared (a sphere cut by the frame), counts as a failed piece.
+#: A textured particle's patches flood into one large piece and wedges of its rim (the crowded
+#: benchmark field: 7 particles cut so without this rule)
+_CORE_SIZE_SPREAD = 2.0
+#: share of a component's area allowed in core pieces that fail the roundness tests (pieces
+#: of an island's ragged rim, or of spheres whose cores merged: left as they are)
+_CORE_MAX_BAD = 0.25
+
+
+def _piece_checks(pieces: np.ndarray) -> tuple[list, np.ndarray]:
+    """(labels of the pieces of ``pieces`` that are not round particles, area of each label [px]).
+
+    A piece is a particle when it is round (solidity >= ``_MIN_PIECE_SOLIDITY``, inscribed /
+    equivalent radius >= ``_CORE_MIN_FILL``), holds a disc of ``_CORE_MIN_R_PX`` and an inscribed
+    radius at least ``_MIN_PIECE_RATIO`` of the largest piece's (the 1 : 5 rule of the notch cut).
+    """
+    r_in, bad = {}, []
+    area = np.zeros(int(pieces.max(initial=0)) + 1, np.int64)
+    for v, sl in enumerate(ndimage.find_objects(pieces), start=1):
+        if sl is None:
+            continue
+        pm = np.pad(pieces[sl] == v, 1)
+        area[v] = np.count_nonzero(pm)
+        r = float(exact_distance(pm).max())
+        r_in[v] = r
+        if (r < _CORE_MIN_R_PX or r < _CORE_MIN_FILL * np.sqrt(area[v] / np.pi)
+                or _solidity(pm.view(np.uint8)) < _MIN_PIECE_SOLIDITY):
+            bad.append(v)
+    r_max = max(r_in.values(), default=0.0)
+    bad += [v for v, r in r_in.items() if r < _MIN_PIECE_RATIO * r_max and v not in bad]
+    return bad, area
+
+
+def _discs(shape_parts: np.ndarray) -> list:
+    """Labels of the parts of ``shape_parts`` ((h, w) int, 0 outside) that are round discs (one particle each).
+
+    A disc: inscribed / equivalent radius at least ``_CORE_DISC_FILL`` and solidity at least
+    ``_CORE_DISC_SOLIDITY``. A piece of an island of several spheres, or a pair, is neither.
+    """
+    out = []
+    for v, sl in enumerate(ndimage.find_objects(shape_parts), start=1):
+        if sl is None:
+            continue
+        pm = np.pad(shape_parts[sl] == v, 1)
+        r = float(exact_distance(pm).max())
+        if (r >= _CORE_DISC_FILL * np.sqrt(np.count_nonzero(pm) / np.pi)
+                and _solidity(pm.view(np.uint8)) >= _CORE_DISC_SOLIDITY):
+            out.append(v)
+    return out
+
+
+def _core_pieces(own: np.ndarray, g: np.ndarray, shape_parts: np.ndarray, connectivity: int) -> np.ndarray | None:
+    """Pieces (h, w) int32 of one component cut at its intensity cores, or None (see :func:`core_split`).
+
+    ``own`` (h, w) bool with a background frame, ``g`` (h, w) float64: the grey level above the
+    threshold towards the particles (0 at the threshold); ``shape_parts`` (h, w) int: the shape
+    split's parts of the component (0 outside). A part that is a round disc stays one piece.
+    """
+    top = float(g[own].max())
+    if not top > 0:
+        return None
+    _, shape_parts = np.unique(shape_parts, return_inverse=True)
+    shape_parts = shape_parts.reshape(own.shape)
+    n_shape = int(shape_parts.max())
+    discs = free = neg = None
+    best, n_best = None, n_shape
+    for q in _CORE_LEVELS:
+        core = own & (g >= q * top)
+        n, cores, st, _ = cv2.connectedComponentsWithStats(core.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+        if n - 1 <= n_best:
+            continue  # cannot make more pieces than the best so far
+        area = st[:, cv2.CC_STAT_AREA].astype(np.float64)
+        area[0] = 0.0
+        keep = area >= max(4.0, 0.25 * float(np.median(area[1:])))  # specks of noise are no cores
+        keep[0] = False
+        if np.count_nonzero(keep) <= n_best:
+            continue
+        # a sphere's core is a disc; a texture patch or a highlight's crescent is not
+        r_in = np.zeros(n)
+        r_in[1:] = ndimage.maximum(exact_distance(core), cores, np.arange(1, n))
+        keep &= r_in >= _CORE_MIN_FILL_CORE * np.sqrt(area / np.pi)
+        if np.count_nonzero(keep) <= n_best:
+            continue
+        if discs is None:  # only now: most components searched stop at the gates above
+            discs = _discs(shape_parts)
+            if len(discs) == n_shape:
+                return None  # every part is one round particle: nothing to cut
+            free = own & ~np.isin(shape_parts, discs)  # the flood runs outside the discs; each disc is one piece
+            neg = np.where(own, -g, 0.0)
+        markers = np.where(keep[cores] & free, cores, 0).astype(np.int32)
+        for _ in range(3):  # a small piece that is no round particle loses its marker, and the rest flood again
+            pieces = markers.copy()
+            _flood(neg, pieces, free, connectivity)
+            nxt = int(pieces.max()) + 1
+            for j, v in enumerate(discs):  # a single round particle is not cut at its patches
+                pieces[shape_parts == v] = nxt + j
+            left = np.flatnonzero(own & (pieces == 0))  # cut off from every core by discs: to a neighbour
+            if left.size:
+                _take_neighbours(pieces.reshape(-1), left, pieces.shape[1])
+            bad, piece_px = _piece_checks(pieces)
+            n_pieces = int(np.count_nonzero(piece_px))
+            bad_share = float(piece_px[bad].sum()) / float(piece_px.sum())
+            small = [v for v in bad if piece_px[v] < np.median(piece_px[piece_px > 0])]  # rim specks, not merged cores
+            if bad_share <= _CORE_MAX_BAD or not small or 2 * len(bad) > n_pieces:
+                break  # good enough, nothing to drop, or not particles at all (texture): no second try
+            markers[np.isin(markers, small)] = 0
+        good = np.setdiff1d(np.flatnonzero(piece_px), bad)
+        if good.size:  # round pieces far from the others' size are no sphere of the island either
+            med = float(np.median(piece_px[good]))
+            odd = (piece_px[good] > _CORE_SIZE_SPREAD * med) | (piece_px[good] * _CORE_SIZE_SPREAD ** 2 < med)
+            bad_share += float(piece_px[good[odd]].sum()) / float(piece_px.sum())
+            good = good[~odd]
+        n_good = int(good.size)
+        if n_good > n_best and n_good >= _CORE_MIN_PIECES and bad_share <= _CORE_MAX_BAD:  # more particles
+            best, n_best = pieces, n_good
+    return best
+
+
+def core_split(parts: np.ndarray, comp_of: np.ndarray, comp_stats: np.ndarray, image: np.ndarray, level,
+               polarity: str, connectivity: int = 2) -> int:
+    """Re-cut large components at the intensity cores of their particles, in place in ``parts``.
+
+    Parameters
+    ----------
+    parts : (M, N) int32 ndarray
+        The partition of the shape split (changed in place).
+    comp_of : (p,) int ndarray
+        The connected component of the mask each part label lies in (0 for 0).
+    comp_stats : (n, 5) int ndarray
+        ``cv2.connectedComponentsWithStats`` statistics of the components (box, area).
+    image : (M, N) ndarray
+        The filtered image the threshold was applied to.
+    level : float or (M, N) ndarray
+        The threshold level.
+    polarity : {"bright", "dark"}
+    connectivity : {1, 2}
+
+    Returns
+    -------
+    int
+        Number of components re-cut.
+
+    Notes
+    -----
+    A dense island of touching spheres (latex on a TEM grid) is one solid blob once blur and
+    threshold fill the gaps between three spheres: no distance-transform maximum per sphere,
+    a nearly convex outline, so the shape split leaves pieces of several spheres. The grey
+    level still dips between the spheres. Each component of at least ``_CORE_MIN_AREA`` x the
+    median part area is thresholded again at ``_CORE_LEVELS`` of the way from the threshold to
+    its extreme grey level; the cores found (4-connected, specks below a quarter of the median
+    core dropped, and cores that are not discs) seed a watershed of the grey level inside the
+    component; a small piece that is not a round particle (:func:`_piece_checks`) loses its
+    marker and the rest flood again (twice at most). The cut replaces the shape split's only
+    when it makes more round pieces than the shape split made parts, at least
+    ``_CORE_MIN_PIECES``, and the pieces that fail the tests hold at most ``_CORE_MAX_BAD`` of
+    the area (they are kept as they are). A textured particle's bright patches flood into
+    pieces that are not round (slices, crescents), a satellite's basin is below the 1 : 5
+    rule, a pair is left to the shape split: they stay as the shape split cut them. A part of
+    the shape split that is a round disc (``_CORE_DISC_FILL``, ``_CORE_DISC_SOLIDITY``) is one
+    particle and stays whole; the round pieces must be of nearly equal size
+    (``_CORE_SIZE_SPREAD``): without these two rules 7 textured spheres of the crowded
+    benchmark field were cut into sectors.
+
+    Measured: ``benchmarks/bench_dense_islands.py`` (20 px spheres, seeds 0 / 1) recall 0.45
+    / 0.42 -> 0.999 / 0.999, precision 0.74 / 0.76 -> 0.998 / 0.999; the six AMPIS SEM images
+    and ``blobs`` unchanged (also with the piece tests loosened to fill 0.75 and bad share
+    0.35); the crowded 4096^2 field of the memory test (polydisperse, textured, highlighted,
+    35 % touching): 431 components searched, 31 flooded, none re-cut, the same table.
+    """
+    if polarity not in ("bright", "dark"):
+        raise ValueError(f"polarity must be 'bright' or 'dark', not {polarity!r}")
+    areas = np.zeros(int(parts.max(initial=0)) + 1, np.int64)
+    for r in range(0, parts.shape[0], 256):  # in strips: bincount copies its input to 8 bytes a pixel
+        areas += np.bincount(parts[r:r + 256].reshape(-1), minlength=areas.size)
+    areas[0] = 0
+    if np.count_nonzero(areas) < 2:
+        return 0
+    med = float(np.median(areas[areas > 0]))
+    st = comp_stats
+    big = np.flatnonzero(st[1:, cv2.CC_STAT_AREA] >= max(_CORE_MIN_AREA * med, 2 * np.pi * _CORE_MIN_R_PX ** 2)) + 1
+    if big.size == 0:
+        return 0
+    nxt = int(parts.max()) + 1
+    sign = 1.0 if polarity == "bright" else -1.0
+    n_cut = 0
+    for k in big.tolist():
+        x, y, w, h = (int(v) for v in st[k, :4])
+        sl = (slice(y, y + h), slice(x, x + w))
+        own = np.pad(comp_of[parts[sl]] == k, 1)
+        lev = level if np.ndim(level) == 0 else np.pad(np.asarray(level, np.float64)[sl], 1, mode="edge")
+        g = sign * (np.pad(np.asarray(image[sl], np.float64), 1, mode="edge") - lev)
+        win = parts[sl]
+        inner = own[1:-1, 1:-1]
+        pieces = _core_pieces(own, g, np.pad(np.where(inner, win, 0), 1), connectivity)
+        if pieces is None:
+            continue
+        p = pieces[1:-1, 1:-1][inner]
+        _, p = np.unique(p, return_inverse=True)
+        win[inner] = nxt + p.astype(np.int32)
+        k_new = int(p.max()) + 1
+        comp_of = np.concatenate([comp_of, np.full(k_new, k, comp_of.dtype)])  # other boxes overlap this one
+        nxt += k_new
+        n_cut += 1
+    return n_cut
+
+
 @register
 @dataclass(frozen=True)
 class Watershed(SplitStage):
@@ -645,8 +876,15 @@ class Watershed(SplitStage):
         0.25, min=0.0, max=10.0,
         help="cut between two outline notches at least notch x the smaller piece's inscribed radius deep (0 = off)",
     )
+    cores: bool = param(
+        True,
+        help="re-cut large components at the grey-level cores of their particles when the pieces are round "
+             "(dense islands of spheres)",
+    )
+    accepts_image = True
 
-    def apply(self, mask: np.ndarray, connectivity: int) -> np.ndarray:
+    def apply(self, mask: np.ndarray, connectivity: int, *, image: np.ndarray | None = None, level=None,
+              polarity: str | None = None) -> np.ndarray:
         """(M, N) int32 partition of ``mask``: components, with touching clusters cut.
 
         Parameters
@@ -654,17 +892,37 @@ class Watershed(SplitStage):
         mask : (M, N) bool ndarray
         connectivity : {1, 2}
             1 = 4-connected, 2 = 8-connected components.
+        image : (M, N) ndarray, optional
+            The filtered image the threshold was applied to; with ``level`` and ``polarity``
+            it lets ``cores`` re-cut dense islands (:func:`core_split`). Without them the
+            split is the shape split only.
+        level : float or (M, N) ndarray, optional
+            The threshold level.
+        polarity : {"bright", "dark"}, optional
 
         Notes
         -----
         With ``connectivity = 1`` the candidate test runs on 8-connected components and
         the component cut is the 4-connected one at the first pixel of the outline.
         """
+        labels, comp_of, stats = self._shape_split(mask, connectivity)
+        if self.cores and image is not None and level is not None and polarity is not None:
+            core_split(labels, comp_of, stats, image, level, polarity, connectivity)
+        return labels
+
+    def _shape_split(self, mask: np.ndarray, connectivity: int):
+        """The partition of :meth:`apply` from the mask's shape alone (distance-transform necks, notches).
+
+        Returns the (M, N) int32 partition, the component of each part label ((p,) int32;
+        0 for 0) and the ``cv2.connectedComponentsWithStats`` statistics of the components.
+        """
         mask_u8 = mask.view(np.uint8) if mask.dtype == bool else (mask > 0).astype(np.uint8)
-        n, labels = cv2.connectedComponents(mask_u8, connectivity=8 if connectivity == 2 else 4, ltype=cv2.CV_32S)
+        # the labels of cv2.connectedComponents (the same algorithm), with the boxes and areas
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask_u8, connectivity=8 if connectivity == 2 else 4,
+                                                               ltype=cv2.CV_32S)
         contours, hier = cv2.findContours(mask_u8, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
         if not contours:
-            return labels
+            return labels, np.arange(n, dtype=np.int32), stats
         outer = [c for c, h in zip(contours, hier[0]) if h[3] == -1]
         rect = np.array([cv2.boundingRect(c) for c in outer], np.int64).reshape(-1, 4)
         area = np.array([cv2.contourArea(c) for c in outer])
@@ -683,7 +941,7 @@ class Watershed(SplitStage):
                 ids = np.array([labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in sel.tolist()], np.int64)
                 jobs.append((dt, *_pack(labels, ids, rect[sel], n, connectivity)))
         if not jobs:
-            return labels
+            return labels, np.arange(n, dtype=np.int32), stats
         # the cuts run without the frame's labels (4 bytes a pixel), drawn again below
         del labels, contours, hier, outer
         cuts = []
@@ -701,11 +959,15 @@ class Watershed(SplitStage):
             del parts, got, new, idx, pidx
         _, labels = cv2.connectedComponents(mask_u8, connectivity=8 if connectivity == 2 else 4, ltype=cv2.CV_32S)
         nxt = n - 1
+        comp_of = [np.arange(n, dtype=np.int32)]
         for idx, got, k in cuts:
             got += nxt  # unique ids above the component labels
+            of = np.zeros(k, np.int32)
+            of[got - nxt - 1] = labels.reshape(-1)[idx]
+            comp_of.append(of)
             labels.reshape(-1)[idx] = got
             nxt += k
-        return labels
+        return labels, np.concatenate(comp_of), stats
 
 
 @register
