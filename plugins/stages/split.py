@@ -640,6 +640,11 @@ _CORE_MIN_AREA = 3.0
 _CORE_MIN_FILL = 0.8
 #: a core (the seed of a piece) is round: inscribed radius / equivalent radius at least this
 _CORE_MIN_FILL_CORE = 0.7
+#: a part of the shape split whose box is this square and which fills this share of it is taken
+#: for a disc without measuring it (a digital disc: aspect 1, fill pi / 4 = 0.785; a packed island
+#: of 7 spheres: 0.70-0.73, of 3: 0.63): components made only of such parts are not searched
+_CORE_BOX_ASPECT = 1.1
+_CORE_BOX_FILL = 0.74
 #: a part of the shape split that is a disc (inscribed / equivalent radius, solidity at least these)
 #: is one particle: the core cut leaves it whole (a textured sphere's patches flood into sectors
 #: that pass the piece tests: a quarter disc has 0.83)
@@ -703,19 +708,18 @@ def _discs(shape_parts: np.ndarray) -> list:
     return out
 
 
-def _core_pieces(own: np.ndarray, g: np.ndarray, shape_parts: np.ndarray, connectivity: int) -> np.ndarray | None:
+def _core_pieces(own: np.ndarray, g: np.ndarray, shape_parts: np.ndarray, n_shape: int,
+                 connectivity: int) -> np.ndarray | None:
     """Pieces (h, w) int32 of one component cut at its intensity cores, or None (see :func:`core_split`).
 
     ``own`` (h, w) bool with a background frame, ``g`` (h, w) float64: the grey level above the
     threshold towards the particles (0 at the threshold); ``shape_parts`` (h, w) int: the shape
-    split's parts of the component (0 outside). A part that is a round disc stays one piece.
+    split's parts of the component (0 outside), ``n_shape`` of them. A part that is a round disc
+    stays one piece.
     """
     top = float(g[own].max())
     if not top > 0:
         return None
-    _, shape_parts = np.unique(shape_parts, return_inverse=True)
-    shape_parts = shape_parts.reshape(own.shape)
-    n_shape = int(shape_parts.max())
     discs = free = neg = None
     best, n_best = None, n_shape
     for q in _CORE_LEVELS:
@@ -736,6 +740,8 @@ def _core_pieces(own: np.ndarray, g: np.ndarray, shape_parts: np.ndarray, connec
         if np.count_nonzero(keep) <= n_best:
             continue
         if discs is None:  # only now: most components searched stop at the gates above
+            _, shape_parts = np.unique(shape_parts, return_inverse=True)  # 1..n_shape
+            shape_parts = shape_parts.reshape(own.shape)
             discs = _discs(shape_parts)
             if len(discs) == n_shape:
                 return None  # every part is one round particle: nothing to cut
@@ -819,7 +825,9 @@ def core_split(parts: np.ndarray, comp_of: np.ndarray, comp_stats: np.ndarray, i
     / 0.42 -> 0.999 / 0.999, precision 0.74 / 0.76 -> 0.998 / 0.999; the six AMPIS SEM images
     and ``blobs`` unchanged (also with the piece tests loosened to fill 0.75 and bad share
     0.35); the crowded 4096^2 field of the memory test (polydisperse, textured, highlighted,
-    35 % touching): 431 components searched, 31 flooded, none re-cut, the same table.
+    35 % touching): of 431 large components, 221 are searched (the others are made of disc-like
+    parts only: ``_CORE_BOX_ASPECT``, ``_CORE_BOX_FILL``), none re-cut, the same table, about
+    0.45 s per field.
     """
     if polarity not in ("bright", "dark"):
         raise ValueError(f"polarity must be 'bright' or 'dark', not {polarity!r}")
@@ -836,16 +844,34 @@ def core_split(parts: np.ndarray, comp_of: np.ndarray, comp_stats: np.ndarray, i
         return 0
     nxt = int(parts.max()) + 1
     sign = 1.0 if polarity == "bright" else -1.0
+    present = np.flatnonzero(areas)
+    n_parts = np.bincount(comp_of[present], minlength=st.shape[0])  # parts of each component
+    # a component whose every part fills its box as a disc does is left alone (nothing to cut:
+    # single round particles, pairs already cut); a piece of an island of several spheres does not
+    box = np.zeros((areas.size, 2))
+    for v, b in enumerate(ndimage.find_objects(parts), start=1):
+        if b is not None:
+            box[v] = (b[0].stop - b[0].start, b[1].stop - b[1].start)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        disc_like = ((box.max(1) <= _CORE_BOX_ASPECT * box.min(1))
+                     & (areas >= _CORE_BOX_FILL * box[:, 0] * box[:, 1]))
+    not_disc = np.bincount(comp_of[present], weights=~disc_like[present], minlength=st.shape[0])
+    big = big[not_disc[big] > 0]
     n_cut = 0
     for k in big.tolist():
         x, y, w, h = (int(v) for v in st[k, :4])
         sl = (slice(y, y + h), slice(x, x + w))
-        own = np.pad(comp_of[parts[sl]] == k, 1)
-        lev = level if np.ndim(level) == 0 else np.pad(np.asarray(level, np.float64)[sl], 1, mode="edge")
-        g = sign * (np.pad(np.asarray(image[sl], np.float64), 1, mode="edge") - lev)
         win = parts[sl]
+        own = np.zeros((h + 2, w + 2), bool)  # with a background frame
         inner = own[1:-1, 1:-1]
-        pieces = _core_pieces(own, g, np.pad(np.where(inner, win, 0), 1), connectivity)
+        np.equal(comp_of[win], k, out=inner)
+        g = np.zeros((h + 2, w + 2))  # the frame's values are never read (outside ``own``)
+        g[1:-1, 1:-1] = image[sl]
+        g[1:-1, 1:-1] -= level if np.ndim(level) == 0 else np.asarray(level)[sl]
+        g *= sign
+        shape_parts = np.zeros((h + 2, w + 2), np.int32)
+        shape_parts[1:-1, 1:-1][inner] = win[inner]
+        pieces = _core_pieces(own, g, shape_parts, int(n_parts[k]), connectivity)
         if pieces is None:
             continue
         p = pieces[1:-1, 1:-1][inner]
