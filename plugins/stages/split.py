@@ -666,6 +666,25 @@ _CORE_SIZE_SPREAD = 2.0
 _CORE_MAX_BAD = 0.25
 
 
+def _roundness(pieces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(area [px], inscribed radius [px], solidity) of each label of ``pieces`` ((h, w) int), by label.
+
+    Labels without pixels get 0, 0, 0. The inscribed radius is the largest exact distance of a
+    pixel to the outside of its piece (:func:`exact_distance`), the solidity that of
+    :func:`_solidity`.
+    """
+    k = int(pieces.max(initial=0)) + 1
+    area, r_in, sol = np.zeros(k, np.int64), np.zeros(k), np.zeros(k)
+    for v, sl in enumerate(ndimage.find_objects(pieces), start=1):
+        if sl is None:
+            continue
+        pm = np.pad(pieces[sl] == v, 1)
+        area[v] = np.count_nonzero(pm)
+        r_in[v] = float(exact_distance(pm).max())
+        sol[v] = _solidity(pm.view(np.uint8))
+    return area, r_in, sol
+
+
 def _piece_checks(pieces: np.ndarray) -> tuple[list, np.ndarray]:
     """(labels of the pieces of ``pieces`` that are not round particles, area of each label [px]).
 
@@ -673,21 +692,10 @@ def _piece_checks(pieces: np.ndarray) -> tuple[list, np.ndarray]:
     equivalent radius >= ``_CORE_MIN_FILL``), holds a disc of ``_CORE_MIN_R_PX`` and an inscribed
     radius at least ``_MIN_PIECE_RATIO`` of the largest piece's (the 1 : 5 rule of the notch cut).
     """
-    r_in, bad = {}, []
-    area = np.zeros(int(pieces.max(initial=0)) + 1, np.int64)
-    for v, sl in enumerate(ndimage.find_objects(pieces), start=1):
-        if sl is None:
-            continue
-        pm = np.pad(pieces[sl] == v, 1)
-        area[v] = np.count_nonzero(pm)
-        r = float(exact_distance(pm).max())
-        r_in[v] = r
-        if (r < _CORE_MIN_R_PX or r < _CORE_MIN_FILL * np.sqrt(area[v] / np.pi)
-                or _solidity(pm.view(np.uint8)) < _MIN_PIECE_SOLIDITY):
-            bad.append(v)
-    r_max = max(r_in.values(), default=0.0)
-    bad += [v for v, r in r_in.items() if r < _MIN_PIECE_RATIO * r_max and v not in bad]
-    return bad, area
+    area, r_in, sol = _roundness(pieces)
+    bad = (area > 0) & ((r_in < _CORE_MIN_R_PX) | (r_in < _CORE_MIN_FILL * np.sqrt(area / np.pi))
+                        | (sol < _MIN_PIECE_SOLIDITY) | (r_in < _MIN_PIECE_RATIO * r_in.max(initial=0.0)))
+    return np.flatnonzero(bad).tolist(), area
 
 
 def _discs(shape_parts: np.ndarray) -> list:
@@ -696,16 +704,9 @@ def _discs(shape_parts: np.ndarray) -> list:
     A disc: inscribed / equivalent radius at least ``_CORE_DISC_FILL`` and solidity at least
     ``_CORE_DISC_SOLIDITY``. A piece of an island of several spheres, or a pair, is neither.
     """
-    out = []
-    for v, sl in enumerate(ndimage.find_objects(shape_parts), start=1):
-        if sl is None:
-            continue
-        pm = np.pad(shape_parts[sl] == v, 1)
-        r = float(exact_distance(pm).max())
-        if (r >= _CORE_DISC_FILL * np.sqrt(np.count_nonzero(pm) / np.pi)
-                and _solidity(pm.view(np.uint8)) >= _CORE_DISC_SOLIDITY):
-            out.append(v)
-    return out
+    area, r_in, sol = _roundness(shape_parts)
+    disc = (area > 0) & (r_in >= _CORE_DISC_FILL * np.sqrt(area / np.pi)) & (sol >= _CORE_DISC_SOLIDITY)
+    return np.flatnonzero(disc).tolist()
 
 
 def _core_pieces(own: np.ndarray, g: np.ndarray, shape_parts: np.ndarray, n_shape: int,
