@@ -151,6 +151,10 @@ class PSD:
         None when not given), ``lower_limit_um`` (rule x pixel size; ``[min, max]``
         over the fields), ``n_below`` and ``share_below`` (non-edge particles under
         the rule, of all non-edge particles), ``excluded`` (whether they were left out).
+    methods : dict
+        ``d_method -> count`` of the particles used: which diameter their ``d_um`` is
+        (``edge``, ``integral``, ``midlevel``, ``count``; the measure stage's notes); empty for a table
+        without that column.
     """
 
     d_um: np.ndarray
@@ -161,6 +165,7 @@ class PSD:
     ci: dict = field(default_factory=dict)
     weighting: str = "ml"
     limit: dict = field(default_factory=dict)
+    methods: dict = field(default_factory=dict)
 
     def classes(self, edges_um=None) -> Table:
         """Per-class table (see :func:`class_table`)."""
@@ -188,6 +193,10 @@ class PSD:
             lines.append(f"lower size limit: {where}; {lim.get('n_below', 0)} particle(s) below it"
                          + (f" ({100 * share:.1f} %)" if share is not None else "")
                          + (", excluded" if lim.get("excluded") else ", included"))
+        if self.methods:
+            n = sum(self.methods.values())
+            lines.append("diameters (d_um): " + ", ".join(
+                f"{_METHOD_NAMES.get(k, k)} {v} ({100 * v / n:.0f} %)" for k, v in self.methods.items()))
         if not self.stats:
             if lim and lim.get("n_below") and lim.get("share_below") == 1.0 and lim.get("excluded"):
                 return "\n".join(lines) + ("\nno distribution: every particle lies below the lower size limit; "
@@ -205,7 +214,7 @@ class PSD:
         """JSON-ready summary."""
         return {"counts": dict(self.counts), "area_mm2": self.area_mm2, "stats": dict(self.stats),
                 "ci": {k: list(v) for k, v in self.ci.items()}, "weighting": self.weighting,
-                "lower_limit": dict(self.limit)}
+                "lower_limit": dict(self.limit), "d_method": dict(self.methods)}
 
 
 def size_limit(table: Table, min_px_per_d: float | None = None, *, excluded: bool = True) -> dict:
@@ -239,6 +248,18 @@ def size_limit(table: Table, min_px_per_d: float | None = None, *, excluded: boo
         px = np.asarray(table["px_um"], float)
         out["lower_limit_um"] = [float(min_px_per_d * px.min()), float(min_px_per_d * px.max())]
     return out
+
+
+_METHOD_NAMES = {"edge": "edge fit", "integral": "grey-level integral", "midlevel": "mid-level count",
+                 "count": "pixel count"}
+
+
+def _methods(table: Table, **select_kw) -> dict:
+    """``d_method -> count`` over the particles the PSD uses (:attr:`PSD.methods`)."""
+    if not len(table) or "d_method" not in table:
+        return {}
+    m = np.asarray(table["d_method"]).astype(str)[_use_mask(table, **select_kw)]
+    return {k: int(np.count_nonzero(m == k)) for k in _METHOD_NAMES if np.any(m == k)}
 
 
 def _stats(d: np.ndarray, w: np.ndarray, area_mm2: float) -> dict:
@@ -292,7 +313,8 @@ def psd(
     d, w, counts = select(table, include_unresolved=include_unresolved, include_edge=include_edge, weighting=weighting)
     area = _field_area_mm2(table)
     out = PSD(d, w, counts, area, _stats(d, w, area), weighting=weighting,
-              limit=size_limit(table, min_px_per_d, excluded=not include_unresolved))
+              limit=size_limit(table, min_px_per_d, excluded=not include_unresolved),
+              methods=_methods(table, include_unresolved=include_unresolved, include_edge=include_edge))
     if n_boot > 0 and out.stats:
         out.ci = bootstrap_ci(table, n_boot=n_boot, ci=ci, seed=seed, include_unresolved=include_unresolved,
                               include_edge=include_edge, weighting=weighting)

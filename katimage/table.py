@@ -11,8 +11,9 @@ the batch; units in the names):
 image              source image name (``file.tif`` or ``file.tif[frame]``)
 label              label id in that image
 y_um, x_um         centroid [um] (row, column; pixel centre at +0.5 px, as ImageJ)
-d_um               best diameter estimate [um] (sub-pixel grey-level ECD)
+d_um               best diameter estimate [um] (the measure stage's notes: edge fit by default)
 d_count_um         pixel-count ECD [um]
+d_method           which estimate d_um is: ``edge``, ``integral`` (grey level), ``midlevel``, ``count``
 area_um2           pixel-count area [um2]
 px_per_d           diameter in pixels (d_um / px_um)
 edge               touches the image border (bool)
@@ -26,7 +27,7 @@ image_w_px         image width [px]
 Values that were not measured (the columns of :data:`MAY_BE_EMPTY`: ``bg_grey``/``fg_grey``
 of a particle without an annulus or a core, ``blur_sigma_px`` of an image without a
 particle large enough to show its blur, ``d_edge_um`` of a particle whose edge the
-edge-profile fit did not locate, ``edge_sigma_px``/``halo_amp``/``halo_w_px``/``limb_amp`` of an
+edge-profile fit did not locate, ``edge_sigma_px``/``halo_amp``/``halo_w_px``/``limb_amp``/``curv_amp`` of an
 image measured without that fit) are NaN in memory and empty cells in a CSV
 file; NaN or inf anywhere else is refused.
 """
@@ -47,7 +48,7 @@ from katimage.errors import InputError
 __all__ = ["MAY_BE_EMPTY", "Table", "check_column", "images_sidecar_path", "read_csv"]
 
 #: float columns whose unknown values are NaN (an empty CSV cell); elsewhere NaN is refused
-MAY_BE_EMPTY = frozenset({"bg_grey", "fg_grey", "blur_sigma_px", "d_edge_um", "edge_sigma_px", "halo_amp", "halo_w_px", "limb_amp"})
+MAY_BE_EMPTY = frozenset({"bg_grey", "fg_grey", "blur_sigma_px", "d_edge_um", "edge_sigma_px", "halo_amp", "halo_w_px", "limb_amp", "curv_amp"})
 
 
 class Table:

@@ -454,3 +454,76 @@ def test_small_particle_touching_a_large_one_keeps_its_interior_under_a_wide_psf
     assert abs(float(np.asarray(t["edge_sigma_px"])[0]) - 5.0) < 0.25
     assert np.median(np.abs(small)) <= 0.01 and np.max(np.abs(small)) <= 0.04, np.round(100 * small, 2)
     assert np.max(np.abs(large)) <= 0.005, np.round(100 * large, 2)
+
+
+def test_sharp_pixel_box_spheres_with_a_limb_get_the_edge_fit():
+    """Spheres with no PSF beyond the pixel box and a rim 30 % darker-than-centre contrast
+    (tests/_truth_fields.py): the blur alone is fitted under SIGMA_MIN_PX, the full model (limb
+    included) above it, so the edge fit holds. The blur test used to come first: every particle
+    then kept the grey-level integral, +3.4 % at 10 px/d."""
+    rel, t = _rel_err(_limb_field(10, 0.0, 0.3, "bright", seed=40))
+    method = np.asarray(t["d_method"]).astype(str)
+    assert np.mean(method == "edge") > 0.95, np.unique(method, return_counts=True)
+    assert np.median(np.abs(rel)) < 0.004, np.median(np.abs(rel))
+
+
+def _step_edge_field(rng, shape=(512, 512), n=60):
+    """Point-sampled discs (a pixel is in where its centre is: a step edge, no partial pixels) with an
+    edge-enhanced rim (an SEM's edge brightening inside, an undershoot outside) and surface texture."""
+    H, W = shape
+    yy, xx = np.mgrid[:H, :W].astype(float)
+    img = np.full(shape, 40.0)
+    truth = []
+    for _ in range(n * 20):
+        if len(truth) == n:
+            break
+        r = rng.uniform(8, 20)
+        cy, cx = rng.uniform(r + 4, H - r - 4), rng.uniform(r + 4, W - r - 4)
+        if any(np.hypot(cy - y, cx - x) < r + q + 6 for y, x, q in truth):
+            continue
+        truth.append((cy, cx, r))
+        d = np.hypot(yy - cy, xx - cx) - r
+        body = d < 0
+        img[body] = 150.0 + 60.0 * np.exp(d[body] / 1.5) + 20.0 * np.sin(0.9 * yy[body] + 1.3 * xx[body])
+        ring = (d >= 0) & (d < 2)
+        img[ring] -= 15.0
+    img = np.clip(img + rng.normal(0, 4, shape), 0, 255)
+    return np.rint(img).astype(np.uint8), np.array(truth)
+
+
+def test_step_edges_are_counted_at_each_particles_mid_level():
+    """Where the edges are one-pixel steps (the fitted blur is under SIGMA_MIN_PX), d_um is the
+    count of raw pixels on the particle's side of its own mid-level near its edge: the
+    integral's one-interior-level premise fails on an edge-brightened, textured particle, and
+    the mask of the filtered image moves with the global threshold's place."""
+    from katimage.segment import default_pipeline
+
+    img, truth = _step_edge_field(np.random.default_rng(3))
+    t = default_pipeline().run(img, 1.0, keep_intermediates=False).table
+    assert float(t["edge_sigma_px"][0]) < 0.3
+    assert set(np.asarray(t["d_method"]).astype(str)) == {"midlevel"}
+    y, x = np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5
+    k = np.argmin(np.hypot(y[:, None] - truth[None, :, 0], x[:, None] - truth[None, :, 1]), axis=1)
+    d_true = 2 * truth[k, 2]
+    rel = np.asarray(t["d_um"]) / d_true - 1
+    assert len(t) == len(truth) and len(set(k)) == len(truth)
+    assert np.median(np.abs(rel)) < 0.005 and np.percentile(np.abs(rel), 95) < 0.015, \
+        (np.median(np.abs(rel)), np.percentile(np.abs(rel), 95))
+    # the scene tests the rule: the integral and the filtered mask's count are biased here
+    d_int = 2 * np.sqrt(np.asarray(t["area_subpx_um2"]) / np.pi) / d_true - 1
+    assert np.median(d_int) > 0.005 and np.median(np.asarray(t["d_count_um"]) / d_true - 1) > 0.03
+
+
+@pytest.mark.slow
+def test_absorbing_spheres_are_sized_with_the_concave_shading_term():
+    """Spheres in transmission (Beer-Lambert thickness contrast, tests/_lit_spheres.py), 20 px/d,
+    PSF 0.05 d: the limb and the concave curvature of the thickness profile are fitted
+    (without the curvature term d_um was -1.2 % here)."""
+    from _lit_spheres import match, render
+    from katimage.segment import default_pipeline
+
+    img, truth = render(d_median_px=20, mode="absorb", psf="gauss", psf_px=1.0, seed=25)
+    t = default_pipeline().run(img, 1.0, keep_intermediates=False).table
+    rel, _, _, _ = match(truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]), img.shape)
+    assert float(t["curv_amp"][0]) > 0.05 and float(t["limb_amp"][0]) < -0.8, (t["limb_amp"][0], t["curv_amp"][0])
+    assert abs(np.median(rel)) < 0.004 and np.median(np.abs(rel)) < 0.005, (np.median(rel), np.median(np.abs(rel)))

@@ -75,7 +75,11 @@ Each check, with its threshold and the reason for it:
     ``benchmarks/accuracy_vs_time.py`` at 10 px per diameter give 0.047 for a PSF of
     0.05 d, 0.088 for 0.1 d (median ECD error 0.5 %) and 0.158 for 0.25 d (median error
     11.7 %); 0.12 lies half-way between the last two. A highlight or a halo only steepens the
-    gradient, so they can hide blur but not fake it (the demo fields: 0.025).
+    gradient, so they can hide blur but not fake it (the demo fields: 0.025). Where the edge
+    fit ran, its image-wide blur over the median diameter is taken when larger: on
+    Phong-lit spheres (a specular spot, directional shading; 10 px/d, PSF 0.15-0.2 d) the
+    gradient figure stayed under 0.12 while the fitted blur was 0.19-0.23 d and ``d_um``
+    -11 %.
 ``scale_bar`` (warning)
     A strip of exactly uniform pixels longer than 20 % of the image side and at least 10
     times longer than thick (:func:`~katimage.segment.roi.find_scale_bars`): a burnt-in
@@ -83,6 +87,16 @@ Each check, with its threshold and the reason for it:
     0.4 % of the rows of the sem_sio2 images hold one); the split stage would cut a bar
     into squares, so it is found in the image, not among the objects.
 
+``shading`` (warning)
+    The image's fitted limb shading (``limb_amp``, :mod:`katimage.segment.edge_profile`)
+    is within :data:`LIMB_AT_BOUND` = 0.01 of a bound of its fit: ``LIMB_MAX`` = 3, or
+    ``LIMB_MIN`` = -1 (a rim without contrast) with no concave curvature (``curv_amp`` 0: an
+    absorbing sphere's thickness profile fits -1 with ``curv_amp`` 0.2-0.25). The interior
+    is then likely brighter-centred, or rimmed, beyond what the edge model describes. Measured on spheres drawn by a second independent renderer
+    (``tests/_lit_spheres.py``: diffuse + specular Phong lighting, the light 35-60 deg above
+    the field, 10 and 20 px/d, PSF 0.1 d): the limb went to -1.00 and ``d_um`` came out
+    +4.0 and +5.4 % (median). On issue 13's test fields the limb stays within -0.3 and +0.5,
+    on flat discs it is 0, on the AMPIS SEM images +1.16 and +1.69 where it is fitted.
 ``count_fallback`` (warning)
     More than :data:`COUNT_FALLBACK_SHARE` = 50 % of the resolved particles off the frame's
     edge have neither an edge fit (``edge_ok``) nor a grey-level integral (``subpx_ok``): their
@@ -121,6 +135,7 @@ NOISE_K = 3.0
 NEARLY_EMPTY = 0.01
 BLUR_MAX = 0.12
 COUNT_FALLBACK_SHARE = 0.5
+LIMB_AT_BOUND = 0.01  # a fitted limb this close to LIMB_MIN or LIMB_MAX is at its bound
 _ROWS_PER_STRIP = 256  # the edge-blur figure is measured in row strips (bounded temporaries)
 
 
@@ -377,6 +392,17 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
     fig["polarity_confidence"] = (info.get("polarity_confidence")
                                   if info.get("polarity_source", "evidence") == "evidence" else None)
     fig["blur_per_d"] = _edge_blur(res.image, labels, t) if n else float("nan")
+    fig["limb_amp"] = fig["curv_amp"] = float("nan")
+    if n and "edge_sigma_px" in t and "px_per_d" in t:
+        # the edge fit's blur: a highlight or shading steepens the outline's gradient, not the fit's sigma
+        use = resolved & ~np.asarray(t["edge"], bool)
+        sig = float(np.asarray(t["edge_sigma_px"], float)[0])
+        if use.any() and np.isfinite(sig):
+            fit_bl = sig / float(np.median(np.asarray(t["px_per_d"], float)[use]))
+            fig["blur_per_d"] = float(np.nanmax([fig["blur_per_d"], fit_bl]))
+        for k in ("limb_amp", "curv_amp"):
+            if k in t:
+                fig[k] = float(np.asarray(t[k], float)[0])
     fig["count_fallback_share"] = float("nan")
     if (n and "edge_ok" in t and "subpx_ok" in t and "edge" in t
             and getattr(getattr(pipeline, "measure", None), "diameter", "count") != "count"):
@@ -461,8 +487,20 @@ def image_findings(fig: dict) -> list[Finding]:
         out.append(Finding(
             "warning", "blurred",
             f"particle edges are blurred by a sd of {bl:.2f} x the median diameter (> {BLUR_MAX:g}): "
-            "the diameters are biased (several %)",
+            "the diameters may be biased by several % (more where the particles are shaded spheres)",
             "focus, or image at a higher magnification so that the blur is a smaller share of the diameter"))
+    from katimage.segment.edge_profile import LIMB_MAX, LIMB_MIN
+
+    lb, cv = fig.get("limb_amp", float("nan")), fig.get("curv_amp", float("nan"))
+    pinned = np.isfinite(lb) and ((lb <= LIMB_MIN + LIMB_AT_BOUND and not cv > 0) or lb >= LIMB_MAX - LIMB_AT_BOUND)
+    if n and pinned:
+        out.append(Finding(
+            "warning", "shading",
+            f"the edge fit's limb shading ran to its bound ({lb:+.2f}): the particles' interior (a specular "
+            "highlight, directional shading) is not the flat or dome-shaped one the edge model describes, "
+            "and their diameters may be biased by several %",
+            "image with diffuse light (no specular highlight), or compare d_um with d_count_um and "
+            "area_subpx_um2 on the overlay"))
     cf = fig.get("count_fallback_share", float("nan"))
     if n and np.isfinite(cf) and cf > COUNT_FALLBACK_SHARE:
         out.append(Finding(

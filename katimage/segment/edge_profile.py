@@ -10,7 +10,9 @@ Around its centre (the label's centroid), a particle's radial profile ``I(r)`` (
 mean grey of its own pixels, background pixels nearest to it included, in bins of
 ``bin_px`` of the distance ``r``) is fitted in the window ``|r - r0| <= half_px`` by
 
-    ``I(r) = b + a [(1 + lambda) P(r; R, sigma) - lambda D(r; R, sigma) + eta H(r - R; w, sigma)]``
+    ``I(r) = b + a [(1 + lambda + mu) P - lambda D - mu Q + eta H(r - R; w, sigma)]``
+
+(``P``, ``D``, ``Q`` at ``(r; R, sigma)``)
 
 - ``P``: a uniform disc of radius ``R`` blurred by a Gaussian of sd ``sigma`` (exactly:
   ``P = F(R^2 / sigma^2; 2, r^2 / sigma^2)``, the cdf of a non-central chi-square, so the
@@ -20,6 +22,9 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   rim, following the thickness in between; transmission contrast goes with the thickness,
   an SEM's edge brightening and a reflection's limb darkening are rims brighter or darker
   than the centre);
+- ``Q``: the paraboloid ``1 - r^2 / R^2`` (the thickness squared), blurred: with ``mu >= 0``
+  the contrast on the disc, ``1 + lambda (1 - z) + mu (1 - z^2)`` times the centre's, is
+  concave in the thickness ``z``, as an absorbing sphere's ``1 - exp(-k z)`` (Beer-Lambert);
 - ``H``: an exponential ring ``exp(-(s - R) / w)`` just outside the edge (``s > R``),
   blurred by the same Gaussian (closed form for a straight edge, plus the ring's
   curvature to first order, ``+ sigma^2 / (2 r) dH/dr``: within 0.5 % of the exact
@@ -29,12 +34,12 @@ mean grey of its own pixels, background pixels nearest to it included, in bins o
   each trial ``R``), so gradients and neighbours' levels never enter; ``R``: a 7-point
   grid search over ``r0 +- span``, then Gauss-Newton steps (:func:`_fit_block`).
 
-``P`` and ``D`` are tabulated once per process in ``(R / sigma, (r - R) / sigma)``
+``P``, ``D`` and ``Q`` are tabulated once per process in ``(R / sigma, (r - R) / sigma)``
 (:func:`_disc_tables`, or read from the disk cache of :mod:`katimage._cache`);
 :func:`fit_radii` folds the whole model of the image's optics, halo included, into one
 table of bilinear cell coefficients (one gather per bin).
 
-The optics (``sigma``, ``eta``, ``w``, ``lambda``) are shared by the whole image. They are
+The optics (``sigma``, ``eta``, ``w``, ``lambda``, ``mu``) are shared by the whole image. They are
 estimated from the image itself, on up to ``OPTICS_SAMPLE`` = 80 median-sized particles
 whose profile is whole (no neighbour, frame or two-label zone takes pixels out of it; the
 caller picks them), on the sum of their fits' residuals, each divided by its profile's own
@@ -56,8 +61,24 @@ model says the profiles call for it (``TERM_ALPHA`` = 1 %, the chi-square limit 
 ``F(k, dof)``, dof = bins - 3 per profile - 1 - the terms': thousands; a nominal level, the
 residuals being weighted by each profile's spread, not by the noise); a halo fitted above
 ``HALO_MAX`` of the contrast is not taken (it stands for a highlight or a bright rim, not a
-halo) and the selection goes on without it. The limb is a candidate only where the sample's ``R / sigma`` is at least ``RHO_LIMB`` = 3. Nothing
-is told: not the PSF, the polarity, the halo, the limb, nor the sizes.
+halo) and the selection goes on without it. The limb is a candidate only where the
+sample's ``R / sigma`` is at least ``RHO_LIMB`` = 3, the curvature ``mu`` (1 parameter)
+only once the limb is in the model, within ``[0, -lambda / 2]`` (the contrast then rises
+with the thickness over the whole disc), and a curvature fitted at that bound is not taken
+(the profiles ask for a bulge inside the particle, not a thickness profile). Nothing is told: not the PSF, the
+polarity, the halo, the limb, nor the sizes.
+
+Why the curvature, and why concave only (measured on ``tests/_lit_spheres.py``, absorbing
+spheres of optical depth 0.4-0.8 with a small rim step, Gaussian PSF; median error,
+without -> with the term): 20 px/d at a PSF of 0.05 d -1.19 -> 0.00 %, 40 px/d at 0.05 d
+-0.29 -> +0.05 %, at 0.025 d -0.49 -> -0.08 %, 80 px/d at 0.02 d -0.32 -> -0.07 %
+(``mu`` 0.17-0.24; the limb -0.93 to -1). At 10-20 px/d and 0.1 d (``R / sigma`` 5) it
+is not selected (-1.2 and -2.4 % remain). Allowed both signs, it fitted a convex bump
+(a limb of +0.5-0.6 with ``mu`` under 0) on Phong-lit spheres with a specular spot: +4.0
+-> -8.8 % at 10 px/d. Allowed up to 1, it fitted the off-centre highlights of the demo's
+particles as a ring-shaped bulge (limb -1, ``mu`` 0.95-1.0) and moved the demo's d_C by
++1.1 %: the bound ``-lambda / 2`` and the rule above leave the demo's optics as they were.
+Phong-lit spheres, flat discs and issue 13's test fields are unchanged (``mu`` 0).
 
 Why the tests and the limit (measured, ``tests/_truth_fields.py`` scenes, 768^2, 15 %
 coverage, 35 % touching, seed 3, 10 px/d): without them, noise alone gave a narrow halo
@@ -85,9 +106,11 @@ Where the model cannot hold, ``ok`` is False: the fit found no minimum inside th
 range, its contrast has the sign opposite to most particles', ``R / sigma < rho_min``
 (``RHO_MIN`` = 1.5: a blob blurred over its whole width, its width mostly the blur's), or
 the image's fitted blur is below the pixel box's (``SIGMA_MIN_PX``: a binary or
-hard-thresholded rendering, not a camera's area-integrating pixels; on the ISO TR 19672
-binary disks the fit is 1.2 % low at 5 px). The caller keeps another diameter there and
-says so. Why 1.5 (measured, with the optics fitted as above): a blurred disc's profile
+hard-thresholded rendering, or an SEM's point-sampled, edge-enhanced scan, not a camera's
+area-integrating pixels; on the ISO TR 19672 binary disks the fit is 0.14 px low at 5 px
+and 0.04 px at 30-90 px, where the pixel count is within 0.05 px). The caller keeps another
+diameter there and says so (the measure stage: the mid-level count). Why 1.5 (measured,
+with the optics fitted as above): a blurred disc's profile
 still gives ``R`` once the blur is known -- flat discs of 9-11 px under a PSF of 3 px
 (``R / sigma`` about 1.7) come out 0.2 % off (median; ``tests/test_measure_kernel.py``)
 -- and on issue 13's fields (two seed sets, eight 1024^2 fields each) the edge fit beats
@@ -137,13 +160,15 @@ import numpy as np
 
 from katimage._threads import n_threads
 
-__all__ = ["EdgeOptics", "HALO_MAX", "LIMB_MAX", "OPTICS_SAMPLE", "RHO_LIMB", "RHO_MIN", "SIGMA_MIN_PX", "TERM_ALPHA", "fit_optics",
+__all__ = ["EdgeOptics", "HALO_MAX", "LIMB_MAX", "LIMB_MIN", "OPTICS_SAMPLE", "RHO_LIMB", "RHO_MIN", "SIGMA_MIN_PX", "TERM_ALPHA", "fit_optics",
            "fit_radii", "profile_window"]
 
 #: least R / sigma at which the edge of a blurred disc is located (module notes)
 RHO_MIN = 1.5
-#: least image blur [px] of the model: the pixel box alone has sd sqrt(1/12) = 0.29 px; a
-#: sharper profile is a hard (binary, thresholded) rendering whose edge the model does not describe
+#: least image blur [px] of the model: an area-integrating pixel alone has sd sqrt(1/12) = 0.29 px
+#: (fitted 0.32-0.36 px on pixel-box renderings without a PSF); a sharper profile is a hard
+#: rendering (binary: 0.23-0.25 px on the ISO TR 19672 disks) or point-sampled and edge-enhanced
+#: (an SEM: 0.04-0.15 px on the AMPIS images), whose edge is a step the model does not describe
 SIGMA_MIN_PX = 0.3
 _LOG_RHO = np.linspace(np.log(0.3), np.log(1000.0), 188)
 # v = (r - R) / sigma: the window (profile_window of the first blur guess sigma0) reaches
@@ -160,8 +185,20 @@ HALO_MAX = 0.6
 TERM_ALPHA = 0.01
 #: least R / sigma of the optics sample for a limb term (fit_optics)
 RHO_LIMB = 3.0
-#: largest limb shading (rim contrast / centre contrast - 1) fitted
-LIMB_MAX = 1.0
+#: range of the limb shading fitted (rim contrast / centre contrast - 1): down to a rim without
+#: contrast (a pure dome of thickness contrast; below, a bump inside the particle such as a
+#: specular spot is taken for shading: on Phong-lit spheres a bound of -2 gave -1.4 and d +15 %,
+#: where -1 gives +4 %), up to a rim 4 x the centre's contrast (an SEM's edge brightening: two
+#: AMPIS images fit +1.16 and +1.69, their diameters within 0.14 % of a bound of +1)
+LIMB_MIN, LIMB_MAX = -1.0, 3.0
+#: largest curvature (EdgeOptics.curv_amp) fitted
+CURV_MAX = 1.0
+
+
+def _curv_bound(limb_amp: float) -> float:
+    """Largest ``curv_amp`` that keeps the shading's contrast rising with the thickness ``z``
+    over the whole disc (``-limb - 2 curv z >= 0`` up to ``z = 1``), at most ``CURV_MAX``."""
+    return float(min(CURV_MAX, max(0.0, -0.5 * limb_amp)))
 
 
 @dataclass(frozen=True)
@@ -179,12 +216,17 @@ class EdgeOptics:
     limb_amp : float
         Limb shading: the contrast at the rim is ``1 + limb_amp`` times the contrast at the
         centre, in between it follows the sphere's projected thickness (0: a flat disc).
+    curv_amp : float
+        Curvature of the shading in the thickness ``z``: the contrast on the disc is
+        ``1 + limb_amp (1 - z) + curv_amp (1 - z^2)`` times the centre's (an absorbing
+        sphere's ``1 - exp(-k z)`` is concave in ``z``).
     """
 
     sigma_px: float
     halo_amp: float = 0.0
     halo_w_px: float = 1.0
     limb_amp: float = 0.0
+    curv_amp: float = 0.0
 
 
 def profile_window(sigma_px: float) -> tuple[float, float, float]:
@@ -241,9 +283,16 @@ def _compute_disc_tables() -> tuple[np.ndarray, ...]:
     su = rm * (1.0 - uq * uq)
     f = su * uq * np.sqrt(2.0 - uq * uq) * np.exp(-0.5 * (su - tm) ** 2) * i0e(su * tm)
     D[m] = (wq * f * 2.0 * rm * uq).sum(-1) * hu[:, 0]
+    # the paraboloid z^2 = 1 - s^2 / rho^2 (polynomial: the plain rule on [lo, hi])
+    Q = np.zeros_like(P)
+    m = t - rho <= _GL_REACH
+    half = 0.5 * np.maximum(hi[m] - lo[m], 0.0)
+    sq = (lo[m] + half)[:, None] + half[:, None] * x
+    tm, rm = t[m][:, None], rho[m][:, None]
+    Q[m] = (wq * sq * (1.0 - (sq / rm) ** 2) * np.exp(-0.5 * (sq - tm) ** 2) * i0e(sq * tm)).sum(-1) * half
     rho = rho[:, :1]
-    dP, dD = (np.gradient(T, _LOG_RHO, axis=0) / rho - np.gradient(T, _V, axis=1) for T in (P, D))
-    return P, dP, D, dD
+    dP, dD, dQ = (np.gradient(T, _LOG_RHO, axis=0) / rho - np.gradient(T, _V, axis=1) for T in (P, D, Q))
+    return P, dP, D, dD, Q, dQ
 
 
 def _coeffs(X: np.ndarray) -> np.ndarray:
@@ -256,12 +305,13 @@ def _coeffs(X: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=1)
-def _base_cells() -> tuple[np.ndarray, np.ndarray]:
-    """Cell coefficients (:func:`_coeffs`) of the disc ``(P, dP)`` and of the dome ``(D, dD)``
-    (:func:`_disc_tables`): two (rho x v, 8) arrays, the shape in columns 0-3, its radius
-    derivative in 4-7."""
-    P, dP, D, dD = _disc_tables()
-    return tuple(_frozen(np.concatenate([_coeffs(X), _coeffs(dX)], -1).reshape(-1, 8)) for X, dX in ((P, dP), (D, dD)))
+def _base_cells() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cell coefficients (:func:`_coeffs`) of the disc ``(P, dP)``, the dome ``(D, dD)`` and
+    the paraboloid ``(Q, dQ)`` (:func:`_disc_tables`): three (rho x v, 8) arrays, the shape in
+    columns 0-3, its radius derivative in 4-7."""
+    P, dP, D, dD, Q, dQ = _disc_tables()
+    return tuple(_frozen(np.concatenate([_coeffs(X), _coeffs(dX)], -1).reshape(-1, 8))
+                 for X, dX in ((P, dP), (D, dD), (Q, dQ)))
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -270,9 +320,14 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _limb_mix(disc, dome, limb_amp: float):
-    """The limb-shaded shape ``(1 + limb_amp) disc - limb_amp dome`` (rim ``1 + limb_amp``, centre 1)."""
-    return disc if limb_amp == 0.0 else (1.0 + limb_amp) * disc - limb_amp * dome
+def _limb_mix(disc, dome, para, limb_amp: float, curv_amp: float = 0.0):
+    """The shaded shape ``(1 + limb_amp + curv_amp) disc - limb_amp dome - curv_amp para``: on
+    the disc ``1 + limb_amp (1 - z) + curv_amp (1 - z^2)`` (centre 1, rim ``1 + limb_amp +
+    curv_amp``)."""
+    if limb_amp == 0.0 and curv_amp == 0.0:
+        return disc
+    out = (1.0 + limb_amp + curv_amp) * disc - limb_amp * dome
+    return out - curv_amp * para if curv_amp != 0.0 else out
 
 
 def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
@@ -299,7 +354,7 @@ def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np
 
 @lru_cache(maxsize=1)
 def _disc_dome_cells() -> np.ndarray:
-    """The disc's and the dome's cells side by side (rho x v, 16): one gather fetches both."""
+    """The disc's, the dome's and the paraboloid's cells side by side (rho x v, 24): one gather fetches all."""
     return _frozen(np.ascontiguousarray(np.concatenate(_base_cells(), -1)))
 
 
@@ -315,7 +370,7 @@ def _cells(o: EdgeOptics) -> np.ndarray:
     """Cell coefficients of the whole model shape ``(1 + limb_amp) P - limb_amp D + halo_amp H``
     (:func:`_halo`) and of its radius derivative (the bilinear form is linear in the table):
     one gather fetches both."""
-    c = _limb_mix(*_base_cells(), o.limb_amp)
+    c = _limb_mix(*_base_cells(), o.limb_amp, o.curv_amp)
     if o.halo_amp != 0.0:
         Hb, dHb = _halo(np.exp(_LOG_RHO)[:, None], _V[None, :], o)
         c = c + np.concatenate([_coeffs(Hb), _coeffs(np.broadcast_to(dHb, Hb.shape))], -1).reshape(-1, 8)
@@ -358,9 +413,9 @@ def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False,
             return _lookup(rho, v, _shape_cells(o))[0], None
         B, dB = _lookup(rho, v, _cells(o))
         return B, dB / s
-    if o.limb_amp != 0.0:
-        P, dP, D, dD = _lookup(rho, v, _disc_dome_cells())
-        B, dB = _limb_mix(P, D, o.limb_amp), _limb_mix(dP, dD, o.limb_amp)
+    if o.limb_amp != 0.0 or o.curv_amp != 0.0:
+        P, dP, D, dD, Q, dQ = _lookup(rho, v, _disc_dome_cells())
+        B, dB = _limb_mix(P, D, Q, o.limb_amp, o.curv_amp), _limb_mix(dP, dD, dQ, o.limb_amp, o.curv_amp)
     else:
         B, dB = _lookup(rho, v, _base_cells()[0])
     if o.halo_amp != 0.0:
@@ -523,14 +578,16 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
         sigma_px`` (a narrower ring is, once blurred, an edge shift: fitted, it would move
         every edge); a halo or a limb only where its F test passes at ``TERM_ALPHA`` (a nominal level: the residuals are
         weighted by each profile's own spread, not by the noise), a limb
-        only where the sample's ``R / sigma >= RHO_LIMB``, within ``+-LIMB_MAX``; a halo only
+        only where the sample's ``R / sigma >= RHO_LIMB``, within ``[LIMB_MIN, LIMB_MAX]``; a halo only
         where its fitted amplitude is at most ``HALO_MAX`` of the contrast (beyond, the ring
         stands for something else, e.g. a highlight or a rim brighter than the interior: that
-        model is not selected, and the selection goes on without it); the blur alone where it
-        is under ``SIGMA_MIN_PX`` (the edge model is not used there).
+        model is not selected, and the selection goes on without it). Where the selected
+        model's blur is under ``SIGMA_MIN_PX``, :func:`fit_radii` flags every particle (hard or
+        point-sampled steps). The blur is tested after the selection: on pixel-box renderings
+        with a limb of +0.3 the blur alone came out under 0.3 px, the full model at 0.33-0.34 px.
     """
     s0 = float(sigma0_px) if np.isfinite(sigma0_px) and sigma0_px > 0 else 1.0
-    if not len(sample):
+    if not len(sample) or 3.0 * s0 < SIGMA_MIN_PX:  # the fit's bound is under SIGMA_MIN_PX: fit_radii flags them
         return EdgeOptics(s0)
     w = np.asarray(n_px[sample], np.float64)
     used = (w > 0).any(0)  # bins empty in every profile weigh nothing: left out (exact)
@@ -554,11 +611,12 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
         return np.where(np.isfinite(res), res, 0.0).ravel()  # a singular or flat profile weighs nothing
 
     lo, hi = 0.5 * s0, 3.0 * s0
-    x_start = {"sigma": np.log(s0), "halo_amp": 0.0, "halo_w": np.log(0.7 * s0), "limb": 0.0}
+    x_start = {"sigma": np.log(s0), "halo_amp": 0.0, "halo_w": np.log(0.7 * s0), "limb": 0.0, "curv": 0.0}
 
     def fit(terms: frozenset, start: dict) -> tuple[EdgeOptics, float, dict]:
         """Optics with the terms ``terms`` (Levenberg-Marquardt from ``start``): (optics, cost, parameters)."""
-        names = ["sigma"] + [k for k in ("halo_amp", "halo_w") if "halo" in terms] + (["limb"] if "limb" in terms else [])
+        names = ["sigma"] + [k for k in ("halo_amp", "halo_w") if "halo" in terms] + \
+            [k for k in ("limb", "curv") if k in terms]
 
         def box(x) -> np.ndarray:
             """``x`` within the bounds (log sigma in [lo, hi]; a halo narrower than half the
@@ -569,13 +627,16 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
                 p["halo_amp"] = float(np.clip(p["halo_amp"], -1.0, 1.0))
                 p["halo_w"] = float(np.clip(p["halo_w"], p["sigma"] + np.log(0.5), p["sigma"] + np.log(3.0)))
             if "limb" in terms:
-                p["limb"] = float(np.clip(p["limb"], -LIMB_MAX, LIMB_MAX))
+                p["limb"] = float(np.clip(p["limb"], LIMB_MIN, LIMB_MAX))
+            if "curv" in terms:  # concave and rising with z (module notes): 0 <= curv <= -limb / 2
+                p["curv"] = float(np.clip(p["curv"], 0.0, _curv_bound(p["limb"])))
             return np.array([p[k] for k in names])
 
         def optics(x) -> EdgeOptics:
             p = dict(x_start, **dict(zip(names, x)))
             return EdgeOptics(float(np.exp(p["sigma"])), float(p["halo_amp"]) if "halo" in terms else 0.0,
-                              float(np.exp(p["halo_w"])), float(p["limb"]) if "limb" in terms else 0.0)
+                              float(np.exp(p["halo_w"])), float(p["limb"]) if "limb" in terms else 0.0,
+                              float(p["curv"]) if "curv" in terms else 0.0)
 
         x, f = _levenberg_marquardt(lambda x: residuals(optics(x)), box(np.array([start[k] for k in names])), box)
         return optics(x), f, dict(start, **dict(zip(names, x)))
@@ -587,21 +648,21 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     from scipy.special import gammaincc
 
     n_s = w.shape[0]
-    k_of = {"halo": 2, "limb": 1}
+    k_of = {"halo": 2, "limb": 1, "curv": 1}
     cur = frozenset()
     fits = {cur: fit(cur, x_start)}
     # the limb is told from the blur only where the sample's particles have an unblurred
     # interior (R / sigma >= RHO_LIMB); below, it trades against the blur and the neighbours' light
     o0 = fits[cur][0]
-    if o0.sigma_px < SIGMA_MIN_PX:  # a hard rendering: the edge model is not used (fit_radii)
-        return o0
     rho = float(np.median(_fit_block(w, g, r, r0, o0, span_px, R_start=R_warm, iters=_OPTICS_STEPS, tol_px=0.0)[0])) \
         / o0.sigma_px
     cand = set(k_of) if rho >= RHO_LIMB else {"halo"}
     while cand:
         dof = max(int((w > 0).sum()) - 3 * n_s - 1 - sum(k_of[t] for t in cur), 1)  # bins - (b, a, R) - sigma - terms
         pv = {}
-        for t in sorted(cand):
+        # the curvature refines a limb, and only one whose contrast rises with the thickness (limb < 0)
+        no_curv = "limb" not in cur or _curv_bound(fits[cur][0].limb_amp) <= 0.0
+        for t in sorted(cand - ({"curv"} if no_curv else set())):
             nxt = cur | {t}
             fits[nxt] = fit(nxt, fits[cur][2])
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -609,8 +670,11 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
             pv[t] = float(gammaincc(0.5 * k_of[t], 0.5 * max(chi, 0.0))) if np.isfinite(chi) else 1.0
             if abs(fits[nxt][0].halo_amp) > HALO_MAX:  # not a halo (a highlight, a bright rim): not taken
                 pv[t] = 1.0
-        t = min(pv, key=pv.get)
-        if pv[t] >= TERM_ALPHA:
+            o = fits[nxt][0]
+            if t == "curv" and o.curv_amp >= _curv_bound(o.limb_amp) - 1e-3:  # wants a bulge: not a thickness profile
+                pv[t] = 1.0
+        t = min(pv, key=pv.get) if pv else None
+        if t is None or pv[t] >= TERM_ALPHA:
             break
         cur = cur | {t}
         cand.discard(t)

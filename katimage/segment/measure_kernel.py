@@ -41,7 +41,7 @@ import numpy as np
 from katimage.segment.geometry import crowded, disc
 
 __all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "label_moments", "nearest_owner",
-           "particle_sums", "reach_px", "blur_sigma_px", "subpixel_area"]
+           "particle_sums", "reach_px", "blur_sigma_px", "midlevel_area", "subpixel_area"]
 
 N_CLASSES = 6  # 0 (unused) + the five classes of the module notes
 _ROWS_PER_STRIP = 256  # strips bound the temporaries (about 30 bytes per strip pixel; 512 rows: peak 9.85x one
@@ -489,6 +489,62 @@ def subpixel_area(s: ParticleSums) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
         ok = np.isfinite(contrast) & (contrast != 0)
         area = np.where(ok, np.clip((zone - num * bg) / np.where(ok, contrast, 1.0), 0.0, None), np.nan)
     return area, fg, bg, ok
+
+
+def midlevel_area(image: np.ndarray, labels: np.ndarray, ids: np.ndarray, fg: np.ndarray, bg: np.ndarray,
+                  band_px: int = 2) -> np.ndarray:
+    """Pixel count of each particle at its own mid-level, for images whose edges are steps.
+
+    The labels come from a filtered image at one threshold for the whole image, so their
+    edges sit where that level crosses each particle's blurred step: a particle of another
+    contrast gets a larger or smaller mask (a 1 px Gaussian and a threshold at a quarter of
+    the contrast move a step edge by 0.7 px). Within ``band_px`` of each label's boundary
+    (inside and out; a background pixel belongs to its nearest label), a pixel of the *raw*
+    image is counted where it lies on the particle's side of ``(fg + bg) / 2``; deeper pixels
+    count as the label has them. On a step edge any level between the two grey levels gives
+    the same count, and texture or edge brightening inside the particle do not enter.
+
+    Parameters
+    ----------
+    image : (h, w) ndarray
+        The image the levels were measured on.
+    labels : (h, w) int32 ndarray
+        Labels (0 = background).
+    ids : (n,) int ndarray
+        The labels to measure.
+    fg, bg : (n,) ndarray
+        Each particle's interior and background levels (:func:`subpixel_area`).
+    band_px : int
+        Half width of the re-classified band [px].
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        Area [px^2]; NaN where a level is not finite or ``fg == bg``.
+    """
+    ids = np.asarray(ids, np.int64)
+    level = np.full(int(labels.max()) + 1 if labels.size else 1, np.nan)
+    sign = np.zeros_like(level)
+    with np.errstate(invalid="ignore"):
+        level[ids] = 0.5 * (fg + bg)
+        sign[ids] = np.sign(fg - bg)
+    mask = cv2.compare(labels, 0, cv2.CMP_GT)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
+    deep = cv2.erode(mask, k)
+    band = np.flatnonzero(cv2.dilate(mask, k) & ~deep)
+    flat = labels.ravel()
+    own = flat[band].astype(np.int64)
+    out_bg = own == 0
+    if out_bg.any():
+        own[out_bg] = nearest_owner(labels, at=band[out_bg])
+    with np.errstate(invalid="ignore"):
+        side = sign[own] * (image.ravel()[band].astype(np.float64) - level[own]) > 0
+    n_lab = level.size
+    area = (np.bincount(flat[deep.ravel().view(bool)], minlength=n_lab)
+            + np.bincount(own[side], minlength=n_lab)).astype(np.float64)[ids]
+    bad = ~np.isfinite(level[ids]) | (sign[ids] == 0)
+    area[bad] = np.nan
+    return area
 
 
 _BLUR_SAMPLE = 100  # particles whose edges give the image's blur (the median-sized ones)

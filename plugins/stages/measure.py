@@ -42,7 +42,7 @@ limb only where an F test calls for them and the limb only where those particles
 search range, the contrast of the wrong sign, ``R / sigma < 1.5``: a blob blurred over its
 whole width); those particles keep the grey-level integral (``subpx_ok``), else the pixel
 count. Columns: ``d_edge_um`` (NaN where not ``edge_ok``), ``edge_ok``, ``edge_sigma_px``,
-``halo_amp``, ``halo_w_px``, ``limb_amp``.
+``halo_amp``, ``halo_w_px``, ``limb_amp``, ``curv_amp``.
 
 Which diameter is ``d_um``
 --------------------------
@@ -93,6 +93,31 @@ integral, ``"count"`` the pixel count. ``tests/test_measure_kernel.py`` checks t
 fit on blurred discs with and without a halo, with limb shading, its flag on a blob, and
 that flat discs get neither a halo nor a limb.
 
+Where the image's edges are steps -- the fitted blur under ``SIGMA_MIN_PX`` (0.3 px; an
+area-integrating pixel alone gives 0.29 px): binary drawings, an SEM's point-sampled,
+edge-enhanced scans -- ``d_um`` is the pixel count at each particle's own mid-level
+(``d_method = "midlevel"``, :func:`~katimage.segment.measure_kernel.midlevel_area`): within
+2 px of the label's boundary the raw pixels on the particle's side of ``(fg + bg) / 2`` are
+counted. The grey-level integral's premise, one interior level, fails on textured,
+edge-brightened particles; the label's own count moves with the global threshold's place on
+the filtered image (a 1 px Gaussian blurs the step). Measured:
+
+- independent step-edge scene (``tests/test_measure_kernel.py``: point-sampled discs of
+  16-40 px, edge brightening inside, an undershoot outside, texture; four seeds): mid-level
+  0.13-0.14 % median |error| (p95 0.4-0.5 %), the label's count +6.2 to +7.1 %, the
+  integral +1.0 to +1.2 %;
+- the six AMPIS metal-powder SEM images (no truth; fitted blur 0.05 px on four of them):
+  against the label's count, mid-level -1.0 to -1.8 % (median per image), the integral
+  +2.1 to +3.8 %; a level at a quarter of the contrast instead of a half moves the
+  mid-level count by +0.4 to +0.5 %; the edge fit, run there with its blur test off, lies
+  between (-0.8 to +0.2 %, p5 -3.5 to -6.5 %, p95 +5 to +8 %: it measures a mean radius
+  about the centroid);
+- the ISO TR 19672 binary disks: the mid-level count is the count (within 0.05 px of the
+  nominal ECD from 5 px); the edge fit is 0.04 (30-90 px) to 0.14 px (5 px) low.
+
+A particle without its own levels keeps the label's count. ``d_method`` names the diameter
+each row's ``d_um`` is (``edge``, ``integral``, ``midlevel``, ``count``).
+
 The pixel-count ECD (``d_count_um``) is reported beside it.
 
 Trust rules: ``px_per_d = d / px``; ``resolved = px_per_d >= min_px_per_d`` (the paper's
@@ -122,8 +147,9 @@ import numpy as np
 
 from katimage.registry import param, register
 from katimage.segment.geometry import crowded, ml_weights, outlines, shapes
-from katimage.segment.edge_profile import OPTICS_SAMPLE, EdgeOptics, fit_optics, fit_radii, profile_window
-from katimage.segment.measure_kernel import blur_sigma_px, label_moments, particle_sums, reach_px, subpixel_area
+from katimage.segment.edge_profile import OPTICS_SAMPLE, SIGMA_MIN_PX, EdgeOptics, fit_optics, fit_radii, profile_window
+from katimage.segment.measure_kernel import (blur_sigma_px, label_moments, midlevel_area, particle_sums, reach_px,
+                                             subpixel_area)
 from katimage.segment.stages import MeasureStage
 from katimage.table import Table
 
@@ -252,7 +278,7 @@ class Measure(MeasureStage):
         Table
             The particle table of :mod:`katimage.table`, plus ``feret_max_um,
             feret_min_um, circularity, solidity, bbox_w_px, bbox_h_px, bg_grey, fg_grey,
-            fg_local, subpx_ok, blur_sigma_px, d_edge_um, edge_ok, edge_sigma_px, halo_amp, halo_w_px, limb_amp``.
+            fg_local, subpx_ok, blur_sigma_px, d_edge_um, edge_ok, edge_sigma_px, halo_amp, halo_w_px, limb_amp, curv_amp``.
 
         Notes
         -----
@@ -300,7 +326,7 @@ class Measure(MeasureStage):
             edge_res = self._edge_fit(sums, sigma, span, H, W, half, bin_px, margin) if edge_fit else None
             shaped = shape_job.result() if shape_job is not None else None
         sums.blur_sigma_px = sigma
-        return self._table(sums, shaped, px_um, image_name, H, W, edge_res)
+        return self._table(sums, shaped, px_um, image_name, H, W, edge_res, image=image, labels=labels)
 
     @staticmethod
     def _edge_fit(s, sigma: float, span: float, H: int, W: int, half: float, bin_px: float, margin: float):
@@ -335,7 +361,7 @@ class Measure(MeasureStage):
         s.mirror_n = s.mirror_grey = s.mirror_r = None  # taken in: not held through the fits
         return fit_radii(n_px, grey, r_px, r0, optics, span), optics
 
-    def _table(self, s, shaped, px_um, image_name, H, W, edge_res=None) -> Table:
+    def _table(self, s, shaped, px_um, image_name, H, W, edge_res=None, *, image=None, labels=None) -> Table:
         n = s.ids.size
         y0, y1, x0, x1 = s.box.T
         bw, bh = (x1 - x0).astype(np.int64), (y1 - y0).astype(np.int64)
@@ -351,10 +377,19 @@ class Measure(MeasureStage):
             d_edge_px = np.where(edge_ok, 2.0 * fit["radius_px"], np.nan)
         else:
             optics, edge_ok, d_edge_px = None, np.zeros(n, bool), np.full(n, np.nan)
+        steps = optics is not None and optics.sigma_px < SIGMA_MIN_PX and self.diameter == "edge"
+        d_mid_px = np.full(n, np.nan)
+        if steps:  # the edges are steps (module notes): the count at each particle's own mid-level
+            with np.errstate(invalid="ignore"):
+                d_mid_px = 2.0 * np.sqrt(midlevel_area(image, labels, s.ids, fg, bg) / np.pi)
         if self.diameter == "edge":  # where the edge model does not hold: the integral, else the count
-            d_px = np.where(edge_ok, d_edge_px, d_sub_px)
+            method = np.where(edge_ok, "edge", np.where(steps & np.isfinite(d_mid_px), "midlevel",
+                                                        np.where(ok & ~steps, "integral", "count")))
         else:
-            d_px = d_sub_px if self.diameter == "subpixel" else d_count_px
+            method = np.full(n, "integral" if self.diameter == "subpixel" else "count")
+            method[(method == "integral") & ~ok] = "count"
+        d_px = np.select([method == "edge", method == "integral", method == "midlevel"],
+                         [d_edge_px, d_sub_px, d_mid_px], d_count_px)
         out = {
             "image": np.full(n, image_name, dtype=object),
             "label": s.ids,
@@ -362,6 +397,7 @@ class Measure(MeasureStage):
             "x_um": (s.cx + 0.5) * px_um,
             "d_um": d_px * px_um,
             "d_count_um": d_count_px * px_um,
+            "d_method": method.astype(object),
             "area_um2": count * px_um**2,
             "px_per_d": d_px,
             "edge": edge,
@@ -384,6 +420,7 @@ class Measure(MeasureStage):
             "halo_amp": np.full(n, optics.halo_amp if optics is not None else np.nan),
             "halo_w_px": np.full(n, optics.halo_w_px if optics is not None else np.nan),
             "limb_amp": np.full(n, optics.limb_amp if optics is not None else np.nan),
+            "curv_amp": np.full(n, optics.curv_amp if optics is not None else np.nan),
         }
         if self.shape:
             fmax, fmin, hull, perim = shaped if shaped is not None else (np.zeros(n),) * 4

@@ -1,0 +1,63 @@
+"""Verdicts on spheres drawn by a second independent renderer (tests/_lit_spheres.py).
+
+Lit spheres (diffuse + specular Phong) and absorbing spheres (Beer-Lambert thickness
+contrast) are not the flat or dome-shaped interiors of the edge model. Where their
+diameters come out biased, the image must say so (a warning: ``shading`` or ``blurred``),
+not report a plausible number as "ok". The default pipeline is told the pixel size only.
+
+Measured (1024^2 fields, 10 and 20 px/d, Gaussian PSF; median error of ``d_um``):
+
+==============  =========  =========  =========
+field           PSF 0.1 d  0.15 d     0.2 d
+==============  =========  =========  =========
+phong 10 px/d   +4.0 %     -11.1 %    -11.3 %
+phong 20 px/d   +5.4 %     -7.2 %     -10.3 %
+absorb 10 px/d  -1.2 %     -7.6 %     -9.9 %
+absorb 20 px/d  -2.4 %     -7.8 %     -8.4 %
+flat 10 px/d    +0.1 %     +0.0 %     +0.3 %
+==============  =========  =========  =========
+
+Every field above 2 % carries a warning (``shading`` for the Phong fields at 0.1 d, whose
+fitted limb is pinned at -1; ``blurred`` at 0.15 d and more) but one: the absorbing spheres
+at 20 px/d and 0.1 d (:data:`MISSES`). The flat fields at 0.1 d carry none.
+
+At higher resolution the absorbing spheres are sized with a bias within 0.1 % (the edge model's
+concave curvature term; ``tests/test_measure_kernel.py`` and the edge module's notes).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from _lit_spheres import match, render
+from katimage.segment import default_pipeline
+
+#: fields whose bias the image does not tell today (strict: the test says when that changes)
+MISSES = {(20, "absorb", 0.1): "absorbing spheres at R/sigma 5: d_um -2.4 % (limb -0.56 fitted, no curvature), no verdict"}
+CASES = [pytest.param(ppd, mode, share, marks=[pytest.mark.xfail(strict=True, reason=MISSES[(ppd, mode, share)])]
+                      if (ppd, mode, share) in MISSES else [])
+         for ppd in (10, 20) for mode in ("phong", "absorb") for share in (0.1, 0.15)] \
+    + [(10, "flat", 0.1), (20, "flat", 0.1)]
+
+
+@lru_cache(maxsize=None)
+def _field(ppd: int, mode: str, share: float):
+    img, truth = render(d_median_px=ppd, mode=mode, psf="gauss", psf_px=share * ppd, seed=ppd + int(100 * share))
+    res = default_pipeline().run(img, 1.0, keep_intermediates=False)
+    t = res.table
+    rel, _, _, _ = match(truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]),
+                         img.shape)
+    return float(np.median(rel)), float(np.median(np.abs(rel))), [f.code for f in res.findings]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ppd, mode, share", CASES)
+def test_biased_diameters_carry_a_warning(ppd, mode, share):
+    bias, med, codes = _field(ppd, mode, share)
+    if med > 0.02:
+        assert {"shading", "blurred"} & set(codes), f"median |error| {100 * med:.1f} % (bias {100 * bias:+.1f} %), verdicts {codes}"
+    if mode == "flat":
+        assert med < 0.01 and not codes, (med, codes)
