@@ -61,3 +61,22 @@ def test_biased_diameters_carry_a_warning(ppd, mode, share):
         assert {"shading", "blurred"} & set(codes), f"median |error| {100 * med:.1f} % (bias {100 * bias:+.1f} %), verdicts {codes}"
     if mode == "flat":
         assert med < 0.01 and not codes, (med, codes)
+
+
+@pytest.mark.slow
+def test_dense_absorbing_spheres_give_x50():
+    """A dense field of nearly equal absorbing spheres (as latex in TEM: 20 px/d, GSD 1.05, about
+    40 % covered, half of them in touching pairs, PSF 0.05 d, a gradient): recall 1 and x50 within
+    0.5 % of the truth's median (measured: -0.06 %)."""
+    from katimage.psd import psd
+
+    img, truth = render(d_median_px=20, gsd=1.05, coverage=0.35, mode="absorb", psf="gauss", psf_px=1.0,
+                        touching=0.5, ratio_min=0.9, gap_px=0.5, seed=20)
+    t = default_pipeline().run(img, 1.0, keep_intermediates=False).table
+    rel, recall, _, _ = match(truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]),
+                              img.shape)
+    H, W = img.shape
+    r = truth[:, 2] / 2
+    inside = (truth[:, 0] - r > 3) & (truth[:, 0] + r < H - 3) & (truth[:, 1] - r > 3) & (truth[:, 1] + r < W - 3)
+    x50 = psd(t).stats["x50_0"]
+    assert recall > 0.99 and abs(x50 / np.median(truth[inside, 2]) - 1) < 0.005, (recall, x50, np.median(truth[inside, 2]))
