@@ -7,19 +7,22 @@ not report a plausible number as "ok". The default pipeline is told the pixel si
 
 Measured (1024^2 fields, 10 and 20 px/d, Gaussian PSF; median error of ``d_um``):
 
-==============  =========  =========  =========
-field           PSF 0.1 d  0.15 d     0.2 d
-==============  =========  =========  =========
-phong 10 px/d   +4.0 %     -11.1 %    -11.3 %
-phong 20 px/d   +5.4 %     -7.2 %     -10.3 %
-absorb 10 px/d  -1.2 %     -7.6 %     -9.9 %
-absorb 20 px/d  -2.4 %     -7.8 %     -8.4 %
-flat 10 px/d    +0.1 %     +0.0 %     +0.3 %
-==============  =========  =========  =========
+==============  =========  =========  =========  =========
+field           PSF 0.05 d PSF 0.1 d  0.15 d     0.2 d
+==============  =========  =========  =========  =========
+phong 10 px/d   +3.0 %     +4.0 %     -11.1 %    -11.3 %
+phong 20 px/d   +2.4 %     +5.4 %     -7.2 %     -10.3 %
+absorb 10 px/d             -1.2 %     -7.6 %     -9.9 %
+absorb 20 px/d  0.0 %      -2.4 %     -7.8 %     -8.4 %
+flat 10 px/d               +0.1 %     +0.0 %     +0.3 %
+==============  =========  =========  =========  =========
 
-Every field above 2 % carries a warning (``shading`` for the Phong fields at 0.1 d, whose
-fitted limb is pinned at -1; ``blurred`` at 0.15 d and more) but one: the absorbing spheres
-at 20 px/d and 0.1 d (:data:`MISSES`). The flat fields at 0.1 d carry none.
+Every field above 2 % carries a warning (``shading`` for the Phong fields at 0.05-0.1 d
+whose fitted limb is pinned at -1; ``blurred`` at 0.15 d and more) but two (:data:`MISSES`):
+the absorbing spheres at 20 px/d and 0.1 d, and the lit spheres at 20 px/d and 0.05 d, whose
+limb stops at -0.88. The flat fields at 0.1 d carry none. The lit spheres' error does not
+shrink with the blur: the radial profile averages a lit and a dark side and a specular spot
+that no image-wide shading term describes.
 
 At higher resolution the absorbing spheres are sized with a bias within 0.1 % (the edge model's
 concave curvature term; ``tests/test_measure_kernel.py`` and the edge module's notes).
@@ -36,10 +39,12 @@ from _lit_spheres import match, render
 from katimage.segment import default_pipeline
 
 #: fields whose bias the image does not tell today (strict: the test says when that changes)
-MISSES = {(20, "absorb", 0.1): "absorbing spheres at R/sigma 5: d_um -2.4 % (limb -0.56 fitted, no curvature), no verdict"}
+MISSES = {(20, "absorb", 0.1): "absorbing spheres at R/sigma 5: d_um -2.4 % (limb -0.56 fitted, no curvature), no verdict",
+          (20, "phong", 0.05): "lit spheres at R/sigma 14: d_um +2.4 % (limb -0.88, a halo of +0.18 where none is drawn), "
+                               "no verdict"}
 CASES = [pytest.param(ppd, mode, share, marks=[pytest.mark.xfail(strict=True, reason=MISSES[(ppd, mode, share)])]
                       if (ppd, mode, share) in MISSES else [])
-         for ppd in (10, 20) for mode in ("phong", "absorb") for share in (0.1, 0.15)] \
+         for ppd in (10, 20) for mode in ("phong", "absorb") for share in ((0.05, 0.1, 0.15) if mode == "phong" else (0.1, 0.15))] \
     + [(10, "flat", 0.1), (20, "flat", 0.1)]
 
 
