@@ -148,7 +148,13 @@ ones are too blurred: right at 20 px/d (+0.34 fitted as +0.33, +4.1 -> +1.6 %), 
 parametrised by its light ``eta w`` instead of ``eta``; a narrower halo bound (``w >= 0.2-0.3
 sigma``), which fixed some fields and moved others further; leaving the profile's centre
 out of the fits (deeper than 2 sigma inside the search range), which halved the highlight's
-error but raised the limb's and the all-effects scene's at 20 px/d (1.14 -> 2.12 %).
+error but raised the limb's and the all-effects scene's at 20 px/d (1.14 -> 2.12 %); the
+optics fitted on robust profiles of the sample (each bin's median grey, or its mean without
+the brightest quarter, to reject a specular spot; the radii still on the means): on issue
+13's fields the median moved 1.19 -> 1.02 % (10 px/d) and 1.73 -> 1.50 % (20 px/d) with the
+median but the p95 rose 4.94 -> 6.64 and 6.07 -> 6.59 %, and on the lit spheres of
+``tests/_lit_spheres.py`` one field improved (+2.4 -> -0.3 %) and another got worse (+3.0 ->
++5.3 %); the trimmed mean was worse on both.
 """
 
 from __future__ import annotations
