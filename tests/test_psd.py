@@ -74,3 +74,19 @@ def test_psd_csv(tmp_path):
     psd(t).to_csv(tmp_path / "psd.csv")
     back = read_csv(tmp_path / "psd.csv", required=["x_lo_um", "Q0", "Q3", "number_per_mm2"])
     assert back["Q0"][-1] == pytest.approx(1.0)
+
+
+def test_psd_names_which_diameter_its_particles_carry():
+    rng = np.random.default_rng(5)
+    t, _ = _field_table(rng, n=30)
+    used = ~np.asarray(t["edge"], bool) & np.asarray(t["resolved"], bool)
+    method = np.where(np.arange(len(t)) % 3 == 0, "count", "edge").astype(object)
+    cols = {k: t[k] for k in t.columns}
+    cols["d_method"] = method
+    p = psd(Table(cols))
+    n_count = int(np.count_nonzero(used & (method == "count")))
+    n_edge = int(np.count_nonzero(used & (method == "edge")))
+    assert p.methods == {"edge": n_edge, "count": n_count} and n_count and n_edge
+    assert f"edge fit {n_edge} (" in p.summary() and f"pixel count {n_count} (" in p.summary()
+    assert p.as_dict()["d_method"] == {"edge": n_edge, "count": n_count}
+    assert psd(t).methods == {}  # a table without the column

@@ -92,10 +92,10 @@ Each check, with its threshold and the reason for it:
     is within :data:`LIMB_AT_BOUND` = 0.01 of a bound of its fit: ``LIMB_MAX`` = 3, or
     ``LIMB_MIN`` = -1 (a rim without contrast) with no concave curvature (``curv_amp`` 0: an
     absorbing sphere's thickness profile fits -1 with ``curv_amp`` 0.2-0.25). The interior
-    is then likely brighter-centred, or rimmed, beyond what the edge model describes. Measured on spheres drawn by a second independent renderer
-    (``tests/_lit_spheres.py``: diffuse + specular Phong lighting, the light 35-60 deg above
-    the field, 10 and 20 px/d, PSF 0.1 d): the limb went to -1.00 and ``d_um`` came out
-    +4.0 and +5.4 % (median). On issue 13's test fields the limb stays within -0.3 and +0.5,
+    is then likely brighter-centred, or rimmed, beyond what the edge model describes.
+    Measured on spheres drawn by a second independent renderer (``tests/_lit_spheres.py``:
+    diffuse + specular Phong lighting, the light 35-60 deg above the field, 10 and 20 px/d,
+    PSF 0.1 d): the limb went to -1.00 and ``d_um`` came out +4.0 and +5.4 % (median). On issue 13's test fields the limb stays within -0.3 and +0.5,
     on flat discs it is 0, on the AMPIS SEM images +1.16 and +1.69 where it is fitted.
 ``count_fallback`` (warning)
     More than :data:`COUNT_FALLBACK_SHARE` = 50 % of the resolved particles off the frame's
@@ -393,11 +393,11 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
                                   if info.get("polarity_source", "evidence") == "evidence" else None)
     fig["blur_per_d"] = _edge_blur(res.image, labels, t) if n else float("nan")
     fig["limb_amp"] = fig["curv_amp"] = float("nan")
-    if n and "edge_sigma_px" in t and "px_per_d" in t:
+    if n and "edge_sigma_px" in t and "px_per_d" in t and "edge_ok" in t:
         # the edge fit's blur: a highlight or shading steepens the outline's gradient, not the fit's sigma
         use = resolved & ~np.asarray(t["edge"], bool)
         sig = float(np.asarray(t["edge_sigma_px"], float)[0])
-        if use.any() and np.isfinite(sig):
+        if use.any() and np.isfinite(sig) and np.asarray(t["edge_ok"], bool).any():  # a fitted sigma, not a guess
             fit_bl = sig / float(np.median(np.asarray(t["px_per_d"], float)[use]))
             fig["blur_per_d"] = float(np.nanmax([fig["blur_per_d"], fit_bl]))
         for k in ("limb_amp", "curv_amp"):
@@ -497,8 +497,8 @@ def image_findings(fig: dict) -> list[Finding]:
         out.append(Finding(
             "warning", "shading",
             f"the edge fit's limb shading ran to its bound ({lb:+.2f}): the particles' interior (a specular "
-            "highlight, directional shading) is not the flat or dome-shaped one the edge model describes, "
-            "and their diameters may be biased by several %",
+            "highlight, light from one side, a rim far brighter than the centre) is beyond the flat or "
+            "dome-shaped one the edge model describes, and their diameters may be biased by several %",
             "image with diffuse light (no specular highlight), or compare d_um with d_count_um and "
             "area_subpx_um2 on the overlay"))
     cf = fig.get("count_fallback_share", float("nan"))

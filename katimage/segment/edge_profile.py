@@ -254,14 +254,16 @@ def _disc_tables() -> tuple[np.ndarray, ...]:
 
 def _compute_disc_tables() -> tuple[np.ndarray, ...]:
     """Unit-sigma blurred shapes of radius ``rho`` at distance ``|rho + v|``, and sigma times
-    their derivative with respect to the radius at fixed distance: ``(P, dP, D, dD)``.
+    their derivative with respect to the radius at fixed distance: ``(P, dP, D, dD, Q, dQ)``.
 
     ``P(rho, t) = int_0^rho s exp(-(s - t)^2 / 2) I0e(s t) ds``, the uniform disc (the
     non-central chi-square cdf ``F(rho^2; 2, t^2)``); ``D`` the same integral weighted by
     the sphere's projected thickness ``z = sqrt(1 - s^2 / rho^2)`` (a dome, 1 at the centre,
     0 at the rim), by the substitution ``s = rho (1 - u^2)`` that takes the square root out
-    of the integrand. ``_GL_POINTS``-point Gauss-Legendre over ``|s - t| <= _GL_REACH`` (the
-    rest weighs below 1e-15; 1e-10 of the 64-point rule), all entries at once.
+    of the integrand; ``Q`` weighted by the paraboloid ``z^2 = 1 - s^2 / rho^2`` (deep inside,
+    ``1 - (t^2 + 2) / rho^2``, to 4e-15). ``_GL_POINTS``-point Gauss-Legendre over
+    ``|s - t| <= _GL_REACH`` (the rest weighs below 1e-15; 1e-10 of the 64-point rule), all
+    entries at once.
     """
     from scipy.special import i0e
 
