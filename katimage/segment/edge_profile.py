@@ -130,7 +130,16 @@ What it does not model (measured; the remaining error):
   term partly takes up (bright particles: ``lambda`` about -0.2, dark ones +0.26 with no
   limb drawn), so ``R`` is +0.7 % (bright) and -0.9 % (dark) on highlight-only fields at
   10 px/d (the flat model: +1.2 %), and -0.8 to -1.3 % on the dark fields with a highlight,
-  a bright halo and a small limb of issue 13's scenes.
+  a bright halo and a small limb of issue 13's scenes;
+- lit spheres (``tests/_lit_spheres.py``: diffuse light from one side and a sharp specular
+  spot): +2.4 to +5.4 % at 10-20 px/d and a PSF of 0.05-0.1 d, the limb at or near -1
+  (the ``shading`` verdict of :mod:`katimage.segment.checks` where it is pinned);
+- a ring stronger than ``HALO_MAX`` of the contrast: a flat bright fringe 1.5 px wide outside
+  absorbing spheres (TEM at defocus, about -0.35 x the contrast) is fitted as a halo of -0.7
+  to -0.94, refused, and the ECD is -2.6 to -2.9 % (20-30 px/d). ``HALO_MAX`` 1.0 gave +0.9
+  and -0.4 % there, issue 13's fields unchanged, but the demo's halos straddle 0.6 (-0.52
+  to -0.63) and taking them all moved its d_C from 46.22 to 46.46 um (truth 46.07): kept at
+  0.6.
 
 Tried and not kept (this module's history): a per-particle interior shape term (``(r/R)^2``,
 ``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``), which trades against ``R`` once ``R / sigma`` is
