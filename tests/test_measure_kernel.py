@@ -457,7 +457,7 @@ def test_small_particle_touching_a_large_one_keeps_its_interior_under_a_wide_psf
 
 
 def test_sharp_pixel_box_spheres_with_a_limb_get_the_edge_fit():
-    """Spheres with no PSF beyond the pixel box and a rim 30 % darker-than-centre contrast
+    """Spheres with no PSF beyond the pixel box and a rim with 30 % more contrast than the centre
     (tests/_truth_fields.py): the blur alone is fitted under SIGMA_MIN_PX, the full model (limb
     included) above it, so the edge fit holds. The blur test used to come first: every particle
     then kept the grey-level integral, +3.4 % at 10 px/d."""
