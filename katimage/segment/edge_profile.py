@@ -64,8 +64,9 @@ residuals being weighted by each profile's spread, not by the noise); a halo fit
 halo) and the selection goes on without it. The limb is a candidate only where the
 sample's ``R / sigma`` is at least ``RHO_LIMB`` = 3, the curvature ``mu`` (1 parameter)
 only once the limb is in the model, within ``[0, -lambda / 2]`` (the contrast then rises
-with the thickness over the whole disc), and a curvature fitted at that bound is not taken
-(the profiles ask for a bulge inside the particle, not a thickness profile). Nothing is told: not the PSF, the
+with the thickness over the whole disc), and a curvature fitted above ``CURV_SHARE_MAX`` = 0.7
+of that bound is not taken (the profile is then flat at the centre and falls at the rim: the
+profiles ask for a bulge inside the particle, not a thickness profile). Nothing is told: not the PSF, the
 polarity, the halo, the limb, nor the sizes.
 
 Why the curvature, and why concave only (measured on ``tests/_lit_spheres.py``, absorbing
@@ -78,6 +79,10 @@ is not selected (-1.2 and -2.4 % remain). Allowed both signs, it fitted a convex
 -> -8.8 % at 10 px/d. Allowed up to 1, it fitted the off-centre highlights of the demo's
 particles as a ring-shaped bulge (limb -1, ``mu`` 0.95-1.0) and moved the demo's d_C by
 +1.1 %: the bound ``-lambda / 2`` and the rule above leave the demo's optics as they were.
+Taken up to the bound itself, it fitted the highlights of bright particles in one field of the
+speed benchmark (``benchmarks/bench_segmentation.py``, random 15 %, field 0: limb -0.20 -> -0.92,
+``mu`` 0.42, 0.91 of its bound, F-test p 0.009) and moved the median |ECD error| from 0.60 to
+1.85 %; on the absorbing spheres ``mu`` is 0.34-0.44 of its bound, hence ``CURV_SHARE_MAX``.
 Phong-lit spheres, flat discs and issue 13's test fields are unchanged (``mu`` 0).
 
 Why the tests and the limit (measured, ``tests/_truth_fields.py`` scenes, 768^2, 15 %
@@ -208,6 +213,9 @@ RHO_LIMB = 3.0
 LIMB_MIN, LIMB_MAX = -1.0, 3.0
 #: largest curvature (EdgeOptics.curv_amp) fitted
 CURV_MAX = 1.0
+#: largest share of its bound ``-limb / 2`` at which a fitted curvature is taken (fit_optics; beyond,
+#: the profile is flat at the centre and falls at the rim: a highlight's bulge, not a thickness profile)
+CURV_SHARE_MAX = 0.7
 
 
 def _curv_bound(limb_amp: float) -> float:
@@ -688,7 +696,7 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
             if abs(fits[nxt][0].halo_amp) > HALO_MAX:  # not a halo (a highlight, a bright rim): not taken
                 pv[t] = 1.0
             o = fits[nxt][0]
-            if t == "curv" and o.curv_amp >= _curv_bound(o.limb_amp) - 1e-3:  # wants a bulge: not a thickness profile
+            if t == "curv" and o.curv_amp > CURV_SHARE_MAX * _curv_bound(o.limb_amp):  # a bulge: not a thickness profile
                 pv[t] = 1.0
         t = min(pv, key=pv.get) if pv else None
         if t is None or pv[t] >= TERM_ALPHA:
