@@ -77,21 +77,14 @@ def _truth_fields():
 def render(scene: str, size: int, seed: int, n: int | None = None):
     """(uint8 image, truth dict) of one field of ``scene`` (see the module notes)."""
     tf = _truth_fields()
-    rng = np.random.default_rng(seed)
-    scale = size / 4096.0
-    look = dict(polarity="bright", halo="dark", highlight=0.6, texture=0.12, gradient=0.3, vignetting=0.25,
-                photons=2000.0, read_sd=0.01, bits=8, dust=0.02, seed=seed)
     if scene == "count":
+        rng = np.random.default_rng(seed)
         d = tf.lognormal_diameters(rng, n, 8.0, 1.1, min_px=5.0)
         f = tf.render_field((size, size), diameters_px=d, touching=0.35, overlap=(0.0, 0.15), gap_px=1.0,
-                            psf_sigma_px=0.8, **look)
+                            psf_sigma_px=0.8, seed=seed, **tf.CROWDED_LOOK)
         return f.image, f.truth
-    n = int(round(5600 * scale * scale))
-    d = tf.lognormal_diameters(rng, n, 26.0, 1.35, min_px=16.0)
-    d = np.where(d > 60.0, 60.0 * rng.uniform(0.8, 1.0, d.size), d)
     touching = {"random 0 %": 0.0, "random 15 %": 0.15, "random 35 %": 0.35, "grid (best case)": 0.0}[scene]
-    f = tf.render_field((size, size), diameters_px=d, touching=touching, overlap=(0.0, 0.15), gap_px=1.5,
-                        placement="grid" if scene.startswith("grid") else "random", psf_sigma_px=2.6, **look)
+    f = tf.crowded_field(seed, touching, size, placement="grid" if scene.startswith("grid") else "random")
     return f.image, f.truth
 
 

@@ -53,7 +53,8 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
-__all__ = ["TruthField", "Match", "lognormal_diameters", "render_field", "render_units", "match_truth"]
+__all__ = ["TruthField", "Match", "CROWDED_LOOK", "crowded_field", "lognormal_diameters", "render_field", "render_units",
+           "match_truth"]
 
 
 # ----------------------------------------------------------------------------- data
@@ -650,6 +651,24 @@ def match_truth(truth: dict, y_px, x_px, d_px, *, edge=None, resolved=None, tol:
     return Match(truth_index=tru_idx, det_index=det_idx, rel_err=rel, n_true=int(interior.sum()),
                  n_counted=int(counted.sum()), false_index=np.flatnonzero(fp), missed_index=missed,
                  dust_counted=int(np.sum(fp & matched & t_dust[mt])))
+
+
+#: the look of benchmarks/bench_segmentation.py's crowded fields (bright, highlighted, textured
+#: particles with a dark halo, a gradient and vignetting, 8 bits, dust)
+CROWDED_LOOK = dict(polarity="bright", halo="dark", highlight=0.6, texture=0.12, gradient=0.3, vignetting=0.25,
+                    photons=2000.0, read_sd=0.01, bits=8, dust=0.02)
+
+
+def crowded_field(seed: int, touching: float, size: int = 4096, placement: str = "random") -> TruthField:
+    """One crowded field of the speed benchmark: about 5600 particles per 4096^2 (lognormal,
+    median 26 px, GSD 1.35, 16-60 px), ``touching`` of them in touching or overlapping pairs
+    (overlap 0-15 % of the smaller diameter), PSF 2.6 px, :data:`CROWDED_LOOK`."""
+    rng = np.random.default_rng(seed)
+    n = int(round(5600 * (size / 4096.0) ** 2))
+    d = lognormal_diameters(rng, n, 26.0, 1.35, min_px=16.0)
+    d = np.where(d > 60.0, 60.0 * rng.uniform(0.8, 1.0, d.size), d)
+    return render_field((size, size), diameters_px=d, touching=touching, overlap=(0.0, 0.15), gap_px=1.5,
+                        placement=placement, psf_sigma_px=2.6, seed=seed, **CROWDED_LOOK)
 
 
 def dense_islands(seed: int, d_px: float = 20.0, cv: float = 0.03, size: int = 1536, n_islands: int = 40,

@@ -23,13 +23,7 @@ from katimage.segment import default_pipeline
 
 @pytest.mark.slow
 def test_highlighted_crowded_field_keeps_its_sizes():
-    rng = np.random.default_rng(11)
-    d = tf.lognormal_diameters(rng, 5600, 26.0, 1.35, min_px=16.0)
-    d = np.where(d > 60.0, 60.0 * rng.uniform(0.8, 1.0, d.size), d)
-    f = tf.render_field((4096, 4096), diameters_px=d, touching=0.15, overlap=(0.0, 0.15), gap_px=1.5,
-                        placement="random", psf_sigma_px=2.6, polarity="bright", halo="dark", highlight=0.6,
-                        texture=0.12, gradient=0.3, vignetting=0.25, photons=2000.0, read_sd=0.01, bits=8,
-                        dust=0.02, seed=11)
+    f = tf.crowded_field(11, 0.15)  # the benchmark's first field of "random 15 %"
     t = default_pipeline().run(f.image, 1.0, keep_intermediates=False).table
     m = tf.match_truth(f.truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]),
                        edge=np.asarray(t["edge"], bool))

@@ -25,13 +25,7 @@ from katimage.segment.measure_kernel import _bit
 
 @pytest.mark.slow
 def test_crowded_field_peak_memory_at_most_10x_the_image():
-    rng = np.random.default_rng(13)  # the benchmark draws seeds 11 and 12
-    d = tf.lognormal_diameters(rng, 5600, 26.0, 1.35, min_px=16.0)
-    d = np.where(d > 60.0, 60.0 * rng.uniform(0.8, 1.0, d.size), d)
-    f = tf.render_field((4096, 4096), diameters_px=d, touching=0.35, overlap=(0.0, 0.15), gap_px=1.5,
-                        placement="random", psf_sigma_px=2.6, polarity="bright", halo="dark", highlight=0.6,
-                        texture=0.12, gradient=0.3, vignetting=0.25, photons=2000.0, read_sd=0.01, bits=8,
-                        dust=0.02, seed=13)
+    f = tf.crowded_field(13, 0.35)  # the benchmark draws seeds 11 and 12
     p = default_pipeline()
     p.run(f.image[:256, :256], 1.0, keep_intermediates=False)  # imports and first-call set-up
     tracemalloc.start()
