@@ -27,7 +27,7 @@ image_w_px         image width [px]
 Values that were not measured (the columns of :data:`MAY_BE_EMPTY`: ``bg_grey``/``fg_grey``
 of a particle without an annulus or a core, ``blur_sigma_px`` of an image without a
 particle large enough to show its blur, ``d_edge_um`` of a particle whose edge the
-edge-profile fit did not locate, ``edge_sigma_px``/``halo_amp``/``halo_w_px``/``limb_amp``/``curv_amp`` of an
+edge-profile fit did not locate, ``edge_sigma_px``/``halo_amp``/``halo_w_px``/``limb_amp``/``curv_amp``/``optics_misfit`` of an
 image measured without that fit) are NaN in memory and empty cells in a CSV
 file; NaN or inf anywhere else is refused.
 """
@@ -48,7 +48,8 @@ from katimage.errors import InputError
 __all__ = ["MAY_BE_EMPTY", "Table", "check_column", "images_sidecar_path", "read_csv"]
 
 #: float columns whose unknown values are NaN (an empty CSV cell); elsewhere NaN is refused
-MAY_BE_EMPTY = frozenset({"bg_grey", "fg_grey", "blur_sigma_px", "d_edge_um", "edge_sigma_px", "halo_amp", "halo_w_px", "limb_amp", "curv_amp"})
+MAY_BE_EMPTY = frozenset({"bg_grey", "fg_grey", "blur_sigma_px", "d_edge_um", "edge_sigma_px", "halo_amp", "halo_w_px", "limb_amp", "curv_amp",
+                          "optics_misfit"})
 
 
 class Table:

@@ -14,6 +14,11 @@ micrograph and lets the appearance follow:
   rim): thickness contrast, as a TEM or bright-field image of latex;
 - ``"flat"``: uniform discs (the control).
 
+Any mode may add a Fresnel fringe (``fringe``): a flat ring ``fringe_px`` wide just outside
+every sphere, of ``fringe`` in units of the background (positive: brighter), as the bright
+fringe around absorbing spheres in a TEM at defocus. Rings of neighbours add up; no ring
+covers a sphere.
+
 The field is drawn on a grid of ``ss`` x ``ss`` samples per pixel, blurred by the PSF (a
 Gaussian, an Airy pattern, or a Gaussian with a 15 % heavy tail) by FFT, averaged over each
 pixel (the pixel box), lit by a 25 % linear gradient, and recorded with shot and read noise.
@@ -92,7 +97,7 @@ def _psf(kind, scale_px, ss):
 
 def render(shape=(1024, 1024), *, d_median_px=10.0, gsd=1.15, coverage=0.15, mode="phong", psf="gauss",
            psf_px=1.0, touching=0.35, ratio_min=0.2, gap_px=1.5, photons=1500.0, read_sd=0.006, bits=12, ss=4,
-           seed=0):
+           fringe=0.0, fringe_px=1.5, seed=0):
     """Draw one field.
 
     Returns
@@ -115,10 +120,13 @@ def render(shape=(1024, 1024), *, d_median_px=10.0, gsd=1.15, coverage=0.15, mod
     half /= np.linalg.norm(half)
     c = rng.uniform(0.5, 0.9)
     k_abs = rng.uniform(0.4, 0.8)  # absorption along the diameter (optical depth)
+    pad = 1.0 + (fringe_px if fringe else 0.0)
+    body = np.zeros(fine.shape, bool) if fringe else None
+    rings = []
     for y, x, d, _ in P:
         R = d / 2
-        y0, y1 = int((y - R - 1) * ss), int(np.ceil((y + R + 1) * ss))
-        x0, x1 = int((x - R - 1) * ss), int(np.ceil((x + R + 1) * ss))
+        y0, y1 = max(int((y - R - pad) * ss), 0), min(int(np.ceil((y + R + pad) * ss)), H * ss)  # within the frame
+        x0, x1 = max(int((x - R - pad) * ss), 0), min(int(np.ceil((x + R + pad) * ss)), W * ss)
         Y, X = np.meshgrid((np.arange(y0, y1) + 0.5) / ss - y, (np.arange(x0, x1) + 0.5) / ss - x, indexing="ij")
         rr2 = (Y**2 + X**2) / R**2
         inside = rr2 < 1
@@ -133,6 +141,11 @@ def render(shape=(1024, 1024), *, d_median_px=10.0, gsd=1.15, coverage=0.15, mod
         else:
             val = np.exp(-k_abs * z) * (1 - 0.15 * c) - 1.0
         fine[y0:y1, x0:x1][inside] = val[inside]
+        if fringe:
+            body[y0:y1, x0:x1] |= inside
+            rings.append((y0, y1, x0, x1, ~inside & (np.sqrt(rr2) * R - R < fringe_px)))
+    for y0, y1, x0, x1, ring in rings:  # outside every sphere
+        fine[y0:y1, x0:x1] += np.where(ring & ~body[y0:y1, x0:x1], np.float32(fringe), np.float32(0))
     ker = _psf(psf, psf_px, ss)
     full = (fine.shape[0] + ker.shape[0], fine.shape[1] + ker.shape[1])
     blurred = sfft.irfft2(sfft.rfft2(fine, s=full) * sfft.rfft2(ker, s=full), s=full)

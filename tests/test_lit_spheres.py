@@ -73,15 +73,39 @@ def test_dense_absorbing_spheres_give_x50():
     """A dense field of nearly equal absorbing spheres (as latex in TEM: 20 px/d, GSD 1.05, about
     40 % covered, half of them in touching pairs, PSF 0.05 d, a gradient): recall 1 and x50 within
     0.5 % of the truth's median (measured: -0.06 %)."""
-    from katimage.psd import psd
-
     img, truth = render(d_median_px=20, gsd=1.05, coverage=0.35, mode="absorb", psf="gauss", psf_px=1.0,
                         touching=0.5, ratio_min=0.9, gap_px=0.5, seed=20)
     t = default_pipeline().run(img, 1.0, keep_intermediates=False).table
-    rel, recall, _, _ = match(truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]),
-                              img.shape)
+    recall, err, x50, x50_true = _x50(img, truth, t)
+    assert recall > 0.99 and abs(err) < 0.005, (recall, x50, x50_true)
+
+
+def _x50(img, truth, t):
+    """(recall, relative error of x50, x50, the truth's median diameter of the spheres inside the frame)."""
+    from katimage.psd import psd
+
+    _, recall, _, _ = match(truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]),
+                            img.shape)
     H, W = img.shape
     r = truth[:, 2] / 2
     inside = (truth[:, 0] - r > 3) & (truth[:, 0] + r < H - 3) & (truth[:, 1] - r > 3) & (truth[:, 1] + r < W - 3)
-    x50 = psd(t).stats["x50_0"]
-    assert recall > 0.99 and abs(x50 / np.median(truth[inside, 2]) - 1) < 0.005, (recall, x50, np.median(truth[inside, 2]))
+    x50, x50_true = psd(t).stats["x50_0"], float(np.median(truth[inside, 2]))
+    return recall, x50 / x50_true - 1, x50, x50_true
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ppd, seed", [(20, 20), (30, 20), (16, 22)])
+def test_fringed_absorbing_spheres_give_x50_or_a_warning(ppd, seed):
+    """Dense absorbing spheres with a bright Fresnel fringe (a flat ring 1.5 px wide, +0.15 of the
+    background: about -0.3 x the spheres' contrast, as latex in a TEM at defocus), PSF 0.05 d.
+
+    The edge model's halo takes the fringe where it can (measured: x50 +0.98 % at 20 px/d,
+    -0.29 % at 30 px/d; both were -2.8 % with no verdict while a halo above 0.6 of the contrast
+    was refused). At 16 px/d the fringe needs a halo beyond the model's bound: x50
+    -2.8 %, and the image warns (``shading``: the refused halo would remove 86 % of the misfit)."""
+    img, truth = render(d_median_px=ppd, gsd=1.05, coverage=0.35, mode="absorb", psf="gauss", psf_px=0.05 * ppd,
+                        touching=0.5, ratio_min=0.9, gap_px=0.5, fringe=0.15, seed=seed)
+    res = default_pipeline().run(img, 1.0, keep_intermediates=False)
+    recall, err, _, _ = _x50(img, truth, res.table)
+    codes = [f.code for f in res.findings]
+    assert recall > 0.99, recall
+    assert abs(err) < 0.015 or "shading" in codes, (err, codes, float(res.table["optics_misfit"][0]))

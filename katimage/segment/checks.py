@@ -136,6 +136,7 @@ NEARLY_EMPTY = 0.01
 BLUR_MAX = 0.12
 COUNT_FALLBACK_SHARE = 0.5
 LIMB_AT_BOUND = 0.01  # a fitted limb this close to LIMB_MIN or LIMB_MAX is at its bound
+MISFIT_MAX = 0.5  # share of the optics fit's cost a model refused at a bound may remove before "shading" warns
 _ROWS_PER_STRIP = 256  # the edge-blur figure is measured in row strips (bounded temporaries)
 
 
@@ -392,7 +393,7 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
     fig["polarity_confidence"] = (info.get("polarity_confidence")
                                   if info.get("polarity_source", "evidence") == "evidence" else None)
     fig["blur_per_d"] = _edge_blur(res.image, labels, t) if n else float("nan")
-    fig["limb_amp"] = fig["curv_amp"] = float("nan")
+    fig["limb_amp"] = fig["curv_amp"] = fig["optics_misfit"] = float("nan")
     if n and "edge_sigma_px" in t and "px_per_d" in t and "edge_ok" in t:
         # the edge fit's blur: a highlight or shading steepens the outline's gradient, not the fit's sigma
         use = resolved & ~np.asarray(t["edge"], bool)
@@ -400,7 +401,7 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         if use.any() and np.isfinite(sig) and np.asarray(t["edge_ok"], bool).any():  # a fitted sigma, not a guess
             fit_bl = sig / float(np.median(np.asarray(t["px_per_d"], float)[use]))
             fig["blur_per_d"] = float(np.nanmax([fig["blur_per_d"], fit_bl]))
-        for k in ("limb_amp", "curv_amp"):
+        for k in ("limb_amp", "curv_amp", "optics_misfit"):
             if k in t:
                 fig[k] = float(np.asarray(t[k], float)[0])
     fig["count_fallback_share"] = float("nan")
@@ -493,7 +494,17 @@ def image_findings(fig: dict) -> list[Finding]:
 
     lb, cv = fig.get("limb_amp", float("nan")), fig.get("curv_amp", float("nan"))
     pinned = np.isfinite(lb) and ((lb <= LIMB_MIN + LIMB_AT_BOUND and not cv > 0) or lb >= LIMB_MAX - LIMB_AT_BOUND)
-    if n and pinned:
+    mf = fig.get("optics_misfit", float("nan"))
+    if n and np.isfinite(mf) and mf > MISFIT_MAX:
+        out.append(Finding(
+            "warning", "shading",
+            f"the particles' edge profiles hold a ring or a shading beyond the bounds of the edge model (a model at "
+            f"its bound would remove {100 * mf:.0f} % of the fit's misfit, > {100 * MISFIT_MAX:g} %): a bright or dark "
+            "fringe stronger than the particles' contrast, or a bulge inside them; their diameters may be biased "
+            "by a few %",
+            "compare d_um with d_count_um and area_subpx_um2 on the overlay; in TEM, image closer to focus (a weaker "
+            "Fresnel fringe)"))
+    elif n and pinned:
         out.append(Finding(
             "warning", "shading",
             f"the edge fit's limb shading ran to its bound ({lb:+.2f}): the particles' interior (a specular "

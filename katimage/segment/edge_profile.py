@@ -59,9 +59,11 @@ scenes' figures moved within their noise (10 px/d 1.18 / 5.19 -> 1.19 / 5.23 %,
 limb (1) are added by forward selection, each only when an F test against the current
 model says the profiles call for it (``TERM_ALPHA`` = 1 %, the chi-square limit of
 ``F(k, dof)``, dof = bins - 3 per profile - 1 - the terms': thousands; a nominal level, the
-residuals being weighted by each profile's spread, not by the noise); a halo fitted above
-``HALO_MAX`` of the contrast is not taken (it stands for a highlight or a bright rim, not a
-halo) and the selection goes on without it. The limb is a candidate only where the
+residuals being weighted by each profile's spread, not by the noise); a halo fitted at a bound
+of its amplitude is not taken and the selection goes on without it: ``HALO_MAX`` = 1 of the
+contrast for a ring of the opposite sign (a dark halo around bright particles, a bright Fresnel
+fringe around dark ones), ``HALO_SAME_MAX`` = 0.6 for a ring of the particle's own sign (beyond,
+it stands for a highlight or a bright rim, not a halo). The limb is a candidate only where the
 sample's ``R / sigma`` is at least ``RHO_LIMB`` = 3, the curvature ``mu`` (1 parameter)
 only once the limb is in the model, within ``[0, -lambda / 2]`` (the contrast then rises
 with the thickness over the whole disc), and a curvature fitted above ``CURV_SHARE_MAX`` = 0.7
@@ -139,12 +141,23 @@ What it does not model (measured; the remaining error):
 - lit spheres (``tests/_lit_spheres.py``: diffuse light from one side and a sharp specular
   spot): +2.4 to +5.4 % at 10-20 px/d and a PSF of 0.05-0.1 d, the limb at or near -1
   (the ``shading`` verdict of :mod:`katimage.segment.checks` where it is pinned);
-- a ring stronger than ``HALO_MAX`` of the contrast: a flat bright fringe 1.5 px wide outside
-  absorbing spheres (TEM at defocus, about -0.35 x the contrast) is fitted as a halo of -0.7
-  to -0.94, refused, and the ECD is -2.6 to -2.9 % (20-30 px/d). ``HALO_MAX`` 1.0 gave +0.9
-  and -0.4 % there, issue 13's fields unchanged, but the demo's halos straddle 0.6 (-0.52
-  to -0.63) and taking them all moved its d_C from 46.22 to 46.46 um (truth 46.07): kept at
-  0.6.
+- a ring that an exponential ring of amplitude ``HALO_MAX`` cannot follow: a flat bright fringe
+  1.5 px wide outside dense absorbing spheres (``tests/_lit_spheres.py``, ``fringe`` 0.15: about
+  -0.3 x the contrast; TEM at defocus) is fitted as a halo of -0.7 to -1 at 20-30 px/d (x50
+  +1.0 and -0.3 %), but at 16 px/d (PSF 0.8 px) it would need more than -1: the halo is refused,
+  x50 is -2.8 %, and the refused model's share of the misfit (``EdgeOptics.misfit`` 0.86) makes
+  the image warn (``shading``).
+
+Why the opposite-sign halo may reach the contrast (was 0.6 for both signs, measured): the fringe
+fields above were -2.6 and -2.9 % (x50, 20 and 30 px/d) with no verdict, and the demo's dark
+halos (``sample_images/kat``, -0.52 to -0.63) were taken on 5 of its 8 fields and refused on 3.
+An experiment's fields then had two optics models: per particle against the demo's truth the
+median |error| was 0.81 % (bias +0.04 %); with every halo taken 0.37 % (bias +0.35 %, p95 1.72
+-> 1.67 %), and the demo's d_C moved from 46.22 to 46.46 um (truth 46.07; its 90 % interval is
++-12 %). Issue 13's fields, the lit spheres and the speed benchmark's fields are unchanged. A
+ring of the particle's own sign is kept at 0.6: on the AMPIS image Sc3Tile_010-001 (SEM edge
+brightening) a bound of 1 took a halo of +0.84 with the blur at 0.3 px and turned the image to
+step edges (the diameters moved by +-10 % at p5/p95).
 
 Tried and not kept (this module's history): a per-particle interior shape term (``(r/R)^2``,
 ``1 - r^2/R^2``, ``1 - sqrt(1 - r^2/R^2)``), which trades against ``R`` once ``R / sigma`` is
@@ -180,7 +193,7 @@ import numpy as np
 
 from katimage._threads import n_threads
 
-__all__ = ["EdgeOptics", "HALO_MAX", "LIMB_MAX", "LIMB_MIN", "OPTICS_SAMPLE", "RHO_LIMB", "RHO_MIN", "SIGMA_MIN_PX", "TERM_ALPHA", "fit_optics",
+__all__ = ["EdgeOptics", "HALO_MAX", "HALO_SAME_MAX", "LIMB_MAX", "LIMB_MIN", "OPTICS_SAMPLE", "RHO_LIMB", "RHO_MIN", "SIGMA_MIN_PX", "TERM_ALPHA", "fit_optics",
            "fit_radii", "profile_window"]
 
 #: least R / sigma at which the edge of a blurred disc is located (module notes)
@@ -199,8 +212,9 @@ _CHUNK = 1024  # particles per fitting block (bounds the (n, K, bins) temporarie
 OPTICS_SAMPLE = 80  # particles the optics are fitted on (the median-sized isolated ones)
 _OPTICS_STEPS = 3  # Gauss-Newton steps of the sample's radii per trial optics (fit_optics)
 _LM_ITER = 30  # most Levenberg-Marquardt steps of one optics fit
-#: largest halo amplitude (share of the contrast) taken for a halo (fit_optics)
-HALO_MAX = 0.6
+#: largest halo amplitude (share of the contrast) of a ring of the opposite sign (a dark halo around bright
+#: particles, a bright fringe around dark ones), and of the particle's own sign (fit_optics: a halo at the bound is refused)
+HALO_MAX, HALO_SAME_MAX = 1.0, 0.6
 #: significance level of the optics' halo and limb terms (fit_optics: a term the profiles do not call for is left out)
 TERM_ALPHA = 0.01
 #: least R / sigma of the optics sample for a limb term (fit_optics)
@@ -243,6 +257,11 @@ class EdgeOptics:
         Curvature of the shading in the thickness ``z``: the contrast on the disc is
         ``1 + limb_amp (1 - z) + curv_amp (1 - z^2)`` times the centre's (an absorbing
         sphere's ``1 - exp(-k z)`` is concave in ``z``).
+    misfit : float
+        What the fit left out, not a part of the model: the share of the selected model's cost
+        that a model refused at a bound (:func:`fit_optics`: a halo at a bound of its amplitude, a bulging
+        curvature) would have removed (0: none). A large share says that the profiles hold a
+        ring or a shading the model cannot follow.
     """
 
     sigma_px: float
@@ -250,6 +269,7 @@ class EdgeOptics:
     halo_w_px: float = 1.0
     limb_amp: float = 0.0
     curv_amp: float = 0.0
+    misfit: float = 0.0
 
 
 def profile_window(sigma_px: float) -> tuple[float, float, float]:
@@ -604,9 +624,10 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
         every edge); a halo or a limb only where its F test passes at ``TERM_ALPHA`` (a nominal level: the residuals are
         weighted by each profile's own spread, not by the noise), a limb
         only where the sample's ``R / sigma >= RHO_LIMB``, within ``[LIMB_MIN, LIMB_MAX]``; a halo only
-        where its fitted amplitude is at most ``HALO_MAX`` of the contrast (beyond, the ring
-        stands for something else, e.g. a highlight or a rim brighter than the interior: that
-        model is not selected, and the selection goes on without it). Where the selected
+        where its fitted amplitude is inside ``[-HALO_MAX, HALO_SAME_MAX]`` of the contrast (at a
+        bound, the ring stands for something else, e.g. a highlight, a rim brighter than the
+        interior or a fringe the ring cannot follow: that model is not selected, the selection
+        goes on without it, and ``misfit`` says what it would have removed). Where the selected
         model's blur is under ``SIGMA_MIN_PX``, :func:`fit_radii` flags every particle (hard or
         point-sampled steps). The blur is tested after the selection: on pixel-box renderings
         with a limb of +0.3 the blur alone came out under 0.3 px, the full model at 0.33-0.34 px.
@@ -649,7 +670,7 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
             p = dict(zip(names, x))
             p["sigma"] = float(np.clip(p["sigma"], np.log(lo), np.log(hi)))
             if "halo" in terms:
-                p["halo_amp"] = float(np.clip(p["halo_amp"], -1.0, 1.0))
+                p["halo_amp"] = float(np.clip(p["halo_amp"], -HALO_MAX, HALO_SAME_MAX))
                 p["halo_w"] = float(np.clip(p["halo_w"], p["sigma"] + np.log(0.5), p["sigma"] + np.log(3.0)))
             if "limb" in terms:
                 p["limb"] = float(np.clip(p["limb"], LIMB_MIN, LIMB_MAX))
@@ -676,6 +697,7 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
     k_of = {"halo": 2, "limb": 1, "curv": 1}
     cur = frozenset()
     fits = {cur: fit(cur, x_start)}
+    refused: list[float] = []  # costs of the models refused at a bound
     # the limb is told from the blur only where the sample's particles have an unblurred
     # interior (R / sigma >= RHO_LIMB); below, it trades against the blur and the neighbours' light
     o0 = fits[cur][0]
@@ -693,17 +715,21 @@ def fit_optics(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.n
             with np.errstate(invalid="ignore", divide="ignore"):
                 chi = (fits[cur][1] - fits[nxt][1]) / (fits[nxt][1] / (dof - k_of[t]))
             pv[t] = float(gammaincc(0.5 * k_of[t], 0.5 * max(chi, 0.0))) if np.isfinite(chi) else 1.0
-            if abs(fits[nxt][0].halo_amp) > HALO_MAX:  # not a halo (a highlight, a bright rim): not taken
-                pv[t] = 1.0
             o = fits[nxt][0]
-            if t == "curv" and o.curv_amp > CURV_SHARE_MAX * _curv_bound(o.limb_amp):  # a bulge: not a thickness profile
+            if not -HALO_MAX + 1e-3 < o.halo_amp < HALO_SAME_MAX - 1e-3 or \
+                    (t == "curv" and o.curv_amp > CURV_SHARE_MAX * _curv_bound(o.limb_amp)):
+                # at the halo's bound (a highlight, a bright rim, a fringe the ring cannot follow), or a bulge
+                # rather than a thickness profile: not taken, its cost kept for the misfit
                 pv[t] = 1.0
+                refused.append(fits[nxt][1])
         t = min(pv, key=pv.get) if pv else None
         if t is None or pv[t] >= TERM_ALPHA:
             break
         cur = cur | {t}
         cand.discard(t)
-    return fits[cur][0]
+    final, cost = fits[cur][0], fits[cur][1]
+    best = min(refused, default=np.inf)
+    return replace(final, misfit=float(max(0.0, (cost - best) / cost))) if best < cost and cost > 0 else final
 
 
 def _levenberg_marquardt(resid, x0: np.ndarray, box, *, h: float = 1e-4, xtol: float = 1e-3, ftol: float = 1e-7,

@@ -42,7 +42,9 @@ limb only where an F test calls for them and the limb only where those particles
 search range, the contrast of the wrong sign, ``R / sigma < 1.5``: a blob blurred over its
 whole width); those particles keep the grey-level integral (``subpx_ok``), else the pixel
 count. Columns: ``d_edge_um`` (NaN where not ``edge_ok``), ``edge_ok``, ``edge_sigma_px``,
-``halo_amp``, ``halo_w_px``, ``limb_amp``, ``curv_amp``.
+``halo_amp``, ``halo_w_px``, ``limb_amp``, ``curv_amp``, and ``optics_misfit`` (the share of the
+optics fit's cost that a model refused at a bound would have removed:
+:attr:`katimage.segment.edge_profile.EdgeOptics.misfit`).
 
 Which diameter is ``d_um``
 --------------------------
@@ -278,7 +280,7 @@ class Measure(MeasureStage):
         Table
             The particle table of :mod:`katimage.table`, plus ``feret_max_um,
             feret_min_um, circularity, solidity, bbox_w_px, bbox_h_px, bg_grey, fg_grey,
-            fg_local, subpx_ok, blur_sigma_px, d_edge_um, edge_ok, edge_sigma_px, halo_amp, halo_w_px, limb_amp, curv_amp``.
+            fg_local, subpx_ok, blur_sigma_px, d_edge_um, edge_ok, edge_sigma_px, halo_amp, halo_w_px, limb_amp, curv_amp, optics_misfit``.
 
         Notes
         -----
@@ -421,6 +423,7 @@ class Measure(MeasureStage):
             "halo_w_px": np.full(n, optics.halo_w_px if optics is not None else np.nan),
             "limb_amp": np.full(n, optics.limb_amp if optics is not None else np.nan),
             "curv_amp": np.full(n, optics.curv_amp if optics is not None else np.nan),
+            "optics_misfit": np.full(n, optics.misfit if optics is not None else np.nan),
         }
         if self.shape:
             fmax, fmin, hull, perim = shaped if shaped is not None else (np.zeros(n),) * 4
