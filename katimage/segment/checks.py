@@ -97,6 +97,12 @@ Each check, with its threshold and the reason for it:
     diffuse + specular Phong lighting, the light 35-60 deg above the field, 10 and 20 px/d,
     PSF 0.1 d): the limb went to -1.00 and ``d_um`` came out +4.0 and +5.4 % (median). On issue 13's test fields the limb stays within -0.3 and +0.5,
     on flat discs it is 0, on the AMPIS SEM images +1.16 and +1.69 where it is fitted.
+    Also when a model the optics fit refused at a bound (a halo at its amplitude's bound, a
+    curvature that bulges) would have removed more than :data:`MISFIT_MAX` = 50 % of the
+    selected model's cost (``optics_misfit``): the profiles hold a ring the model cannot follow.
+    Measured: dense absorbing spheres with a bright Fresnel fringe at 16 px/d
+    (``tests/test_lit_spheres.py``) 0.86 and x50 -2.8 %; the AMPIS images 0-0.07, the demo and
+    issue 13's fields 0.
 ``count_fallback`` (warning)
     More than :data:`COUNT_FALLBACK_SHARE` = 50 % of the resolved particles off the frame's
     edge have neither an edge fit (``edge_ok``) nor a grey-level integral (``subpx_ok``): their
@@ -495,23 +501,22 @@ def image_findings(fig: dict) -> list[Finding]:
     lb, cv = fig.get("limb_amp", float("nan")), fig.get("curv_amp", float("nan"))
     pinned = np.isfinite(lb) and ((lb <= LIMB_MIN + LIMB_AT_BOUND and not cv > 0) or lb >= LIMB_MAX - LIMB_AT_BOUND)
     mf = fig.get("optics_misfit", float("nan"))
-    if n and np.isfinite(mf) and mf > MISFIT_MAX:
-        out.append(Finding(
-            "warning", "shading",
-            f"the particles' edge profiles hold a ring or a shading beyond the bounds of the edge model (a model at "
-            f"its bound would remove {100 * mf:.0f} % of the fit's misfit, > {100 * MISFIT_MAX:g} %): a bright or dark "
-            "fringe stronger than the particles' contrast, or a bulge inside them; their diameters may be biased "
-            "by a few %",
-            "compare d_um with d_count_um and area_subpx_um2 on the overlay; in TEM, image closer to focus (a weaker "
-            "Fresnel fringe)"))
-    elif n and pinned:
-        out.append(Finding(
-            "warning", "shading",
-            f"the edge fit's limb shading ran to its bound ({lb:+.2f}): the particles' interior (a specular "
-            "highlight, light from one side, a rim far brighter than the centre) is beyond the flat or "
-            "dome-shaped one the edge model describes, and their diameters may be biased by several %",
-            "image with diffuse light (no specular highlight), or compare d_um with d_count_um and "
-            "area_subpx_um2 on the overlay"))
+    shading = None  # (message, fix)
+    if np.isfinite(mf) and mf > MISFIT_MAX:
+        shading = (f"the particles' edge profiles hold a ring or a shading beyond the bounds of the edge model (a "
+                   f"model at its bound would remove {100 * mf:.0f} % of the fit's misfit, > {100 * MISFIT_MAX:g} %): "
+                   "a bright or dark fringe stronger than the particles' contrast, or a bulge inside them; their "
+                   "diameters may be biased by a few %",
+                   "compare d_um with d_count_um and area_subpx_um2 on the overlay; in TEM, image closer to focus "
+                   "(a weaker Fresnel fringe)")
+    elif pinned:
+        shading = (f"the edge fit's limb shading ran to its bound ({lb:+.2f}): the particles' interior (a specular "
+                   "highlight, light from one side, a rim far brighter than the centre) is beyond the flat or "
+                   "dome-shaped one the edge model describes, and their diameters may be biased by several %",
+                   "image with diffuse light (no specular highlight), or compare d_um with d_count_um and "
+                   "area_subpx_um2 on the overlay")
+    if n and shading is not None:
+        out.append(Finding("warning", "shading", *shading))
     cf = fig.get("count_fallback_share", float("nan"))
     if n and np.isfinite(cf) and cf > COUNT_FALLBACK_SHARE:
         out.append(Finding(
