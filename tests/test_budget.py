@@ -53,7 +53,7 @@ def test_material_table_uncertainty_keys():
 
 
 def test_sizing_uncertainty_from_the_accuracy_table():
-    # docs/accuracy_vs_time.md, default pipeline, realistic rows: 10 px/d bias 0.29 %, median error 1.11 %
+    # docs/accuracy_vs_time.md, default pipeline, realistic rows: 10 px/d bias 0.49 %, median error 1.12 %
     assert sizing_uncertainty_rel(10) == pytest.approx(math.hypot(*SIZING_ACCURACY[10.0]) / 100)
     # between the table's nodes: linear in log(px/d)
     lo, hi = math.hypot(*SIZING_ACCURACY[10.0]) / 100, math.hypot(*SIZING_ACCURACY[15.0]) / 100
