@@ -305,9 +305,16 @@ def valley_level(image: np.ndarray, polarity: str, *, floor_sd: float = 5.0, spl
     mode = float(v[mode_bin])
     img = np.asarray(image)
     step = max(1, int(np.sqrt(img.size / 1_000_000)))
-    sub = img[::step, ::step].ravel().astype(np.float64)
-    far = sub[sign * sub <= sign * mode]
-    _, sd = robust_stats(np.concatenate([far, 2 * mode - far]))
+    sub = img[::step, ::step].ravel()
+    if sub.dtype == np.uint8 and float(mode).is_integer():  # the mirrored values are whole, within int16:
+        sub = sub.astype(np.int16)                          # robust_stats counts them (the same numbers)
+        far = sub[sign * sub <= sign * mode]
+        far = np.concatenate([far, (2 * int(mode) - far).astype(np.int16)])
+    else:
+        sub = sub.astype(np.float64)
+        far = sub[sign * sub <= sign * mode]
+        far = np.concatenate([far, 2 * mode - far])
+    _, sd = robust_stats(far)
     if not np.isfinite(sd) or sd <= 0:
         sd = float(np.abs(np.diff(values[:2]))[0]) if values.size > 1 else 0.0
     # the floor is about noise: where the background has structure of its own (deeper
