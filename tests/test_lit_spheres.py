@@ -92,6 +92,7 @@ def _x50(img, truth, t):
     x50, x50_true = psd(t).stats["x50_0"], float(np.median(truth[inside, 2]))
     return recall, x50 / x50_true - 1, x50, x50_true
 
+
 @pytest.mark.slow
 @pytest.mark.parametrize("ppd, seed", [(20, 20), (30, 20), (16, 22)])
 def test_fringed_absorbing_spheres_give_x50_or_a_warning(ppd, seed):

@@ -186,7 +186,7 @@ median but the p95 rose 4.94 -> 6.64 and 6.07 -> 6.59 %, and on the lit spheres 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
@@ -269,7 +269,7 @@ class EdgeOptics:
     halo_w_px: float = 1.0
     limb_amp: float = 0.0
     curv_amp: float = 0.0
-    misfit: float = 0.0
+    misfit: float = field(default=0.0, compare=False)  # a diagnostic: equal optics share their tables
 
 
 def profile_window(sigma_px: float) -> tuple[float, float, float]:
