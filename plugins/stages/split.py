@@ -278,10 +278,15 @@ def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int,
     -----
     A component's pixels are connected and its other neighbours are background, so in
     the packed array each component has the same neighbourhood as in ``labels``: its
-    distance transform, maxima, flood and outline are the same, translated by an even
-    number of rows and columns (so that 2 x 2 blocks, and the order in which
-    ``cv2.connectedComponents`` numbers maxima, stay those of the crop). One vectorised
-    scatter, no per-component copy.
+    distance transform, maxima and outline are the same, translated by an even number of
+    rows and columns (so that 2 x 2 blocks, and the order in which
+    ``cv2.connectedComponents`` numbers maxima, stay those of the crop). So is its flood,
+    but for ties between markers of equal height: scikit-image pushes every marker pixel at
+    the same age, so their order follows its heap's layout, which the other components of
+    the array change (measured: two packings instead of one moved 20 of 300 000 pixels
+    between basins on a crowded 1024^2 field). The packing is therefore one array in a fixed
+    order; ``tests/test_split_packing.py`` checks it against the crop on three scenes. One
+    vectorised scatter, no per-component copy.
     """
     H, W = labels.shape
     pick = np.zeros(n_labels + 1, bool)
