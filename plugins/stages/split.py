@@ -283,8 +283,8 @@ def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int,
     ``cv2.connectedComponents`` numbers maxima, stay those of the crop). So is its flood,
     but for ties between markers of equal height: scikit-image pushes every marker pixel at
     the same age, so their order follows its heap's layout, which the other components of
-    the array change (measured: two packings instead of one moved 20 of 300 000 pixels
-    between basins on a crowded 1024^2 field). The packing is therefore one array in a fixed
+    the array change (measured: two packings instead of one moved 20 pixels between basins
+    on a crowded 1024 x 1088 field, 30 % covered). The packing is therefore one array in a fixed
     order; ``tests/test_split_packing.py`` checks it against the crop on three scenes. One
     vectorised scatter, no per-component copy.
     """
