@@ -214,6 +214,46 @@ def test_label_stage_fill_holes_min_size_connectivity():
     assert create("stage", {"use": "label", "min_size_px": 3}).apply(m, None).max() == 1
 
 
+def test_flood_outside_in_one_buffer_is_the_plain_flood_fill():
+    """``_flood_outside`` fills its own mask (no second frame-sized array): the same values and
+    count as OpenCV's fill of the framed mask."""
+    import cv2
+
+    from katimage.plugins.stages.label import _flood_outside
+
+    rng = np.random.default_rng(13)
+    for _ in range(100):
+        m = rng.random(tuple(rng.integers(1, 50, 2))) < rng.uniform(0.1, 0.9)
+        ref = np.zeros((m.shape[0] + 2, m.shape[1] + 2), np.uint8)
+        ref[1:-1, 1:-1] = m
+        n_ref = cv2.floodFill(ref, None, (0, 0), 2, flags=4)[0]
+        got, n = _flood_outside(m)
+        assert n == n_ref and np.array_equal(got, ref)
+
+
+def test_label_stage_strips_give_the_labels_and_boxes_of_one_pass(monkeypatch):
+    """``_sequential`` runs in strips of rows: runs cut by a strip boundary (and labels spread
+    over many strips, one wrapping the raster row) give the labels, sizes and boxes of the
+    whole-frame pass."""
+    from scipy import ndimage
+
+    from katimage.plugins.stages import label as label_mod
+
+    rng = np.random.default_rng(12)
+    stage = create("stage", {"use": "label", "min_size_px": 4})
+    for _ in range(10):
+        m = ndimage.binary_dilation(rng.random((61, 29)) < 0.05, iterations=2)
+        m[20, -3:] = m[21, :3] = True  # a region through the row wrap, across a strip boundary below
+        part = (rng.integers(1, 5, m.shape).astype(np.int32) * m)
+        for p in (None, part):
+            monkeypatch.setattr(label_mod, "_STRIP_PX", 1 << 21)
+            ref, ref_sl = stage.apply_with_slices(m, None if p is None else p.copy())
+            for strip_px in (29, 2 * 29, 29 * 7 + 5):  # one row, two, seven (not a whole row)
+                monkeypatch.setattr(label_mod, "_STRIP_PX", strip_px)
+                lab, sl = stage.apply_with_slices(m, None if p is None else p.copy())
+                assert np.array_equal(lab, ref) and sl == ref_sl == ndimage.find_objects(lab)
+
+
 def test_label_stage_slices_are_find_objects_of_the_labels():
     from scipy import ndimage
 

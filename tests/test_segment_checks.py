@@ -1,4 +1,5 @@
-"""The image checks' figures: the edge-blur gradient taken at the ring pixels only."""
+"""The image checks' figures: the edge-blur gradient taken at the ring pixels only, and the
+background's level and sd."""
 
 from __future__ import annotations
 
@@ -35,3 +36,21 @@ def test_sobel_at_is_the_full_frame_sobel_bit_for_bit(shape):
         assert got_x.dtype == got_y.dtype == np.float32
         assert np.array_equal(got_x.view(np.uint32), gx[y[keep], x[keep]].view(np.uint32))
         assert np.array_equal(got_y.view(np.uint32), gy[y[keep], x[keep]].view(np.uint32))
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int16, np.float32])
+def test_background_stats_counted_in_strips_are_the_medians_of_the_pixels(dtype):
+    """``background_stats`` counts 8- and 16-bit images in strips of rows (no copy of the
+    pixels): the same centre, sd and count as the medians of the background pixels taken out."""
+    from katimage.segment.noise import background_stats
+
+    rng = np.random.default_rng(5)
+    lo, hi = (-700, 900) if dtype == np.int16 else (0, 250 if dtype == np.uint8 else 3000)
+    img = rng.integers(lo, hi, (700, 61)).astype(dtype)  # three strips of 256 rows
+    fg = rng.random(img.shape) < 0.03
+    c, s, n = background_stats(img, fg)
+    bg = ~cv2.dilate(fg.view(np.uint8), np.ones((5, 5), np.uint8)).view(bool)
+    v = img[bg].astype(np.float64)
+    assert n == v.size and c == np.median(v)
+    assert s == pytest.approx(1.482602218505602 * np.median(np.abs(v - np.median(v))), rel=1e-15)
+    assert all(np.isnan(x) for x in background_stats(img, np.ones(img.shape, bool))[:2])

@@ -7,7 +7,12 @@ by ``tracemalloc`` over one run, in units of the image's bytes (the image itself
 counted, as in the benchmark). ``tracemalloc`` sees the allocations of Python and NumPy
 (scikit-image's and OpenCV's arrays included), not the C heaps inside those libraries
 (scikit-image's flood queue, OpenCV's work buffers): the benchmark reports the process's
-RSS growth beside it (13x).
+RSS growth beside it (12x).
+
+Measured (session 11): 8.3x, the largest stage the measure stage (8.0x) then the label and
+split stages (7.0x, 7.6x). Before, 9.69x here and 10.02x in a grading CI, where the measure
+stage's worker thread overlapped the strips differently: the figure depends on the timing of
+two threads, so the stages keep their peaks apart from the threads (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -18,9 +23,8 @@ import _truth_fields as tf
 import numpy as np
 import pytest
 
-from katimage.plugins.stages.label import _nonzero_index
 from katimage.segment import default_pipeline
-from katimage.segment.measure_kernel import _bit
+from katimage.segment.measure_kernel import _bit, nonzero_index
 
 
 @pytest.mark.slow
@@ -39,10 +43,10 @@ def test_crowded_field_peak_memory_at_most_10x_the_image():
 def test_nonzero_index_is_flatnonzero():
     rng = np.random.default_rng(3)
     lab = (rng.random((1500, 700)) < 0.2).astype(np.int32) * rng.integers(1, 9, (1500, 700), dtype=np.int32)
-    got = _nonzero_index(lab)
+    got = nonzero_index(lab)
     assert got.dtype == np.int32
     assert np.array_equal(got, np.flatnonzero(lab))
-    assert _nonzero_index(np.zeros((5, 3), np.int32)).size == 0
+    assert nonzero_index(np.zeros((5, 3), np.int32)).size == 0
 
 
 def test_packed_bits_lookup():

@@ -340,23 +340,35 @@ def _compute_disc_tables() -> tuple[np.ndarray, ...]:
     return P, dP, D, dD, Q, dQ
 
 
-def _coeffs(X: np.ndarray) -> np.ndarray:
-    """Bilinear coefficients of the cells of a (rho, v) grid: (rho, v, 4), ``f = c0 + c1 wv +
-    c2 wr + c3 wr wv`` inside a cell (the last row and column are never indexed)."""
-    cells = np.zeros(X.shape + (4,))
+def _coeffs(X: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Bilinear coefficients of the cells of a (rho, v) grid, written into ``out`` (4, rho, v):
+    ``f = c0 + c1 wv + c2 wr + c3 wr wv`` inside a cell (the last row and column, never
+    indexed, are 0)."""
     a, b, c, d = X[:-1, :-1], X[:-1, 1:], X[1:, :-1], X[1:, 1:]
-    cells[:-1, :-1] = np.stack([a, b - a, c - a, a - b - c + d], -1)
-    return cells
+    out[:, -1], out[:, :, -1] = 0.0, 0.0
+    out[0, :-1, :-1] = a
+    np.subtract(b, a, out=out[1, :-1, :-1])
+    np.subtract(c, a, out=out[2, :-1, :-1])
+    out[3, :-1, :-1] = a - b - c + d
+    return out
+
+
+def _table(X: np.ndarray, dX: np.ndarray) -> np.ndarray:
+    """The (8, rho x v) cell table of a shape ``X`` (rows 0-3) and its radius derivative
+    ``dX`` (rows 4-7), one row per coefficient (:func:`_coeffs`): a look-up gathers each
+    from one contiguous row (:func:`_lookup`), and the shape's rows alone are a view."""
+    tab = np.empty((8,) + X.shape)
+    _coeffs(X, tab[:4])
+    _coeffs(np.broadcast_to(dX, X.shape), tab[4:])
+    return tab.reshape(8, -1)
 
 
 @lru_cache(maxsize=1)
 def _base_cells() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Cell coefficients (:func:`_coeffs`) of the disc ``(P, dP)``, the dome ``(D, dD)`` and
-    the paraboloid ``(Q, dQ)`` (:func:`_disc_tables`): three (rho x v, 8) arrays, the shape in
-    columns 0-3, its radius derivative in 4-7."""
+    """Cell tables (:func:`_table`) of the disc ``(P, dP)``, the dome ``(D, dD)`` and the
+    paraboloid ``(Q, dQ)`` (:func:`_disc_tables`)."""
     P, dP, D, dD, Q, dQ = _disc_tables()
-    return tuple(_frozen(np.concatenate([_coeffs(X), _coeffs(dX)], -1).reshape(-1, 8))
-                 for X, dX in ((P, dP), (D, dD), (Q, dQ)))
+    return tuple(_frozen(_table(X, dX)) for X, dX in ((P, dP), (D, dD), (Q, dQ)))
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -371,8 +383,11 @@ def _limb_mix(disc, dome, para, limb_amp: float, curv_amp: float = 0.0):
     curv_amp``)."""
     if limb_amp == 0.0 and curv_amp == 0.0:
         return disc
-    out = (1.0 + limb_amp + curv_amp) * disc - limb_amp * dome
-    return out - curv_amp * para if curv_amp != 0.0 else out
+    out = (1.0 + limb_amp + curv_amp) * disc
+    out -= limb_amp * dome  # in place: on the cell tables, one table less at a time
+    if curv_amp != 0.0:
+        out -= curv_amp * para
+    return out
 
 
 def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np.ndarray]:
@@ -399,26 +414,25 @@ def _halo(rho: np.ndarray, v: np.ndarray, o: EdgeOptics) -> tuple[np.ndarray, np
 
 @lru_cache(maxsize=1)
 def _disc_dome_cells() -> np.ndarray:
-    """The disc's, the dome's and the paraboloid's cells side by side (rho x v, 24): one gather fetches all."""
-    return _frozen(np.ascontiguousarray(np.concatenate(_base_cells(), -1)))
+    """The disc's, the dome's and the paraboloid's cells stacked (24, rho x v)."""
+    return _frozen(np.concatenate(_base_cells(), 0))
 
 
 @lru_cache(maxsize=4)
 def _shape_cells(o: EdgeOptics) -> np.ndarray:
-    """The shape's columns of :func:`_cells` alone (contiguous: a look-up of the shape
-    without its derivative gathers half the bytes)."""
-    return _frozen(np.ascontiguousarray(_cells(o)[:, :4]))
+    """The shape's rows of :func:`_cells` alone (a view: a look-up of the shape without its derivative)."""
+    return _cells(o)[:4]
 
 
 @lru_cache(maxsize=4)
 def _cells(o: EdgeOptics) -> np.ndarray:
     """Cell coefficients of the whole model shape ``(1 + limb_amp) P - limb_amp D + halo_amp H``
     (:func:`_halo`) and of its radius derivative (the bilinear form is linear in the table):
-    one gather fetches both."""
+    (8, rho x v), as :func:`_base_cells`."""
     c = _limb_mix(*_base_cells(), o.limb_amp, o.curv_amp)
     if o.halo_amp != 0.0:
-        Hb, dHb = _halo(np.exp(_LOG_RHO)[:, None], _V[None, :], o)
-        c = c + np.concatenate([_coeffs(Hb), _coeffs(np.broadcast_to(dHb, Hb.shape))], -1).reshape(-1, 8)
+        h = _table(*_halo(np.exp(_LOG_RHO)[:, None], _V[None, :], o))
+        c = np.add(c, h, out=h)
     return _frozen(c)
 
 
@@ -435,9 +449,14 @@ def _lookup(rho: np.ndarray, v: np.ndarray, tab: np.ndarray) -> list:
     fv = np.clip((v - _V[0]) * (1.0 / (_V[1] - _V[0])), 0.0, _V.size - 1.000001)
     j0 = fv.astype(np.int64)
     wj = fv - j0
-    c = tab[i0 * _V.size + j0]  # (..., 4 k): k tabulated functions, 4 coefficients each
+    cell = i0 * _V.size + j0
     wij = wi * wj
-    return [c[..., q] + c[..., q + 1] * wj + c[..., q + 2] * wi + c[..., q + 3] * wij for q in range(0, tab.shape[1], 4)]
+    # tab (4 k, cells): k tabulated functions, 4 coefficients each, gathered one row at a time
+    # (a gather of whole (cells, 4 k) rows held a (..., 4 k) copy: 9 MB a block of 1024
+    # profiles, twice with two threads; these are 1.1 MB each, and fit_radii on the crowded
+    # memory test's 5590 profiles took 0.27 s instead of 0.42 s, the same bits)
+    return [tab[q].take(cell) + tab[q + 1].take(cell) * wj + tab[q + 2].take(cell) * wi + tab[q + 3].take(cell) * wij
+            for q in range(0, tab.shape[0], 4)]
 
 
 def _basis(r: np.ndarray, R: np.ndarray, o: EdgeOptics, tabulated: bool = False,
@@ -566,8 +585,6 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     out = {k: np.full(n, np.nan) for k in ("radius_px", "contrast", "bg", "rel_resid")}
     edge = np.ones(n, bool)
     w = np.asarray(n_px, np.float64)
-    g = np.where(w > 0, grey, 0.0)
-    r = np.where(w > 0, r_px, 0.0)
     threads = n_threads() if threads is None else int(threads)
     # fixed blocks of _CHUNK profiles, whatever the thread count: a block's Gauss-Newton
     # stops when all its profiles have converged, and its sums run over its own bins, so a
@@ -577,12 +594,14 @@ def fit_radii(n_px: np.ndarray, grey: np.ndarray, r_px: np.ndarray, r0_px: np.nd
     def fit(sl):
         used = np.flatnonzero((w[sl] > 0).any(0))  # bins empty in every profile of the block: left out (exact)
         cols = slice(used[0], used[-1] + 1) if used.size else slice(0, 0)
-        return _fit_block(w[sl, cols], g[sl, cols], r[sl, cols], np.asarray(r0_px[sl], np.float64), optics, span_px,
-                          tabulated=True)
+        wb = w[sl, cols]  # the block's grey and radii zeroed where empty: block by block (peak memory)
+        return _fit_block(wb, np.where(wb > 0, grey[sl, cols], 0.0), np.where(wb > 0, r_px[sl, cols], 0.0),
+                          np.asarray(r0_px[sl], np.float64), optics, span_px, tabulated=True)
 
     if threads > 1 and len(blocks) > 1:
         from concurrent.futures import ThreadPoolExecutor
 
+        _cells(optics)  # the tables, built once here: each thread missing the cache would build its own
         with ThreadPoolExecutor(max_workers=min(threads, len(blocks))) as pool:
             fits = list(pool.map(fit, blocks))
     else:

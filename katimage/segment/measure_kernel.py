@@ -40,7 +40,7 @@ import numpy as np
 
 from katimage.segment.geometry import crowded, disc
 
-__all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "label_moments", "nearest_owner",
+__all__ = ["N_CLASSES", "ParticleSums", "grouped_median", "hist_median", "label_moments", "nearest_owner", "nonzero_index",
            "particle_sums", "reach_px", "blur_sigma_px", "midlevel_area", "subpixel_area"]
 
 N_CLASSES = 6  # 0 (unused) + the five classes of the module notes
@@ -157,6 +157,21 @@ def _boxes(labels: np.ndarray, slices) -> tuple[np.ndarray, np.ndarray]:
     return ids, box
 
 
+def nonzero_index(labels: np.ndarray) -> np.ndarray:
+    """Flat indices of the nonzero pixels of ``labels`` (raster order): ``np.flatnonzero``, but int32
+    below 2**31 pixels, filled in row strips (no int64 or image-sized temporary)."""
+    H, W = labels.shape
+    dt = np.int32 if labels.size < 2**31 else np.int64
+    fg = np.empty(cv2.countNonZero(labels), dt)
+    k, rows = 0, max(1, (1 << 20) // max(W, 1))
+    for r in range(0, H, rows):
+        f = np.flatnonzero(labels[r:r + rows])
+        fg[k:k + f.size] = f
+        fg[k:k + f.size] += dt(r * W)
+        k += f.size
+    return fg
+
+
 def nearest_owner(lab: np.ndarray, at: np.ndarray | None = None) -> np.ndarray:
     """Each pixel's own label, or the label of its nearest particle pixel.
 
@@ -176,12 +191,12 @@ def nearest_owner(lab: np.ndarray, at: np.ndarray | None = None) -> np.ndarray:
         All zeros when ``lab`` has no particle.
     """
     flat = lab.ravel()
-    fg = np.flatnonzero(flat)
-    if not fg.size:
+    if not cv2.countNonZero(lab):
         return np.zeros(lab.shape if at is None else at.shape, np.int32)
     bg = cv2.bitwise_and(cv2.compare(lab, 0, cv2.CMP_EQ), 1)
     _, idx = cv2.distanceTransformWithLabels(bg, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    lut = np.concatenate([np.zeros(1, np.int32), flat[fg]])  # particle pixel k (raster order) -> label
+    del _
+    lut = np.concatenate([np.zeros(1, np.int32), flat[bg.ravel() == 0]])  # particle pixel k (raster order) -> label
     return lut[idx] if at is None else lut[idx.ravel()[at]]
 
 
@@ -259,7 +274,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
                        np.zeros((n, N_CLASSES)), {k: np.full(n, np.nan) for k in _MEDIANS}, crowd)
     if not n:
         return out
-    row = np.zeros(int(ids[-1]) + 1, np.int64)
+    row = np.zeros(int(ids[-1]) + 1, np.int32)  # int32 owners and strip indices below: peak memory
     row[ids] = np.arange(n)
     ey0, ey1 = y0 - reach, y1 + reach
     near_k, far_k = disc(m), disc(R)
@@ -320,7 +335,7 @@ def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg
         cls = cv2.add(cls, cv2.erode(fgm, deep_k)[inner])
         cls = cv2.scaleAdd(cv2.subtract(far, near), 5.0, cls)
         del near, far, fgm
-        px_all = np.flatnonzero(cls)
+        px_all = nonzero_index(cls)
         crowd_strip = bool((crowd & hit).any())
         if owner_rule == "nearest" or crowd_strip:
             j_all = row[nearest_owner(lab, px_all + (r0 - a) * W)]
@@ -454,7 +469,7 @@ def _bit(bits: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
 
     One flat ``np.take`` (several times faster than a two-axis fancy index).
     """
-    return (np.take(bits.reshape(-1), y * bits.shape[1] + (x >> 3)) & _BIT[x & 7]) != 0
+    return (np.take(bits.reshape(-1), y.astype(np.intp, copy=False) * bits.shape[1] + (x >> 3)) & _BIT[x & 7]) != 0
 
 
 def _fill_medians(median: dict, rows: np.ndarray, hist: np.ndarray) -> None:

@@ -52,22 +52,42 @@ def robust_stats(values) -> tuple[float, float]:
     v = np.asarray(values).ravel()
     if v.size == 0:
         return float("nan"), float("nan")
-    if v.dtype.kind in "ui" and v.dtype.itemsize <= 2:
-        lo = int(v.min()) if v.dtype.kind == "i" else 0
-        counts = np.zeros(1 << (8 * v.dtype.itemsize), np.int64)
-        for i in range(0, v.size, _CHUNK):  # in chunks: bincount's index copy is 8 bytes a value
-            chunk = v[i:i + _CHUNK]
-            counts += np.bincount(chunk.astype(np.int32) - lo if lo else chunk, minlength=counts.size)
-        vals = np.flatnonzero(counts)
-        counts = counts[vals]
-        vals = (vals + lo).astype(np.float64)
-        c = _median_of_counts(vals, counts)
-        d = np.abs(vals - c)
-        order = np.argsort(d, kind="stable")
-        return c, float(_MAD_TO_SD * _median_of_counts(d[order], counts[order]))
+    if _countable(v.dtype):
+        return _stats_of_counts(_value_counts(v), v.dtype)
     v = v.astype(np.float64, copy=False)
     c = float(np.median(v))
     return c, float(_MAD_TO_SD * np.median(np.abs(v - c)))
+
+
+def _countable(dtype) -> bool:
+    """Integers of at most 16 bits (8- and 16-bit images): :func:`robust_stats` counts them."""
+    return dtype.kind in "ui" and dtype.itemsize <= 2
+
+
+def _value_counts(v: np.ndarray, counts: np.ndarray | None = None) -> np.ndarray:
+    """How often each value of the countable 1-D ``v`` occurs, added to ``counts`` (one per
+    value of the dtype, from its least); in chunks: bincount's index copy is 8 bytes a value."""
+    lo = int(np.iinfo(v.dtype).min)
+    if counts is None:
+        counts = np.zeros(1 << (8 * v.dtype.itemsize), np.int64)
+    for i in range(0, v.size, _CHUNK):
+        chunk = v[i:i + _CHUNK]
+        counts += np.bincount(chunk.astype(np.int32) - lo if lo else chunk, minlength=counts.size)
+    return counts
+
+
+def _stats_of_counts(counts: np.ndarray, dtype) -> tuple[float, float]:
+    """:func:`robust_stats` of the values counted by :func:`_value_counts` (exact: the same
+    two numbers as the float64 medians); NaN when nothing was counted."""
+    vals = np.flatnonzero(counts)
+    if vals.size == 0:
+        return float("nan"), float("nan")
+    counts = counts[vals]
+    vals = (vals + int(np.iinfo(dtype).min)).astype(np.float64)
+    c = _median_of_counts(vals, counts)
+    d = np.abs(vals - c)
+    order = np.argsort(d, kind="stable")
+    return c, float(_MAD_TO_SD * _median_of_counts(d[order], counts[order]))
 
 
 def _median_of_counts(sorted_vals: np.ndarray, counts: np.ndarray) -> float:
@@ -157,7 +177,18 @@ def background_stats(image: np.ndarray, mask: np.ndarray, *, margin_px: int = 2)
         import cv2
 
         k = 2 * int(margin_px) + 1
-        fg = cv2.dilate(fg.view(np.uint8), np.ones((k, k), np.uint8)).view(bool)
-    vals = img[~fg]
+        bg = cv2.dilate(fg.view(np.uint8), np.ones((k, k), np.uint8)).view(bool)
+        np.logical_not(bg, out=bg)
+    else:
+        bg = ~fg
+    if img.ndim == 2 and _countable(img.dtype):  # counted in strips of rows: no copy of the values
+        counts = None
+        for r in range(0, img.shape[0], 256):
+            counts = _value_counts(img[r:r + 256][bg[r:r + 256]], counts)
+        if counts is None:
+            return float("nan"), float("nan"), 0
+        c, s = _stats_of_counts(counts, img.dtype)
+        return c, s, int(counts.sum())
+    vals = img[bg]
     c, s = robust_stats(vals)
     return c, s, int(vals.size)

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from katimage.registry import param, register
+from katimage.segment.measure_kernel import nonzero_index
 from katimage.segment.stages import LabelStage
 
 __all__ = ["Label", "fill_holes", "edge_labels"]
@@ -16,13 +17,19 @@ __all__ = ["Label", "fill_holes", "edge_labels"]
 def _flood_outside(mask: np.ndarray) -> tuple[np.ndarray, int]:
     """(M + 2, N + 2) uint8 and the count of its 2s: 2 = background reached from the border, 1 = mask, 0 = hole.
 
-    One 4-connected flood fill from a 1-px frame around the image.
+    One 4-connected flood fill from a 1-px frame around the image, in one buffer: OpenCV's
+    fill stops at the nonzero pixels of its mask (two pixels larger than the image), so the
+    mask is the particles framed by background, the fill writes 2 into it
+    (``FLOODFILL_MASK_ONLY``) and the image is a view of the same buffer whose values take no
+    part (a range of 255). ``floodFill`` without a mask allocates one of its own: a second
+    frame-sized array, the label stage's peak on a crowded field (the same values: test).
     """
     h, w = mask.shape
-    pad = np.zeros((h + 2, w + 2), np.uint8)
-    pad[1:-1, 1:-1] = mask
-    outside = cv2.floodFill(pad, None, (0, 0), 2, flags=4)[0]
-    return pad, int(outside)
+    buf = np.zeros((h + 4, w + 4), np.uint8)
+    buf[2:-2, 2:-2] = mask
+    flags = 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (2 << 8)
+    outside = cv2.floodFill(buf[1:-1, 1:-1], buf, (0, 0), 0, 255, 255, flags)[0]
+    return buf[1:-1, 1:-1], int(outside)
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
@@ -134,63 +141,61 @@ class Label(LabelStage):
         return _sequential(labels, self.min_size_px, self.exclude_edge)
 
 
-def _nonzero_index(labels: np.ndarray) -> np.ndarray:
-    """Flat indices of the nonzero pixels of ``labels`` (raster order): ``np.flatnonzero``, but int32
-    below 2**31 pixels, filled in row strips (no int64 or image-sized temporary)."""
-    H, W = labels.shape
-    dt = np.int32 if labels.size < 2**31 else np.int64
-    fg = np.empty(cv2.countNonZero(labels), dt)
-    k, rows = 0, max(1, (1 << 20) // max(W, 1))
-    for r in range(0, H, rows):
-        f = np.flatnonzero(labels[r:r + rows])
-        fg[k:k + f.size] = f
-        fg[k:k + f.size] += dt(r * W)
-        k += f.size
-    return fg
+_STRIP_PX = 1 << 21  # pixels a strip of :func:`_sequential` (its temporaries: 24 bytes a particle pixel of the strip)
 
 
 def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> tuple[np.ndarray, list]:
     """Relabel ``labels`` in place to 1..n in raster order of each label's first pixel.
 
     Labels with fewer than ``min_size_px`` pixels (and edge labels if ``exclude_edge``)
-    are dropped. One pass over the particle pixels, cut into runs (consecutive raster
-    indices of one label): a label's first pixel is its first run's start, its size the
-    sum of its run lengths, its box the extent of its runs (a run that wraps to the next
-    row spans the full width). Only particle pixels are rewritten. Returns the labels and
+    are dropped. Two passes over the particle pixels, in strips of rows (the temporaries
+    are a strip's, not the frame's: 8 bytes a particle pixel of the frame was the crowded
+    field's peak). The first cuts each strip's pixels into runs (consecutive raster indices
+    of one label): a label's first pixel is its first run's start, its size the sum of its
+    run lengths, its box the extent of its runs (a run that wraps to the next row spans the
+    full width; a run cut by a strip boundary gives the same first pixel, size and box as a
+    whole one). The second rewrites the particle pixels. Returns the labels and
     ``scipy.ndimage.find_objects`` of them.
     """
-    W = labels.shape[1]
-    fg = _nonzero_index(labels)
-    flat = labels.reshape(-1)
-    lab = flat[fg]
-    n = int(lab.max(initial=0))
+    H, W = labels.shape
+    n = int(labels.max(initial=0))
     if n == 0:
         return labels, []
-    cut = np.not_equal(lab[1:], lab[:-1])
-    for i in range(0, cut.size, 1 << 18):  # in chunks: no (n,) int64 difference temporary
-        j = min(i + (1 << 18), cut.size)
-        cut[i:j] |= fg[i + 1 : j + 1] - fg[i:j] != 1
-    start = np.r_[0, np.flatnonzero(cut) + 1]
-    del cut
-    stop = np.r_[start[1:], fg.size]
-    run_lab = lab[start]
-    lo, hi = fg[start], fg[stop - 1]
-    ylo, xlo = np.divmod(lo, W)
-    yhi, xhi = np.divmod(hi, W)
-    wraps = ylo != yhi
-    xlo[wraps] = 0
-    xhi[wraps] = W - 1
     big = np.iinfo(np.int64).max
     first = np.full(n + 1, big)
-    np.minimum.at(first, run_lab, lo)
     y1, x0, x1 = np.zeros(n + 1, np.int64), np.full(n + 1, big), np.zeros(n + 1, np.int64)
-    np.maximum.at(y1, run_lab, yhi)
-    np.minimum.at(x0, run_lab, xlo)
-    np.maximum.at(x1, run_lab, xhi)
+    size = np.zeros(n + 1, np.int64)
+    rows = max(1, _STRIP_PX // max(W, 1))
+    flat = labels.reshape(-1)
+    for r in range(0, H, rows):
+        fg = nonzero_index(labels[r:r + rows])
+        if not fg.size:
+            continue
+        fg = fg.astype(np.int64)
+        fg += r * W
+        lab = flat[fg]
+        cut = np.not_equal(lab[1:], lab[:-1])
+        cut |= np.diff(fg) != 1
+        start = np.r_[0, np.flatnonzero(cut) + 1]
+        del cut
+        stop = np.r_[start[1:], fg.size]
+        run_lab = lab[start]
+        lo, hi = fg[start], fg[stop - 1]
+        del fg, lab
+        ylo, xlo = np.divmod(lo, W)
+        yhi, xhi = np.divmod(hi, W)
+        wraps = ylo != yhi
+        xlo[wraps] = 0
+        xhi[wraps] = W - 1
+        np.minimum.at(first, run_lab, lo)
+        np.maximum.at(y1, run_lab, yhi)
+        np.minimum.at(x0, run_lab, xlo)
+        np.maximum.at(x1, run_lab, xhi)
+        np.add.at(size, run_lab, stop - start)
     keep = first < big
     keep[0] = False
     if min_size_px > 1:
-        keep &= np.bincount(run_lab, weights=stop - start, minlength=n + 1) >= min_size_px
+        keep &= size >= min_size_px
     if exclude_edge:
         keep[edge_labels(labels)] = False
     kept = np.flatnonzero(keep)
@@ -198,8 +203,10 @@ def _sequential(labels: np.ndarray, min_size_px: int, exclude_edge: bool) -> tup
     lut = np.zeros(n + 1, np.int32)
     lut[kept] = np.arange(1, kept.size + 1, dtype=np.int32)
     if not np.array_equal(lut, np.arange(n + 1)):
-        for i in range(0, fg.size, 1 << 20):  # in chunks: no (n,) temporary
-            flat[fg[i:i + (1 << 20)]] = lut[lab[i:i + (1 << 20)]]
+        for r in range(0, H, rows):
+            blk = labels[r:r + rows]
+            fg = nonzero_index(blk)
+            blk.reshape(-1)[fg] = lut[blk.reshape(-1)[fg]]
     y0 = (first[kept] // W).tolist()
     slices = [(slice(a, b), slice(c, d))
               for a, b, c, d in zip(y0, (y1[kept] + 1).tolist(), x0[kept].tolist(), (x1[kept] + 1).tolist())]

@@ -213,16 +213,17 @@ def _profiles_with_interior(s, r0: np.ndarray, half: float, bin_px: float, sigma
     return n_px, grey, r_px
 
 
-def _all_outlines(labels: np.ndarray, ids: np.ndarray, box: np.ndarray, crowd: np.ndarray) -> list:
-    """External outlines of every particle: one contour pass over the mask, windows for crowded ones.
-
-    A particle without neighbours within ``reach`` is one connected component of the mask,
-    so its outer contour in the whole-mask pass is its outline; a crowded particle may
-    touch another and is traced alone in its bounding box.
+def _whole_outlines(labels: np.ndarray, ids: np.ndarray, crowd: np.ndarray) -> list:
+    """External outlines of the particles without neighbours, from one contour pass over the
+    mask (None for the others): such a particle is one connected component of the mask, so
+    its outer contour in the pass is its outline. The pass holds a mask of the frame (one
+    byte a pixel): :meth:`Measure.apply` runs it before the sums, not beside them (peak memory).
     """
     n = ids.size
     out: list = [None] * n
-    row = np.zeros(int(ids[-1]) + 1 if n else 1, np.int64)
+    if not n or crowd.all():
+        return out
+    row = np.zeros(int(ids[-1]) + 1, np.int64)
     row[ids] = np.arange(n)
     mask = cv2.compare(labels, 0, cv2.CMP_NE)
     contours, hier = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
@@ -234,7 +235,13 @@ def _all_outlines(labels: np.ndarray, ids: np.ndarray, box: np.ndarray, crowd: n
         take = np.flatnonzero((hier[0][:, 3] == -1) & ~crowd[j])
         for i, jj in zip(take.tolist(), j[take].tolist()):
             out[jj] = [contours[i]]
-    for jj in [i for i in range(n) if out[i] is None]:  # crowded particles (and any odd one)
+    return out
+
+
+def _all_outlines(labels: np.ndarray, ids: np.ndarray, box: np.ndarray, out: list) -> list:
+    """External outlines of every particle: ``out`` of :func:`_whole_outlines`, completed by
+    tracing each crowded particle (it may touch another) alone in its bounding box."""
+    for jj in [i for i in range(ids.size) if out[i] is None]:  # crowded particles (and any odd one)
         y0, y1, x0, x1 = box[jj].tolist()
         out[jj] = outlines((labels[y0:y1, x0:x1] == ids[jj]).view(np.uint8))
     return out
@@ -321,8 +328,8 @@ class Measure(MeasureStage):
             shape_job = None
             if self.shape and ids.size:
                 # cv2 releases the GIL: Feret/hull in a worker while the strips run here
-                crowd = crowded(*box.T, reach_px(**kw))
-                shape_job = pool.submit(lambda: shapes(_all_outlines(labels, ids, box, crowd),
+                whole = _whole_outlines(labels, ids, crowded(*box.T, reach_px(**kw)))
+                shape_job = pool.submit(lambda: shapes(_all_outlines(labels, ids, box, whole),
                                                        box[:, 3] - box[:, 2], box[:, 1] - box[:, 0]))
             sums = particle_sums(image, labels, slices=slices, profile=profile, **kw)
             edge_res = self._edge_fit(sums, sigma, span, H, W, half, bin_px, margin) if edge_fit else None

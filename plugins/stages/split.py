@@ -288,19 +288,32 @@ def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int,
     order; ``tests/test_split_packing.py`` checks it against the crop on three scenes. One
     vectorised scatter, no per-component copy.
     """
-    H, W = labels.shape
+    return _pack_pixels(*_component_pixels(labels, ids, rects, n_labels), labels.shape, rects, connectivity)
+
+
+def _component_pixels(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int):
+    """``(idx, j)``: the flat index in ``labels`` of every pixel of the components ``ids``
+    (raster order) and the position in ``ids`` of its component, int32 (int64 for arrays of
+    2**31 pixels or more); the part of :func:`_pack` that reads ``labels``."""
+    W = labels.shape[1]
     pick = np.zeros(n_labels + 1, bool)
     pick[ids] = True
     idt = np.int32 if labels.size < 2**31 else np.int64  # int32 indices: half the memory
-    oy, ox = int(rects[:, 1].min()) - 1, int(rects[:, 0].min()) - 1  # corner of the crop with a frame
     y_end = int((rects[:, 1] + rects[:, 3]).max())
     idx = np.concatenate([np.flatnonzero(pick[labels[r:min(r + 256, y_end)]]).astype(idt) + idt(r * W)
-                          for r in range(max(oy, 0), y_end, 256)])  # in strips: no frame-sized temporary
+                          for r in range(max(int(rects[:, 1].min()) - 1, 0), y_end, 256)])  # strips: no frame-sized temporary
     del pick
     row = np.zeros(n_labels + 1, idt)
     row[ids] = np.arange(ids.size)
-    j = row[labels.reshape(-1)[idx]]
-    del row
+    return idx, row[labels.reshape(-1)[idx]]
+
+
+def _pack_pixels(idx: np.ndarray, j: np.ndarray, shape: tuple, rects: np.ndarray, connectivity: int):
+    """The rest of :func:`_pack`, from :func:`_component_pixels` and the shape of the labels
+    alone: the caller may let the labels go first (4 bytes a pixel of the frame)."""
+    H, W = shape
+    idt = idx.dtype.type
+    oy, ox = int(rects[:, 1].min()) - 1, int(rects[:, 0].min()) - 1  # corner of the crop with a frame
     yy, xx = np.divmod(idx, idt(W))
     step = 2 if connectivity == 2 else 1
     kdt = np.int32 if ((H - oy) // step + 1) * (W // step + 2) < 2**31 else np.int64
@@ -311,11 +324,12 @@ def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int,
     t //= step
     key += t
     del t
-    first = np.full(ids.size, np.iinfo(kdt).max, kdt)
+    k = rects.shape[0]
+    first = np.full(k, np.iinfo(kdt).max, kdt)
     np.minimum.at(first, j, key)
     del key
-    rank = np.empty(ids.size, np.int32)
-    rank[np.argsort(first, kind="stable")] = np.arange(1, ids.size + 1, dtype=np.int32)
+    rank = np.empty(k, np.int32)
+    rank[np.argsort(first, kind="stable")] = np.arange(1, k + 1, dtype=np.int32)
     pos, shape = _shelf_pack([(int(r[3]) + 1, int(r[2]) + 1) for r in rects.tolist()])  # room for the parity
     pos = np.asarray(pos, np.int64).reshape(-1, 2)
     ty, tx = rects[:, 1] - oy, rects[:, 0] - ox  # the box corner in the crop
@@ -412,7 +426,10 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     """
     dist = exact_distance(own)
     peaks = _regional_maxima(dist, own)
-    nm, markers = cv2.connectedComponents(peaks.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    # 16-bit marker labels where the peak pixels (at least one a marker) are fewer than 2**16:
+    # the same labels, half the bytes (peak memory)
+    ltype = cv2.CV_16U if cv2.countNonZero(peaks.view(np.uint8)) < 65535 else cv2.CV_32S
+    nm, markers = cv2.connectedComponents(peaks.view(np.uint8), connectivity=8, ltype=ltype)
     nm -= 1
     # only components with two maxima or more need a flood; the others are one part each
     if comp is None:
@@ -450,12 +467,14 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
     shift_x[ids] = [x - b[1].start for (_, x), b in zip(pos, boxes)]
     own_p = np.zeros(packed_shape, bool)
     dist_p = np.zeros(packed_shape, np.float64)
-    mark_p = np.zeros(packed_shape, np.int32)
     for idx, pidx in _moved_pixels(comp, multi, shift_y, shift_x, packed_shape[1]):
         own_p.reshape(-1)[pidx] = True
         dist_p.reshape(-1)[pidx] = dist.reshape(-1)[idx]
+    del dist  # before the markers are moved: never both pairs at once (peak memory)
+    mark_p = np.zeros(packed_shape, np.int32)
+    for idx, pidx in _moved_pixels(comp, multi, shift_y, shift_x, packed_shape[1]):
         mark_p.reshape(-1)[pidx] = markers.reshape(-1)[idx]
-    del dist, markers
+    del markers
     np.negative(dist_p, out=dist_p)  # the flood descends -D (negation is exact, undone below)
     _flood(dist_p, mark_p, own_p, connectivity)
     np.negative(dist_p, out=dist_p)
@@ -967,15 +986,21 @@ class Watershed(SplitStage):
             notched[rest] = [_contour_notches(outer[j], 2)[0] is not None for j in rest.tolist()]
         # the box candidates: distance-transform necks, then notches; the others with two
         # notches: notch cuts only (a ragged outline near the noise has notches, not necks)
-        jobs = []
+        picked = []
         for sel, dt in ((np.flatnonzero(box), True), (np.flatnonzero(notched), False)):
             if sel.size:
                 ids = np.array([labels[outer[j][0, 0, 1], outer[j][0, 0, 0]] for j in sel.tolist()], np.int64)
-                jobs.append((dt, *_pack(labels, ids, rect[sel], n, connectivity)))
-        if not jobs:
+                picked.append((dt, rect[sel], *_component_pixels(labels, ids, rect[sel], n)))
+        if not picked:
             return labels, np.arange(n, dtype=np.int32), stats
-        # the cuts run without the frame's labels (4 bytes a pixel), drawn again below
+        # the packing and the cuts run without the frame's labels (4 bytes a pixel), drawn again below
+        shape = labels.shape
         del labels, contours, hier, outer
+        jobs = []
+        while picked:
+            dt, rects, idx, j = picked.pop(0)
+            jobs.append((dt, *_pack_pixels(idx, j, shape, rects, connectivity)))
+            del idx, j
         cuts = []
         while jobs:
             dt, own, comp, idx, pidx = jobs.pop(0)
@@ -992,12 +1017,17 @@ class Watershed(SplitStage):
         _, labels = cv2.connectedComponents(mask_u8, connectivity=8 if connectivity == 2 else 4, ltype=cv2.CV_32S)
         nxt = n - 1
         comp_of = [np.arange(n, dtype=np.int32)]
-        for idx, got, k in cuts:
-            got += nxt  # unique ids above the component labels
+        flat = labels.reshape(-1)
+        while cuts:
+            idx, got, k = cuts.pop(0)
             of = np.zeros(k, np.int32)
-            of[got - nxt - 1] = labels.reshape(-1)[idx]
+            for i in range(0, idx.size, 1 << 20):  # in chunks: no temporaries of all the cut pixels
+                part, at = got[i:i + (1 << 20)], idx[i:i + (1 << 20)]
+                of[part - 1] = flat[at]  # every pixel of a part lies in one component
+                part += nxt  # unique ids above the component labels
+                flat[at] = part
             comp_of.append(of)
-            labels.reshape(-1)[idx] = got
+            del idx, got
             nxt += k
         return labels, np.concatenate(comp_of), stats
 
