@@ -319,10 +319,12 @@ def test_ricm_fit_R_and_dc_from_folders_keep_the_event_loop_responsive(make_napa
     if load <= 1.5:
         # a wall gap over the bound is measured once more, and the second run is held to it:
         # a wait of the main thread for a lock, a result or the GIL in every run comes back;
-        # the first run's one-time costs do not: a worker's first import of an extension
-        # module (the loader holds the GIL), another process taking the core (seen, this test
-        # alone in a fresh process: d_C 647 ms wall for 71 ms of main-thread CPU, the second
-        # run under the bound; in the suite: RICM 260 ms wall for 194 ms). The CPU bounds above hold the
+        # a first run's one-time wait, or another process taking the core, does not. Seen:
+        # this test alone in a fresh process, d_C 647 ms wall for 71 ms of main-thread CPU
+        # (stack samples: the main thread inside Qt's event loop, no Python frame, the worker
+        # loading an extension module at one sample, in the pipeline at another; the same
+        # imports in a plain process leave no gap over 0.1 s), the second run under the
+        # bound; in the suite, RICM 260 ms wall for 194 ms. The CPU bounds above hold the
         # first runs, layer creation included.
         for gap, again, busy in ((ricm_gap, ricm.measure, lambda: not ricm.busy),
                                  (dc_gap, dc.compute, lambda: not dc.busy)):
