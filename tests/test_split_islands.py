@@ -132,3 +132,16 @@ def test_sparse_truth_field_is_not_flagged_as_pixel_counts():
     res = default_pipeline().run(f.image, 1.0, keep_intermediates=False)
     assert res.info["checks"]["count_fallback_share"] < 0.1
     assert "count_fallback" not in [f.code for f in res.findings]
+
+
+def test_dense_ranks_are_numpys_unique_inverse():
+    """The core pass ranks labels with a look-up table (no sort, no int64 copy of a component
+    as large as the frame): the inverse of ``np.unique``, shaped as its input."""
+    from katimage.plugins.stages.split import _dense_ranks
+
+    rng = np.random.default_rng(14)
+    for _ in range(50):
+        a = rng.integers(0, rng.integers(1, 500), tuple(rng.integers(1, 40, 2))).astype(np.int32)
+        got = _dense_ranks(a)
+        assert got.dtype == np.int32 and np.array_equal(got, np.unique(a, return_inverse=True)[1].reshape(a.shape))
+        assert np.array_equal(_dense_ranks(a[0]), np.unique(a[0], return_inverse=True)[1])

@@ -733,6 +733,16 @@ def _discs(shape_parts: np.ndarray) -> list:
     return np.flatnonzero(disc).tolist()
 
 
+def _dense_ranks(a: np.ndarray) -> np.ndarray:
+    """``np.unique(a, return_inverse=True)[1]`` of non-negative integers, shaped as ``a``, int32:
+    each value's rank among the values present, from a look-up table (no sort, no int64 copy:
+    the core pass runs it on components as large as the frame)."""
+    present = np.flatnonzero(np.bincount(a.reshape(-1)))
+    lut = np.zeros(int(present[-1]) + 1 if present.size else 1, np.int32)
+    lut[present] = np.arange(present.size, dtype=np.int32)
+    return lut[a]
+
+
 def _core_pieces(own: np.ndarray, g: np.ndarray, shape_parts: np.ndarray, n_shape: int,
                  connectivity: int) -> np.ndarray | None:
     """Pieces (h, w) int32 of one component cut at its intensity cores, or None (see :func:`core_split`).
@@ -745,9 +755,10 @@ def _core_pieces(own: np.ndarray, g: np.ndarray, shape_parts: np.ndarray, n_shap
     top = float(g[own].max())
     if not top > 0:
         return None
-    discs = free = neg = None
+    discs = free = cores = None
     best, n_best = None, n_shape
     for q in _CORE_LEVELS:
+        cores = None  # the last level's labels go before this level's are drawn (peak memory)
         core = own & (g >= q * top)
         n, cores, st, _ = cv2.connectedComponentsWithStats(core.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
         if n - 1 <= n_best:
@@ -759,23 +770,27 @@ def _core_pieces(own: np.ndarray, g: np.ndarray, shape_parts: np.ndarray, n_shap
         if np.count_nonzero(keep) <= n_best:
             continue
         # a sphere's core is a disc; a texture patch or a highlight's crescent is not
-        r_in = np.zeros(n)
-        r_in[1:] = ndimage.maximum(exact_distance(core), cores, np.arange(1, n))
+        r_in = np.zeros(n)  # each core's largest distance (0 outside the cores: r_in[0] stays 0)
+        np.maximum.at(r_in, cores.reshape(-1), exact_distance(core).reshape(-1))  # no index copies
         keep &= r_in >= _CORE_MIN_FILL_CORE * np.sqrt(area / np.pi)
         if np.count_nonzero(keep) <= n_best:
             continue
         if discs is None:  # only now: most components searched stop at the gates above
-            _, shape_parts = np.unique(shape_parts, return_inverse=True)  # 1..n_shape
-            shape_parts = shape_parts.reshape(own.shape)
+            shape_parts = _dense_ranks(shape_parts)  # 1..n_shape
             discs = _discs(shape_parts)
             if len(discs) == n_shape:
                 return None  # every part is one round particle: nothing to cut
             free = own & ~np.isin(shape_parts, discs)  # the flood runs outside the discs; each disc is one piece
-            neg = np.where(own, -g, 0.0)
         markers = np.where(keep[cores] & free, cores, 0).astype(np.int32)
         for _ in range(3):  # a small piece that is no round particle loses its marker, and the rest flood again
             pieces = markers.copy()
-            _flood(neg, pieces, free, connectivity)
+            # the flood descends -g inside ``free`` (it reads no other pixel): g negated in place
+            # and back, exactly (no float64 copy of the component)
+            np.negative(g, out=g)
+            try:
+                _flood(g, pieces, free, connectivity)
+            finally:
+                np.negative(g, out=g)
             nxt = int(pieces.max()) + 1
             for j, v in enumerate(discs):  # a single round particle is not cut at its patches
                 pieces[shape_parts == v] = nxt + j
@@ -899,8 +914,7 @@ def core_split(parts: np.ndarray, comp_of: np.ndarray, comp_stats: np.ndarray, i
         pieces = _core_pieces(own, g, shape_parts, int(n_parts[k]), connectivity)
         if pieces is None:
             continue
-        p = pieces[1:-1, 1:-1][inner]
-        _, p = np.unique(p, return_inverse=True)
+        p = _dense_ranks(pieces[1:-1, 1:-1][inner])
         win[inner] = nxt + p.astype(np.int32)
         k_new = int(p.max()) + 1
         comp_of = np.concatenate([comp_of, np.full(k_new, k, comp_of.dtype)])  # other boxes overlap this one
