@@ -1,12 +1,12 @@
 """The split stage cuts the candidates packed side by side as it would on the crop of their union.
 
 :class:`~katimage.plugins.stages.split.Watershed` copies the components that may hold
-several particles into one small array (:func:`~katimage.plugins.stages.split._pack`)
+several particles into one small array (:func:`~katimage.plugins.stages.split._pack_pixels`)
 instead of cutting the crop of their union (the whole frame of a crowded field: a distance
 transform, maxima, component and basin images of the full size). The cut must be the same,
 pixel for pixel, as that of :func:`~katimage.plugins.stages.split.split_components` on the
 crop itself, including the flood's tie-breaks (it is on these scenes; ties between markers of
-equal height follow the flood's heap layout, which the packing can change: see ``_pack``). Scenes: ``tests/_truth_fields.py``
+equal height follow the flood's heap layout, which the packing can change: see ``_pack_pixels``). Scenes: ``tests/_truth_fields.py``
 (independent of katimage), 35 % touching and overlapping, thresholded by the default
 pipeline's filters and threshold stage.
 """

@@ -9,7 +9,7 @@ small particle at the corner of a large one's box passes the box test; these get
 notch cut of step 4 only: the ragged outline of a particle barely above the noise has
 notches, and its distance transform spurious necks). All candidates are cut together, in
 one pass (:func:`split_components`; no per-component Python loop but for the rare notch
-cut) over one small array into which they are packed side by side (:func:`_pack`: on a
+cut) over one small array into which they are packed side by side (:func:`_pack_pixels`: on a
 crowded field the crop of their union is the whole frame, and its distance transform,
 maxima, component and basin images cost 26 bytes a pixel; packed, 0.2 of the frame):
 
@@ -247,18 +247,38 @@ def _shelf_pack(sizes) -> tuple[list, tuple[int, int]]:
     return pos, (y + shelf + 1, width)
 
 
-def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int, connectivity: int = 2):
-    """The components ``ids`` of ``labels``, packed side by side into one small array.
+def _component_pixels(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int):
+    """``(idx, j)``: the flat index in ``labels`` of every pixel of the components ``ids``
+    (raster order) and the position in ``ids`` of its component, int32 (int64 for arrays of
+    2**31 pixels or more); the part of the packing (:func:`_pack_pixels`) that reads ``labels``."""
+    W = labels.shape[1]
+    pick = np.zeros(n_labels + 1, bool)
+    pick[ids] = True
+    idt = np.int32 if labels.size < 2**31 else np.int64  # int32 indices: half the memory
+    y_end = int((rects[:, 1] + rects[:, 3]).max())
+    idx = np.concatenate([np.flatnonzero(pick[labels[r:min(r + 256, y_end)]]).astype(idt) + idt(r * W)
+                          for r in range(max(int(rects[:, 1].min()) - 1, 0), y_end, 256)])  # strips: no frame-sized temporary
+    del pick
+    row = np.zeros(n_labels + 1, idt)
+    row[ids] = np.arange(ids.size)
+    return idx, row[labels.reshape(-1)[idx]]
+
+
+def _pack_pixels(idx: np.ndarray, j: np.ndarray, shape: tuple, rects: np.ndarray, connectivity: int):
+    """The components of :func:`_component_pixels`, packed side by side into one small array.
+
+    From their pixels and the shape of the labels alone: the caller lets the frame's labels
+    (4 bytes a pixel) go first.
 
     Parameters
     ----------
-    labels : (M, N) int32 ndarray
-    ids : (k,) int ndarray
-        Label of each component to pack.
+    idx, j : (p,) int ndarray
+        :func:`_component_pixels`: each component pixel's flat index in the (M, N) labels and
+        its component's position in ``rects``.
+    shape : (int, int)
+        ``(M, N)``.
     rects : (k, 4) int ndarray
-        Its bounding box ``x, y, w, h`` (``cv2.boundingRect`` of its outer contour).
-    n_labels : int
-        Labels of ``labels`` are below this.
+        Each component's bounding box ``x, y, w, h`` (``cv2.boundingRect`` of its outer contour).
     connectivity : {1, 2}
 
     Returns
@@ -288,29 +308,6 @@ def _pack(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int,
     order; ``tests/test_split_packing.py`` checks it against the crop on three scenes. One
     vectorised scatter, no per-component copy.
     """
-    return _pack_pixels(*_component_pixels(labels, ids, rects, n_labels), labels.shape, rects, connectivity)
-
-
-def _component_pixels(labels: np.ndarray, ids: np.ndarray, rects: np.ndarray, n_labels: int):
-    """``(idx, j)``: the flat index in ``labels`` of every pixel of the components ``ids``
-    (raster order) and the position in ``ids`` of its component, int32 (int64 for arrays of
-    2**31 pixels or more); the part of :func:`_pack` that reads ``labels``."""
-    W = labels.shape[1]
-    pick = np.zeros(n_labels + 1, bool)
-    pick[ids] = True
-    idt = np.int32 if labels.size < 2**31 else np.int64  # int32 indices: half the memory
-    y_end = int((rects[:, 1] + rects[:, 3]).max())
-    idx = np.concatenate([np.flatnonzero(pick[labels[r:min(r + 256, y_end)]]).astype(idt) + idt(r * W)
-                          for r in range(max(int(rects[:, 1].min()) - 1, 0), y_end, 256)])  # strips: no frame-sized temporary
-    del pick
-    row = np.zeros(n_labels + 1, idt)
-    row[ids] = np.arange(ids.size)
-    return idx, row[labels.reshape(-1)[idx]]
-
-
-def _pack_pixels(idx: np.ndarray, j: np.ndarray, shape: tuple, rects: np.ndarray, connectivity: int):
-    """The rest of :func:`_pack`, from :func:`_component_pixels` and the shape of the labels
-    alone: the caller may let the labels go first (4 bytes a pixel of the frame)."""
     H, W = shape
     idt = idx.dtype.type
     oy, ox = int(rects[:, 1].min()) - 1, int(rects[:, 0].min()) - 1  # corner of the crop with a frame
@@ -409,7 +406,7 @@ def split_components(own: np.ndarray, h_px: float, neck_ratio: float, connectivi
         notches of the outline (:func:`notch_cuts`; 0 = distance-transform necks only).
     comp : (h, w) int32 ndarray, optional
         The components of ``own`` numbered 1..k (default: ``cv2.connectedComponents`` of
-        ``own``); the flood packs them in this order (:func:`_pack` gives the order of the
+        ``own``); the flood packs them in this order (:func:`_pack_pixels` gives the order of the
         crop they came from).
 
     Returns
