@@ -107,3 +107,34 @@ def test_default_pipeline_identical_for_one_and_two_cv2_threads():
         cv2.setNumThreads(before)
     assert np.array_equal(a.labels, b.labels)
     assert all(np.array_equal(a.table[k], b.table[k], equal_nan=a.table[k].dtype.kind == "f") for k in a.table.columns)
+
+
+@needs_sio2
+def test_sem_sio2_multilayers_warn_that_the_background_is_structured():
+    """Packed multilayers of spheres give caps, not spheres, and say so; monolayers do not warn.
+
+    The first seven sem_sio2 images (sorted) are packed multilayers: the background class
+    holds the deeper spheres (robust sd 0.32-0.45 of the particle contrast); the last two
+    are monolayers on the substrate (0.14, 0.18).
+    """
+    import tifffile
+
+    files = sorted((DATA / "sem_sio2").glob("*.TIF"))
+    for f in files:
+        r = default_pipeline().run(tifffile.imread(f)[:SEM_BAR_ROW], 1.0, keep_intermediates=False)
+        codes = [x.code for x in r.findings]
+        multilayer = not f.name.startswith("R5 K4Me3 ")
+        assert ("background_structured" in codes) == multilayer, (f.name, codes, r.info["checks"]["background_structure"])
+
+
+def test_particles_over_a_deeper_layer_warn_that_the_background_is_structured():
+    """Independent scenes (tests/_truth_fields.py): particles over a blurred, dense layer of
+    deeper particles warn ``background_structured``; the same particles on a flat substrate don't."""
+    top = render_field((768, 768), d_median_px=16.0, coverage=0.12, polarity="bright", seed=21)
+    deep = render_field((768, 768), d_median_px=16.0, coverage=0.55, polarity="bright", psf_sigma_px=3.0,
+                        photons=None, read_sd=0.0, seed=22)
+    layer = deep.image.astype(np.float64) / np.median(deep.image)
+    flat = default_pipeline().run(top.image, 1.0, keep_intermediates=False)
+    over = default_pipeline().run((top.image * layer).astype(np.float32), 1.0, keep_intermediates=False)
+    assert "background_structured" not in [x.code for x in flat.findings], flat.info["checks"]["background_structure"]
+    assert "background_structured" in [x.code for x in over.findings], over.info["checks"]["background_structure"]

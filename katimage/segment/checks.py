@@ -113,6 +113,21 @@ Each check, with its threshold and the reason for it:
     them, +12 %) and on dense SEM clusters (two of the three ``sem_sio2`` images: 55 and
     76 %). The six AMPIS SEM images: at most 1.1 %; the truth fields of the accuracy tests:
     at most 1 %. Checked only when the measure stage's ``diameter`` is not ``"count"``.
+``background_structured`` (warning)
+    The background between the objects is no bare substrate: its robust sd (in the filtered
+    image, :func:`~katimage.segment.noise.background_stats`) is more than
+    :data:`STRUCTURE_MAX` = 0.25 of the particle contrast (the median grey level of the
+    particles' pixels minus the background's, in the same image) and more than
+    :data:`STRUCTURE_NOISE_MIN` = 3 filtered-noise sd (structure, not noise: a noisy flat
+    field is ``low_contrast``'s case). Deeper layers of particles, a packed layer or a rough
+    substrate lie in the background; no threshold separates particles from it, and the
+    objects are then often the brightest parts of particles (their caps or rims) rather than
+    whole particles. Measured (sd over the contrast): the six AMPIS SEM images 0.030-0.059,
+    blobs 0.050, the demo 0.036, issue 13's truth fields 0.010-0.020, the lit spheres, the
+    dense islands and the crowded benchmark field 0.011-0.027, the two ``sem_sio2``
+    monolayers 0.135 and 0.178; the seven ``sem_sio2`` multilayers 0.32-0.45 (their objects:
+    bright caps, cut into pieces) and a truth field over a blurred dense layer of deeper
+    particles 0.35 (``tests/test_segment_real.py``).
 
 A nearly empty field alone is not a fault: the after fields of a KAT experiment are
 near-empty by design; it is reported only together with a threshold inside the noise.
@@ -142,6 +157,8 @@ NEARLY_EMPTY = 0.01
 BLUR_MAX = 0.12
 COUNT_FALLBACK_SHARE = 0.5
 LIMB_AT_BOUND = 0.01  # a fitted limb this close to LIMB_MIN or LIMB_MAX is at its bound
+STRUCTURE_MAX = 0.25  # background sd / particle contrast above which the background is not a bare substrate
+STRUCTURE_NOISE_MIN = 3.0  # ... and background sd / filtered noise sd above which its spread is structure
 MISFIT_MAX = 0.5  # share of the optics fit's cost a model refused at a bound may remove before "shading" warns
 _ROWS_PER_STRIP = 256  # the edge-blur figure is measured in row strips (bounded temporaries)
 
@@ -325,7 +342,7 @@ def _noise_gain_of(filters: tuple, px_um: float) -> float:
 
 
 def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noise_sd: float | None = None,
-                  background: tuple | None = None) -> dict:
+                  background: tuple | None = None, foreground: tuple | None = None) -> dict:
     """The measured figures the image checks decide on.
 
     Parameters
@@ -343,6 +360,9 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         :func:`~katimage.segment.noise.background_stats` of the filtered image and
         ``res.labels > 0``, when the caller measured it before letting the filtered image
         go (then ``filtered`` is not needed).
+    foreground : (float, float, int), optional
+        The same statistics of the particles' pixels (``background_stats(filtered, res.labels
+        == 0, margin_px=0)``), measured with ``background``.
 
     Returns
     -------
@@ -350,8 +370,10 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         ``n_objects``, ``n_unresolved``, ``unresolved_share``, ``median_px_per_d``,
         ``min_px_per_d``, ``coverage``, ``background_connected``, ``n_fragments``,
         ``fragment_share``, ``noise_sd``, ``contrast_noise``, ``threshold_k``,
-        ``polarity_confidence``, ``blur_per_d``, ``count_fallback_share``, ``n_scale_bar``; NaN /
-        None where not defined.
+        ``polarity_confidence``, ``blur_per_d``, ``count_fallback_share``, ``n_scale_bar``,
+        ``background_sd`` (filtered image), ``background_structure`` (that sd over the particle
+        contrast), ``structure_noise`` (that sd over the filtered noise sd); NaN / None where
+        not defined.
     """
     from katimage.segment.noise import background_stats, pixel_noise_sd
 
@@ -378,16 +400,27 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
     if n and "fg_grey" in t and "bg_grey" in t:
         use = resolved if resolved.any() else np.ones(n, bool)
         contrast = np.abs(np.asarray(t["fg_grey"], float) - np.asarray(t["bg_grey"], float))[use]
-        fig["contrast_noise"] = float(np.median(contrast) / noise) if noise > 0 else float("inf")
+        contrast = contrast[np.isfinite(contrast)]  # a particle without its own level (no annulus) has none
+        fig["contrast_noise"] = (float(np.median(contrast) / noise) if noise > 0 else float("inf")) if contrast.size \
+            else float("nan")
     else:
         fig["contrast_noise"] = float("nan")
     fig["threshold_k"] = float("nan")
+    fig["background_sd"] = fig["background_structure"] = fig["structure_noise"] = float("nan")
     if n and noise > 0:
-        if background is None:
-            background = background_stats(np.asarray(filtered if filtered is not None else _filtered(res, pipeline)), fg)
-        c, _, nb = background
+        if background is None or foreground is None:
+            f_img = np.asarray(filtered if filtered is not None else _filtered(res, pipeline))
+            background = background_stats(f_img, fg) if background is None else background
+            foreground = background_stats(f_img, ~fg, margin_px=0) if foreground is None else foreground
+            del f_img
+        c, bg_sd, nb = background
         noise_f = noise * _noise_gain(pipeline, res.px_um)
         fig["noise_sd_filtered"] = noise_f
+        if nb >= 100 and np.isfinite(bg_sd):
+            fig["background_sd"] = float(bg_sd)
+            con = abs(float(foreground[0]) - c)
+            fig["background_structure"] = float(bg_sd / con) if con > 0 else float("inf")
+            fig["structure_noise"] = float(bg_sd / noise_f) if noise_f > 0 else float("inf")
         level = np.asarray(res.threshold, dtype=np.float64)
         if nb >= 100 and noise_f > 0:
             if level.ndim == 0:
@@ -526,6 +559,16 @@ def image_findings(fig: dict) -> list[Finding]:
             "biased by the blur (several %)",
             "disperse the particles so that background surrounds them, or image at a higher magnification; "
             "look at the overlay"))
+    st, sn = fig.get("background_structure", float("nan")), fig.get("structure_noise", float("nan"))
+    if n and np.isfinite(st) and st > STRUCTURE_MAX and sn > STRUCTURE_NOISE_MIN:
+        out.append(Finding(
+            "warning", "background_structured",
+            f"the background between the objects is no bare substrate: its spread (sd {fig['background_sd']:.3g} grey) "
+            f"is {st:.2f} of the particle contrast (> {STRUCTURE_MAX:g}) and {sn:.3g} x the noise: deeper layers of "
+            "particles, a packed layer or a rough substrate. No threshold separates particles from it; the objects "
+            "may be the brightest parts of particles (caps, rims), not whole particles",
+            "disperse the powder to a monolayer on a flat substrate (the KAT images particles on the substrate); "
+            "look at the overlay"))
     if fig["n_scale_bar"]:
         out.append(Finding(
             "warning", "scale_bar",
@@ -536,13 +579,15 @@ def image_findings(fig: dict) -> list[Finding]:
 
 
 def check_segmentation(res, pipeline=None, *, filtered: np.ndarray | None = None,
-                       noise_sd: float | None = None, background: tuple | None = None) -> list[Finding]:
+                       noise_sd: float | None = None, background: tuple | None = None,
+                       foreground: tuple | None = None) -> list[Finding]:
     """The image findings of ``res`` (:func:`image_figures` then :func:`image_findings`).
 
     The figures are stored in ``res.info["checks"]`` so that reports can show them.
-    ``filtered``, ``noise_sd`` and ``background``: as in :func:`image_figures`.
+    ``filtered``, ``noise_sd``, ``background`` and ``foreground``: as in :func:`image_figures`.
     """
-    fig = image_figures(res, pipeline, filtered=filtered, noise_sd=noise_sd, background=background)
+    fig = image_figures(res, pipeline, filtered=filtered, noise_sd=noise_sd, background=background,
+                        foreground=foreground)
     if isinstance(res.info, dict):
         res.info["checks"] = fig
     return image_findings(fig)

@@ -453,8 +453,11 @@ class Pipeline:
         # so that the filtered image is not held through the measure stage
         from katimage.segment.noise import background_stats
 
-        background = background_stats(for_checks, labels > 0)
-        del for_checks
+        fg = labels > 0
+        background = background_stats(for_checks, fg)
+        np.logical_not(fg, out=fg)
+        foreground = background_stats(for_checks, fg, margin_px=0)  # the particles' pixels
+        del for_checks, fg
         if slices is not None and self.measure.accepts_slices and _with_apply(self.measure, "accepts_slices"):
             table = self.measure.apply(image, labels, px_um, name, slices=slices)
         else:
@@ -472,7 +475,8 @@ class Pipeline:
         )
         from katimage.segment.checks import check_segmentation
 
-        res.findings = check_segmentation(res, self, background=background, noise_sd=raw_noise)  # image verdicts
+        res.findings = check_segmentation(res, self, background=background, foreground=foreground,  # image verdicts
+                                          noise_sd=raw_noise)
         return res
 
 
