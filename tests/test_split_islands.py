@@ -117,6 +117,30 @@ def test_dense_field_of_large_dark_spheres_gets_its_polarity_from_the_segmentati
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("photons", [25, 10])
+def test_dense_low_dose_dark_spheres_are_segmented_as_dark_when_the_cues_disagree(photons):
+    # cryo-TEM-like: dark 20 px spheres cover 40 % of a bright field under shot noise of
+    # 25 or 10 photons a background pixel (tests/_truth_fields.py). The spheres' interiors
+    # are the flattest pixels (fewer photons), so the flat-background cue points to bright
+    # particles (+0.8) while the topology cue points firmly to dark ones (-0.8 to -1); the
+    # weighted confidence (0.39, 0.49) was above the vote's limit and the background was
+    # segmented (9 and 673 objects for 1116 particles)
+    f = render_field((1024, 1024), d_median_px=20, gsd=1.1, coverage=0.4, touching=0.35, ratio_min=0.5,
+                     polarity="dark", halo="bright", psf_sigma_px=1.5, photons=photons, bits=8, gradient=0.3, seed=7)
+    res = default_pipeline().run(f.image, 1.0, keep_intermediates=False)
+    ev = res.info["polarity_vote"]
+    assert ev["cues_polarity"] == "bright" and res.polarity == "dark", res.info["polarity_evidence"]
+    t = res.table
+    m = match_truth(f.truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]),
+                    edge=np.asarray(t["edge"]), resolved=np.asarray(t["resolved"]))
+    assert m.recall >= 0.98, m.recall
+    if photons == 25:
+        assert m.precision >= 0.98 and abs(np.median(m.rel_err)) < 0.02, (m.precision, np.median(m.rel_err))
+    else:  # 2.5 noise sd of contrast: ragged outlines and specks, and the image says so
+        assert "low_contrast" in [x.code for x in res.findings]
+
+
+@pytest.mark.slow
 def test_packed_small_spheres_under_a_wide_psf_are_flagged_as_pixel_counts():
     # 12 px spheres under a PSF of 0.21 d, packed: no background around them, so neither
     # the edge fit nor the integral holds and d_um is the pixel count (about +12 %)

@@ -99,6 +99,9 @@ _DEFAULT = (
     {"use": "measure", "min_px_per_d": 10.0},
 )
 _ORDER = "filter* -> threshold -> split? -> label -> measure"
+#: the polarity cues ``flat`` and ``topology`` contradict each other when both reach this, with opposite signs
+#: (:meth:`Pipeline._vote_needed`: the image is then segmented both ways)
+CUES_CONFLICT = 0.5
 
 
 @dataclass
@@ -354,12 +357,29 @@ class Pipeline:
         return self.label.apply(mask, partition), None
 
     def _vote_needed(self, info: dict) -> bool:
-        """True when the polarity was decided from the image's cues, weakly, and can be forced."""
+        """True when the polarity was decided from the image's cues, weakly or against itself, and can be forced.
+
+        Weakly: a confidence under ``checks.POLARITY_MIN``. Against itself: the flat-background
+        and the topology cues (:mod:`katimage.segment.polarity`) both at least
+        :data:`CUES_CONFLICT` and of opposite signs. On a dense field of smooth dark particles
+        under shot noise (cryo-TEM, low dose), the particles' interiors are the flattest pixels
+        (fewer photons) and the flat cue points to bright particles while the topology cue
+        points firmly to dark ones (``tests/_truth_fields.py``, 20 px/d, 40 % covered, 25 and 10
+        photons a background pixel: flat +0.78 and +0.80, topology -0.97 and -0.83, confidence
+        0.39 and 0.49: the background was segmented, 9 and 673 objects for 1116 particles).
+        Three AMPIS images (dense powder, background pockets) have flat +0.91-0.97 against
+        topology -0.51 to -0.59: the vote keeps their (right) polarity.
+        """
         from katimage.segment.checks import POLARITY_MIN
 
         fields = getattr(type(self.threshold), "__dataclass_fields__", {})
-        return (info.get("polarity_source") == "evidence" and "polarity" in fields
-                and float(info.get("polarity_confidence", 1.0)) < POLARITY_MIN)
+        if info.get("polarity_source") != "evidence" or "polarity" not in fields:
+            return False
+        if float(info.get("polarity_confidence", 1.0)) < POLARITY_MIN:
+            return True
+        ev = info.get("polarity_evidence") or {}
+        flat, topo = float(ev.get("flat", 0.0)), float(ev.get("topology", 0.0))
+        return flat * topo < 0 and min(abs(flat), abs(topo)) >= CUES_CONFLICT
 
     def _polarity_vote(self, filtered: np.ndarray, image: np.ndarray, info: dict, first: tuple) -> tuple:
         """Segment with the other polarity too and keep the one whose objects are not fragments.

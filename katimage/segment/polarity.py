@@ -33,7 +33,11 @@ shot noise is lower than the bright background's, so their interiors are as flat
 background, and they join in networks, so the topology cue points the wrong way. Under a
 confidence of 0.3 the pipeline therefore segments the image both ways and keeps the
 polarity whose objects are not fragments of one another
-(:meth:`katimage.segment.pipeline.Pipeline._polarity_vote`).
+(:meth:`katimage.segment.pipeline.Pipeline._polarity_vote`). It does so too when the flat and
+topology cues contradict each other, both at least 0.5 (``pipeline.CUES_CONFLICT``): on a
+dense, low-dose field of smooth dark spheres (25 or 10 photons a background pixel) the
+spheres' interiors are the flattest pixels and the flat cue says bright (+0.8) while the
+topology cue says dark (-0.8 to -1); weighted, bright won with a confidence of 0.39-0.49.
 
 Examples
 --------
