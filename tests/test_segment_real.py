@@ -138,3 +138,18 @@ def test_particles_over_a_deeper_layer_warn_that_the_background_is_structured():
     over = default_pipeline().run((top.image * layer).astype(np.float32), 1.0, keep_intermediates=False)
     assert "background_structured" not in [x.code for x in flat.findings], flat.info["checks"]["background_structure"]
     assert "background_structured" in [x.code for x in over.findings], over.info["checks"]["background_structure"]
+
+
+@pytest.mark.parametrize("polarity", ["bright", "dark"])
+def test_clipped_particles_warn_saturated(polarity):
+    """Independent fields (tests/_truth_fields.py) whose grey scale is stretched until the particles
+    clip at 0 or 255: a stretch of 1.6 clips the cores of 28-41 % of them and biases d_um by about
+    -2 %, and the image says so; unstretched, the same field does not."""
+    f = render_field((768, 768), d_median_px=20, coverage=0.15, polarity=polarity, halo="none", psf_sigma_px=1.5,
+                     photons=500, bits=8, seed=11)
+    img = f.image.astype(np.float64)
+    clipped = np.clip(img * 1.6, 0, 255) if polarity == "bright" else np.clip(255 - (255 - img) * 1.6, 0, 255)
+    plain = default_pipeline().run(f.image, 1.0, keep_intermediates=False)
+    sat = default_pipeline().run(clipped.astype(np.uint8), 1.0, keep_intermediates=False)
+    assert plain.info["checks"]["clipped_share"] == 0.0 and "saturated" not in [x.code for x in plain.findings]
+    assert sat.info["checks"]["clipped_share"] > 0.2 and "saturated" in [x.code for x in sat.findings]

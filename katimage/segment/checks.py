@@ -129,6 +129,21 @@ Each check, with its threshold and the reason for it:
     bright caps, cut into pieces) and a truth field over a blurred dense layer of deeper
     particles 0.35 (``tests/test_segment_real.py``).
 
+``saturated`` (warning)
+    More than :data:`SATURATED_SHARE` = 20 % of the resolved particles off the frame's edge
+    have their own level (the median of their core, ``fg_grey``, or of their background
+    annulus, ``bg_grey``) at the image's extreme value (its maximum or minimum): the
+    detector clipped them, their edge profiles are cut flat, and the grey-level diameters
+    (edge fit, integral) are biased. An unclipped image's noise spreads every level below
+    its maximum, so a particle's median reaches it only when most of its core is clipped.
+    Not checked on two-level images (at least :data:`TWO_LEVEL_SHARE` = 90 % of the pixels at
+    the extremes: binary renderings such as ISO TR 19672). Measured on ``tests/_truth_fields.py``
+    fields (20 px/d, 8 bits) whose grey scale was stretched until particles clip: 0 % of the
+    particles clipped at a stretch of 1.2, 0-1.5 % at 1.4 (bias unchanged, -1.0 and +1.2 %),
+    28-41 % at 1.6 (bias -1.7 and -2.4 % instead of -1.0 and +1.3 %), 99-100 % at 2.5
+    (+9 and +16 %, recall 0.73-0.87); the AMPIS SEM images, whose bright rims clip (0.5-1.9 %
+    of their pixels at 255), 0 %; blobs (31 grey levels, its top level 2 % of the pixels) 6 %.
+
 A nearly empty field alone is not a fault: the after fields of a KAT experiment are
 near-empty by design; it is reported only together with a threshold inside the noise.
 """
@@ -157,6 +172,8 @@ NEARLY_EMPTY = 0.01
 BLUR_MAX = 0.12
 COUNT_FALLBACK_SHARE = 0.5
 LIMB_AT_BOUND = 0.01  # a fitted limb this close to LIMB_MIN or LIMB_MAX is at its bound
+SATURATED_SHARE = 0.2  # share of the resolved particles whose own level is clipped above which "saturated" warns
+TWO_LEVEL_SHARE = 0.9  # share of the pixels at the image's two extremes above which it is a two-level (binary) image
 STRUCTURE_MAX = 0.25  # background sd / particle contrast above which the background is not a bare substrate
 STRUCTURE_NOISE_MIN = 3.0  # ... and background sd / filtered noise sd above which its spread is structure
 MISFIT_MAX = 0.5  # share of the optics fit's cost a model refused at a bound may remove before "shading" warns
@@ -341,6 +358,23 @@ def _noise_gain_of(filters: tuple, px_um: float) -> float:
     return float(np.std(core))
 
 
+def _clipped_share(image: np.ndarray, t, resolved: np.ndarray) -> float:
+    """Share of the resolved particles off the frame's edge whose ``fg_grey`` or ``bg_grey`` is the
+    image's maximum or minimum (``saturated``; NaN on a two-level image or without such particles)."""
+    if "fg_grey" not in t or "bg_grey" not in t or "edge" not in t:
+        return float("nan")
+    use = resolved & ~np.asarray(t["edge"], bool)
+    if not use.any():
+        return float("nan")
+    img = np.asarray(image)
+    lo, hi = img.min(), img.max()
+    if lo == hi or np.count_nonzero((img == lo) | (img == hi)) >= TWO_LEVEL_SHARE * img.size:
+        return float("nan")
+    fg, bg = np.asarray(t["fg_grey"], float)[use], np.asarray(t["bg_grey"], float)[use]
+    lo, hi = float(lo), float(hi)
+    return float(np.mean((fg == lo) | (fg == hi) | (bg == lo) | (bg == hi)))
+
+
 def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noise_sd: float | None = None,
                   background: tuple | None = None, foreground: tuple | None = None) -> dict:
     """The measured figures the image checks decide on.
@@ -371,7 +405,7 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         ``min_px_per_d``, ``coverage``, ``background_connected``, ``n_fragments``,
         ``fragment_share``, ``noise_sd``, ``contrast_noise``, ``threshold_k``,
         ``polarity_confidence``, ``blur_per_d``, ``count_fallback_share``, ``n_scale_bar``,
-        ``background_sd`` (filtered image), ``background_structure`` (that sd over the particle
+        ``clipped_share``, ``background_sd`` (filtered image), ``background_structure`` (that sd over the particle
         contrast), ``structure_noise`` (that sd over the filtered noise sd); NaN / None where
         not defined.
     """
@@ -443,6 +477,7 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         for k in ("limb_amp", "curv_amp", "optics_misfit"):
             if k in t:
                 fig[k] = float(np.asarray(t[k], float)[0])
+    fig["clipped_share"] = _clipped_share(res.image, t, resolved) if n else float("nan")
     fig["count_fallback_share"] = float("nan")
     if (n and "edge_ok" in t and "subpx_ok" in t and "edge" in t
             and getattr(getattr(pipeline, "measure", None), "diameter", "count") != "count"):
@@ -559,6 +594,15 @@ def image_findings(fig: dict) -> list[Finding]:
             "biased by the blur (several %)",
             "disperse the particles so that background surrounds them, or image at a higher magnification; "
             "look at the overlay"))
+    cs = fig.get("clipped_share", float("nan"))
+    if n and np.isfinite(cs) and cs > SATURATED_SHARE:
+        out.append(Finding(
+            "warning", "saturated",
+            f"{100 * cs:.0f} % of the resolved particles have their own grey level (core or background around them) at "
+            f"the image's extreme value (> {100 * SATURATED_SHARE:g} %): the detector clipped them, their edge profiles "
+            "are cut flat and their diameters are biased (several %)",
+            "lower the exposure, gain or contrast (SEM: brightness / contrast) so that no particle reaches the full "
+            "scale; compare d_um with d_count_um on the overlay"))
     st, sn = fig.get("background_structure", float("nan")), fig.get("structure_noise", float("nan"))
     if n and np.isfinite(st) and st > STRUCTURE_MAX and sn > STRUCTURE_NOISE_MIN:
         out.append(Finding(
