@@ -114,7 +114,10 @@ def render_overlay(
     ax.imshow(rgb, interpolation="nearest")
     ax.set_axis_off()
     note = f" (downsampled 1:{factor})" if factor > 1 else ""
-    fig.suptitle(f"{title}{note}", fontsize=9, y=0.995, va="top")
+    sup = fig.suptitle(f"{title}{note}", fontsize=9, y=0.995, va="top")
+    width = sup.get_window_extent(fig.canvas.get_renderer()).width
+    if width > 0.98 * fig.bbox.width:  # a long title is set smaller to fit the figure (down to 5 pt)
+        sup.set_fontsize(max(5.0, 9.0 * 0.98 * fig.bbox.width / width))
     handles = [Patch(color=FLAG_COLOURS[f], label=f"{f} ({counts[f]})") for f in FLAG_COLOURS]
     fig.legend(handles=handles, loc="upper center", ncol=3, fontsize=8, frameon=False, bbox_to_anchor=(0.5, 0.965))
     with atomic_path(path) as tmp:

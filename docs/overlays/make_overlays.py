@@ -5,8 +5,9 @@ Usage::
     python docs/overlays/make_overlays.py [DATA_DIR]
 
 One PNG per image in ``docs/overlays/`` (downscaled to at most 1024 px, each < 1 MB) and
-a line per image on stdout: polarity and its confidence, level, objects, and the share of
-objects inside another object's convex hull (:func:`katimage.segment.qa.fragment_share`).
+a line per image on stdout: polarity and its confidence, level, objects, the share of
+objects inside another object's convex hull (:func:`katimage.segment.qa.fragment_share`), and
+the image's status with its findings (also in each overlay's title).
 The SEM data bar at the bottom of the ``sem_sio2`` images (rows 410 and below) is cropped:
 it is not part of the specimen.
 """
@@ -46,11 +47,13 @@ def main(data: Path) -> None:
         t = res.table
         frag = fragment_share(res.labels)
         render_overlay(HERE / f"{name}.png", img, res.labels, t["label"], flag_of(t["edge"], t["resolved"]),
-                       title=f"{name}: {len(t)} objects, polarity {res.polarity} "
-                             f"({res.info.get('polarity_confidence', float('nan')):.2f}), fragments {100 * frag:.1f} %",
+                       title=f"{name}: {len(t)} objects, {res.polarity} "
+                             f"({res.info.get('polarity_confidence', float('nan')):.2f}), fragments {100 * frag:.1f} %, "
+                             f"{res.status}" + (f": {', '.join(f.code for f in res.findings)}" if res.findings else ""),
                        max_px=1024)
         print(f"{name}: polarity {res.polarity} confidence {res.info.get('polarity_confidence', float('nan')):.2f} "
-              f"level {float(np.mean(res.threshold)):.1f} objects {len(t)} fragments {100 * frag:.1f} %")
+              f"level {float(np.mean(res.threshold)):.1f} objects {len(t)} fragments {100 * frag:.1f} % "
+              f"status {res.status} {[f.code for f in res.findings]}")
 
 
 if __name__ == "__main__":
