@@ -153,3 +153,22 @@ def test_clipped_particles_warn_saturated(polarity):
     sat = default_pipeline().run(clipped.astype(np.uint8), 1.0, keep_intermediates=False)
     assert plain.info["checks"]["clipped_share"] == 0.0 and "saturated" not in [x.code for x in plain.findings]
     assert sat.info["checks"]["clipped_share"] > 0.2 and "saturated" in [x.code for x in sat.findings]
+
+
+def test_grainy_substrate_warns():
+    """Dense dark spheres (tests/_truth_fields.py, 24 px/d, 35 % covered, 100 photons a pixel) on a
+    carbon-like grain (a Gaussian-correlated random field drawn here, sd 1.5 px, 10 % of the level):
+    the grain reaches the threshold and the split cuts the spheres into pieces (x50 about -30 %,
+    status ok before the check); the image says so. Without the grain it does not."""
+    import cv2
+
+    f = render_field((768, 768), d_median_px=24, gsd=1.08, coverage=0.35, touching=0.35, ratio_min=0.6,
+                     polarity="dark", halo="bright", psf_sigma_px=1.2, photons=100, bits=8, gradient=0.4,
+                     vignetting=0.3, seed=3)
+    grain = cv2.GaussianBlur(np.random.default_rng(5).standard_normal(f.image.shape).astype(np.float32), (0, 0), 1.5)
+    grainy = np.clip(f.image * (1 + 0.1 * grain / grain.std()), 0, 255).astype(np.uint8)
+    plain = default_pipeline().run(f.image, 1.0, keep_intermediates=False)
+    res = default_pipeline().run(grainy, 1.0, keep_intermediates=False)
+    assert "grainy" not in [x.code for x in plain.findings], plain.info["checks"]["background_structure"]
+    assert "grainy" in [x.code for x in res.findings], res.info["checks"]["background_structure"]
+    assert len(res.table) > 1.5 * len(plain.table)  # the failure the verdict is about

@@ -129,6 +129,19 @@ Each check, with its threshold and the reason for it:
     bright caps, cut into pieces) and a truth field over a blurred dense layer of deeper
     particles 0.35 (``tests/test_segment_real.py``).
 
+``grainy`` (warning)
+    The same spread is more than :data:`GRAIN_MAX` = 0.15 of the particle contrast (and the
+    background is not ``background_structured``): noise or a grainy texture of the substrate
+    that the filters leave (a correlated texture, such as a TEM's carbon film, passes the
+    smoothing that white noise does not) reaches the threshold, the outlines are ragged and the
+    split cuts particles into pieces. Measured on dense dark spheres (``tests/_truth_fields.py``,
+    24 px/d, 35 % covered) with a carbon-like grain (Gaussian-correlated, sd 1.5 px) of 0, 5, 7,
+    10 % of the level at 100 photons a pixel: 0.079, 0.119, 0.154, 0.206, x50 -0.4, -0.2, -1.5,
+    -34 % (1680 objects for 690 particles, status ok until this check); at 30 photons 0.137
+    (-2.0 %, ``low_contrast``), 0.171 (-6.4 %), 0.220 (-44 %). A Gaussian of 2 px instead of 1
+    brings the 10 % field to -0.1 %. The AMPIS images, blobs, the demo and issue 13's truth
+    fields: 0.010-0.059; the ``sem_sio2`` monolayers 0.135 and 0.178 (the second warns).
+
 ``saturated`` (warning)
     More than :data:`SATURATED_SHARE` = 20 % of the resolved particles off the frame's edge
     have their own level (the median of their core, ``fg_grey``, or of their background
@@ -175,6 +188,7 @@ LIMB_AT_BOUND = 0.01  # a fitted limb this close to LIMB_MIN or LIMB_MAX is at i
 SATURATED_SHARE = 0.2  # share of the resolved particles whose own level is clipped above which "saturated" warns
 TWO_LEVEL_SHARE = 0.9  # share of the pixels at the image's two extremes above which it is a two-level (binary) image
 STRUCTURE_MAX = 0.25  # background sd / particle contrast above which the background is not a bare substrate
+GRAIN_MAX = 0.15  # background sd / particle contrast (filtered image) above which noise or grain reaches the threshold
 STRUCTURE_NOISE_MIN = 3.0  # ... and background sd / filtered noise sd above which its spread is structure
 MISFIT_MAX = 0.5  # share of the optics fit's cost a model refused at a bound may remove before "shading" warns
 _ROWS_PER_STRIP = 256  # the edge-blur figure is measured in row strips (bounded temporaries)
@@ -613,6 +627,14 @@ def image_findings(fig: dict) -> list[Finding]:
             "may be the brightest parts of particles (caps, rims), not whole particles",
             "disperse the powder to a monolayer on a flat substrate (the KAT images particles on the substrate); "
             "look at the overlay"))
+    elif n and np.isfinite(st) and st > GRAIN_MAX:
+        out.append(Finding(
+            "warning", "grainy",
+            f"the background's spread after the filters (sd {fig['background_sd']:.3g} grey) is {st:.2f} of the particle "
+            f"contrast (> {GRAIN_MAX:g}): noise or a grainy substrate reaches the threshold, outlines are ragged and "
+            "particles may be cut into pieces (too many, too small objects)",
+            "smooth more before the threshold (gaussian sigma_px 2, or a median stage) and look at the overlay; "
+            "or image with more dose or exposure"))
     if fig["n_scale_bar"]:
         out.append(Finding(
             "warning", "scale_bar",
