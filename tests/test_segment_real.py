@@ -155,11 +155,12 @@ def test_clipped_particles_warn_saturated(polarity):
     assert sat.info["checks"]["clipped_share"] > 0.2 and "saturated" in [x.code for x in sat.findings]
 
 
-def test_grainy_substrate_warns():
+def test_grainy_substrate_warns_and_is_segmented_again_with_more_smoothing():
     """Dense dark spheres (tests/_truth_fields.py, 24 px/d, 35 % covered, 100 photons a pixel) on a
     carbon-like grain (a Gaussian-correlated random field drawn here, sd 1.5 px, 10 % of the level):
-    the grain reaches the threshold and the split cuts the spheres into pieces (x50 about -30 %,
-    status ok before the check); the image says so. Without the grain it does not."""
+    at the default Gaussian of 1 px the grain reaches the threshold and the split cuts the spheres
+    into pieces (x50 about -30 %, status ok before the check), and the check says so; the default
+    pipeline then segments the image again at 2 px and says that it did. Without the grain, neither."""
     import cv2
 
     f = render_field((768, 768), d_median_px=24, gsd=1.08, coverage=0.35, touching=0.35, ratio_min=0.6,
@@ -168,7 +169,20 @@ def test_grainy_substrate_warns():
     grain = cv2.GaussianBlur(np.random.default_rng(5).standard_normal(f.image.shape).astype(np.float32), (0, 0), 1.5)
     grainy = np.clip(f.image * (1 + 0.1 * grain / grain.std()), 0, 255).astype(np.uint8)
     plain = default_pipeline().run(f.image, 1.0, keep_intermediates=False)
+    assert not {"grainy", "smoothed"} & {x.code for x in plain.findings}, plain.info["checks"]["background_structure"]
+    once = default_pipeline()
+    once._grain_retry = False  # the check alone, at the configured 1 px
+    cut = once.run(grainy, 1.0, keep_intermediates=False)
+    assert "grainy" in [x.code for x in cut.findings], cut.info["checks"]["background_structure"]
+    assert len(cut.table) > 1.5 * len(plain.table)  # the failure the verdict is about
     res = default_pipeline().run(grainy, 1.0, keep_intermediates=False)
-    assert "grainy" not in [x.code for x in plain.findings], plain.info["checks"]["background_structure"]
-    assert "grainy" in [x.code for x in res.findings], res.info["checks"]["background_structure"]
-    assert len(res.table) > 1.5 * len(plain.table)  # the failure the verdict is about
+    assert "smoothed" in [x.code for x in res.findings] and res.info["smoothing"]["gaussian_sigma_px"] == [1.0, 2.0]
+    assert abs(len(res.table) - len(plain.table)) <= 0.1 * len(plain.table)
+
+    def matched(r):
+        t = r.table
+        return match_truth(f.truth, t["y_um"] - 0.5, t["x_um"] - 0.5, t["d_um"], edge=t["edge"], resolved=t["resolved"])
+
+    m_cut, m_res = matched(cut), matched(res)  # measured: precision 0.43 -> 0.96, bias -5.2 -> +1.9 %
+    assert m_cut.precision < 0.6 and m_res.precision > 0.9 and m_res.recall > 0.98, (m_cut.precision, m_res.precision)
+    assert abs(np.median(m_res.rel_err)) < 0.03  # what is left is the grain's own bias on the edge fit

@@ -133,10 +133,12 @@ def test_dense_low_dose_dark_spheres_are_segmented_as_dark_when_the_cues_disagre
     t = res.table
     m = match_truth(f.truth, np.asarray(t["y_um"]) - 0.5, np.asarray(t["x_um"]) - 0.5, np.asarray(t["d_um"]),
                     edge=np.asarray(t["edge"]), resolved=np.asarray(t["resolved"]))
-    assert m.recall >= 0.98, m.recall
     if photons == 25:
-        assert m.precision >= 0.98 and abs(np.median(m.rel_err)) < 0.02, (m.precision, np.median(m.rel_err))
-    else:  # 2.5 noise sd of contrast: ragged outlines and specks, and the image says so
+        assert m.recall >= 0.98 and m.precision >= 0.98, (m.recall, m.precision)
+        assert abs(np.median(m.rel_err)) < 0.02, np.median(m.rel_err)
+    else:  # 2.5 noise sd of contrast: ragged outlines and specks, and the image says so; segmented again
+        # with more smoothing (grainy), recall 0.965, precision 0.96 (at 1 px: 1.000, 0.72)
+        assert m.recall >= 0.95 and m.precision >= 0.9, (m.recall, m.precision)
         assert "low_contrast" in [x.code for x in res.findings]
 
 

@@ -139,7 +139,9 @@ Each check, with its threshold and the reason for it:
     10 % of the level at 100 photons a pixel: 0.079, 0.119, 0.154, 0.206, x50 -0.4, -0.2, -1.5,
     -34 % (1680 objects for 690 particles, status ok until this check); at 30 photons 0.137
     (-2.0 %, ``low_contrast``), 0.171 (-6.4 %), 0.220 (-44 %). A Gaussian of 2 px instead of 1
-    brings the 10 % field to -0.1 %. The AMPIS images, blobs, the demo and issue 13's truth
+    brings the 10 % field to -0.1 %, and :meth:`Pipeline.run
+    <katimage.segment.pipeline.Pipeline.run>` does that itself where the spread is a correlated
+    texture (the finding ``smoothed``). The AMPIS images, blobs, the demo and issue 13's truth
     fields: 0.010-0.059; the ``sem_sio2`` monolayers 0.135 and 0.178 (the second warns).
 
 ``saturated`` (warning)

@@ -102,6 +102,9 @@ _ORDER = "filter* -> threshold -> split? -> label -> measure"
 #: the polarity cues ``flat`` and ``topology`` contradict each other when both reach this, with opposite signs
 #: (:meth:`Pipeline._vote_needed`: the image is then segmented both ways)
 CUES_CONFLICT = 0.5
+#: a ``grainy`` background whose spread is this many times the white noise left by the filters is a correlated
+#: texture: the image is segmented again with more smoothing (:meth:`Pipeline._smoother_if_grainy`)
+GRAIN_CORRELATED = 1.5
 
 
 @dataclass
@@ -236,6 +239,7 @@ class Pipeline:
         self.split = by_kind["split"][0] if by_kind["split"] else None
         self.label = by_kind["label"][0]
         self.measure = by_kind["measure"][0]
+        self._grain_retry = True  # run: segment a grainy image once more with more smoothing (_smoother_if_grainy)
 
     # construction / serialisation
     @classmethod
@@ -497,7 +501,53 @@ class Pipeline:
 
         res.findings = check_segmentation(res, self, background=background, foreground=foreground,  # image verdicts
                                           noise_sd=raw_noise)
-        return res
+        return self._smoother_if_grainy(res, image, px_um, name, keep_intermediates)
+
+    def _smoother_if_grainy(self, res: SegmentationResult, image: np.ndarray, px_um: float, name: str,
+                            keep_intermediates: bool) -> SegmentationResult:
+        """``res``, or the image segmented again with its last Gaussian stage twice as wide when a grain did it.
+
+        When the ``grainy`` check fired (:mod:`katimage.segment.checks`: the background's spread
+        after the filters is over ``GRAIN_MAX`` of the particle contrast) and that spread is more
+        than :data:`GRAIN_CORRELATED` = 1.5 times the white noise the filters leave (a correlated
+        texture: a TEM's carbon film, a rough substrate; white noise gives about 1.2), the image
+        is run again with the last ``gaussian`` filter's ``sigma_px`` doubled, once. The second
+        result is kept when its background spread is smaller; it then carries the finding
+        ``smoothed`` (a warning: the image was not segmented with the configured pipeline) and
+        ``info["smoothing"]``. Measured (``tests/_truth_fields.py``, 1024^2, dense dark spheres
+        on a carbon-like grain of 5-10 %, 30-100 photons): x50 -1.3 to -43 % and precision
+        0.25-0.91 at 1 px; -0.9 to +0.9 % and 0.97-1.00 at 2 px. A dense field under white shot
+        noise alone (10 photons a pixel, ``low_contrast``) has 2.2 and is run again too: recall
+        1.000 -> 0.965, precision 0.72 -> 0.96, x50 -3.3 -> +3.2 %.
+        """
+        import dataclasses
+
+        from katimage.verdict import Finding
+
+        fig = res.info.get("checks", {}) if isinstance(res.info, dict) else {}
+        codes = [f.code for f in res.findings]
+        gauss = [i for i, st in enumerate(self.stages) if _kind_of(st) == "filter" and st.name == "gaussian"]
+        if (not self._grain_retry or "grainy" not in codes or not gauss
+                or not fig.get("structure_noise", 0.0) > GRAIN_CORRELATED or not self.stages[gauss[-1]].sigma_px > 0):
+            return res
+        i = gauss[-1]
+        sigma = float(self.stages[i].sigma_px)
+        stages = list(self.stages)
+        stages[i] = dataclasses.replace(stages[i], sigma_px=2.0 * sigma)
+        smoother = type(self)(stages)
+        smoother._grain_retry = False  # once
+        res2 = smoother.run(image, px_um, name=name, keep_intermediates=keep_intermediates)
+        fig2 = res2.info.get("checks", {})
+        before, after = float(fig.get("background_structure", np.nan)), float(fig2.get("background_structure", np.nan))
+        if not after < before:
+            return res
+        res2.info["smoothing"] = {"gaussian_sigma_px": [sigma, 2.0 * sigma], "background_structure": [before, after]}
+        res2.findings = [Finding(
+            "warning", "smoothed",
+            f"a grain reached the threshold at the configured Gaussian of {sigma:g} px (background spread {before:.2f} "
+            f"of the particle contrast): the image was segmented at {2.0 * sigma:g} px ({after:.2f})",
+            f"set sigma_px = {2.0 * sigma:g} in the gaussian stage for these images")] + list(res2.findings)
+        return res2
 
 
 def default_pipeline() -> Pipeline:
