@@ -527,7 +527,7 @@ class Pipeline:
         fig = res.info.get("checks", {}) if isinstance(res.info, dict) else {}
         codes = [f.code for f in res.findings]
         gauss = [i for i, st in enumerate(self.stages) if _kind_of(st) == "filter" and st.name == "gaussian"]
-        if (not self._grain_retry or "grainy" not in codes or not gauss
+        if (not getattr(self, "_grain_retry", True) or "grainy" not in codes or not gauss
                 or not fig.get("structure_noise", 0.0) > GRAIN_CORRELATED or not self.stages[gauss[-1]].sigma_px > 0):
             return res
         i = gauss[-1]
