@@ -384,11 +384,14 @@ def _clipped_share(image: np.ndarray, t, resolved: np.ndarray) -> float:
         return float("nan")
     img = np.asarray(image)
     lo, hi = img.min(), img.max()
-    if lo == hi or np.count_nonzero((img == lo) | (img == hi)) >= TWO_LEVEL_SHARE * img.size:
-        return float("nan")
     fg, bg = np.asarray(t["fg_grey"], float)[use], np.asarray(t["bg_grey"], float)[use]
-    lo, hi = float(lo), float(hi)
-    return float(np.mean((fg == lo) | (fg == hi) | (bg == lo) | (bg == hi)))
+    share = float(np.mean((fg == float(lo)) | (fg == float(hi)) | (bg == float(lo)) | (bg == float(hi))))
+    # the two-level test counts the whole frame: only where some particle is clipped (a two-level
+    # image's particles all are), one comparison at a time (no frame-sized temporaries beside it)
+    if share > 0 and (lo == hi or
+                      np.count_nonzero(img == lo) + np.count_nonzero(img == hi) >= TWO_LEVEL_SHARE * img.size):
+        return float("nan")
+    return share
 
 
 def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noise_sd: float | None = None,
