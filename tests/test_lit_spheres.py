@@ -64,8 +64,9 @@ def test_biased_diameters_carry_a_warning(ppd, mode, share):
     bias, med, codes = _field(ppd, mode, share)
     if med > 0.02:
         assert {"shading", "blurred"} & set(codes), f"median |error| {100 * med:.1f} % (bias {100 * bias:+.1f} %), verdicts {codes}"
-    if mode == "flat":
-        assert med < 0.01 and not codes, (med, codes)
+    if mode == "flat":  # no verdict on the diameters; at 10 px/d more than half the spheres lie under the
+        # resolution limit, which the PSD's own verdict states (``mostly_unresolved``)
+        assert med < 0.01 and not set(codes) - {"mostly_unresolved"}, (med, codes)
 
 
 @pytest.mark.slow

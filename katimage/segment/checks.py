@@ -13,6 +13,12 @@ Each check, with its threshold and the reason for it:
     report (the resolution rule of the paper: fewer than 10 px per diameter leaves the
     ECD error above a few %). The fix names the magnification factor that would resolve
     the median object.
+``mostly_unresolved`` (warning)
+    More than :data:`UNRESOLVED_SHARE` = 50 % of the objects (not all) lie below
+    ``min_px_per_d``: the PSD, which leaves them out, describes the tail of the sizes above the
+    limit, and its x50 is not the median of the powder (fluorescent beads of 8 px drawn outside
+    the package: 98 % below the limit, x50 of the 2 % left +46 %, status ok before this check).
+    Below half, the lower size limit and the share under it are stated with the PSD.
 ``specks`` (warning)
     More than :data:`SPECK_SHARE` = 30 % of the objects (at least :data:`SPECK_MIN` = 20)
     are smaller than :data:`SPECK_FRACTION` = half the resolution limit (5 px per
@@ -159,6 +165,19 @@ Each check, with its threshold and the reason for it:
     (+9 and +16 %, recall 0.73-0.87); the AMPIS SEM images, whose bright rims clip (0.5-1.9 %
     of their pixels at 255), 0 %; blobs (31 grey levels, its top level 2 % of the pixels) 6 %.
 
+``hollow`` (warning)
+    More than :data:`HOLLOW_SHARE` = 20 % of the objects are rings around a round hole that the
+    split took for their centre (``res.info["n_hollow"]``, :func:`katimage.segment.geometry.hollow_holes`):
+    beads in bright field (a dark rim around a centre at or above the background), shells.
+    They are counted as one particle each, but their interior is not a particle's level: the
+    core level the sub-pixel diameters start from lies near the background's, and their
+    ``d_um`` is not a solid particle's edge. Measured on bright-field bead fields drawn
+    outside the package (``tests/_bead_fields.py``, rims 0.3 of the radius wide, 12-30 px/d):
+    42-85 % of the objects; x50 of ``d_um`` +3 % at 20 px/d, -1 % at 30 and +34 % at 12 (there
+    the edge fit is refused and the mid-level count lies between two near levels); the six AMPIS
+    images, blobs and the ``sem_sio2`` images: 0 or 1 hole (under 1 % of the objects),
+    fluorescent beads 0.
+
 A nearly empty field alone is not a fault: the after fields of a KAT experiment are
 near-empty by design; it is reported only together with a threshold inside the noise.
 """
@@ -175,6 +194,7 @@ from katimage.verdict import Finding
 __all__ = ["image_figures", "image_findings", "check_segmentation"]
 
 SPECK_SHARE = 0.3
+UNRESOLVED_SHARE = 0.5  # share of the objects under min_px_per_d above which "mostly_unresolved" warns
 SPECK_MIN = 20
 SPECK_FRACTION = 0.5
 POLARITY_MIN = 0.3
@@ -192,6 +212,7 @@ TWO_LEVEL_SHARE = 0.9  # share of the pixels at the image's two extremes above w
 STRUCTURE_MAX = 0.25  # background sd / particle contrast above which the background is not a bare substrate
 GRAIN_MAX = 0.15  # background sd / particle contrast (filtered image) above which noise or grain reaches the threshold
 STRUCTURE_NOISE_MIN = 3.0  # ... and background sd / filtered noise sd above which its spread is structure
+HOLLOW_SHARE = 0.2  # share of the objects that are rings around a hollow centre above which "hollow" warns
 MISFIT_MAX = 0.5  # share of the optics fit's cost a model refused at a bound may remove before "shading" warns
 _ROWS_PER_STRIP = 256  # the edge-blur figure is measured in row strips (bounded temporaries)
 
@@ -425,7 +446,7 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
         ``fragment_share``, ``noise_sd``, ``contrast_noise``, ``threshold_k``,
         ``polarity_confidence``, ``blur_per_d``, ``count_fallback_share``, ``n_scale_bar``,
         ``clipped_share``, ``background_sd`` (filtered image), ``background_structure`` (that sd over the particle
-        contrast), ``structure_noise`` (that sd over the filtered noise sd); NaN / None where
+        contrast), ``structure_noise`` (that sd over the filtered noise sd), ``hollow_share``; NaN / None where
         not defined.
     """
     from katimage.segment.noise import background_stats, pixel_noise_sd
@@ -482,6 +503,7 @@ def image_figures(res, pipeline=None, *, filtered: np.ndarray | None = None, noi
                 fig["threshold_k"] = float(np.median(np.abs(level[~fg] - c)) / noise_f)
     info = res.info if isinstance(res.info, dict) else {}
     fig["polarity_source"] = info.get("polarity_source")
+    fig["hollow_share"] = float(info["n_hollow"]) / n if n and "n_hollow" in info else float("nan")
     fig["polarity_confidence"] = (info.get("polarity_confidence")
                                   if info.get("polarity_source", "evidence") == "evidence" else None)
     fig["blur_per_d"] = _edge_blur(res.image, labels, t) if n else float("nan")
@@ -526,7 +548,18 @@ def image_findings(fig: dict) -> list[Finding]:
             "no particle size can be reported",
             f"image at about {math.ceil(factor * 10) / 10:g}x the magnification (or a finer pixel size), "
             "or lower min_px_per_d of the measure stage if a larger size error is acceptable"))
-    elif n and fig.get("n_specks", 0) >= SPECK_MIN and fig.get("speck_share", 0.0) > SPECK_SHARE:
+    elif n and rule and fig["unresolved_share"] > UNRESOLVED_SHARE:
+        med = fig["median_px_per_d"]
+        factor = rule / med if med > 0 else float("inf")
+        out.append(Finding(
+            "warning", "mostly_unresolved",
+            f"{fig['n_unresolved']} of {n} objects ({100 * fig['unresolved_share']:.0f} %) lie below the resolution limit "
+            f"of {rule_txt} px per diameter (median {med:.3g} px): the PSD describes the "
+            f"{100 * (1 - fig['unresolved_share']):.0f} % above it, not the powder (its x50 is not the powder's)",
+            f"image at about {math.ceil(factor * 10) / 10:g}x the magnification (or a finer pixel size), "
+            "or lower min_px_per_d of the measure stage if a larger size error is acceptable"))
+    if n and fig.get("n_specks", 0) >= SPECK_MIN and fig.get("speck_share", 0.0) > SPECK_SHARE and \
+            not (fig["n_unresolved"] == n and rule):
         out.append(Finding(
             "warning", "specks",
             f"{fig['n_specks']} of {n} objects ({100 * fig['speck_share']:.0f} %) are under {fig['speck_px']:.3g} px "
@@ -622,6 +655,15 @@ def image_findings(fig: dict) -> list[Finding]:
             "are cut flat and their diameters are biased (several %)",
             "lower the exposure, gain or contrast (SEM: brightness / contrast) so that no particle reaches the full "
             "scale; compare d_um with d_count_um on the overlay"))
+    hs = fig.get("hollow_share", float("nan"))
+    if n and np.isfinite(hs) and hs > HOLLOW_SHARE:
+        out.append(Finding(
+            "warning", "hollow",
+            f"{100 * hs:.0f} % of the objects are rings around a round hole (> {100 * HOLLOW_SHARE:g} %: beads in bright "
+            "field, shells): each is counted as one particle, but its centre is not the particle's level and its "
+            "d_um is not a solid particle's edge (several % off)",
+            "count them as they are; size them where they look solid (fluorescence, dark field, another focus), "
+            "or compare d_um with d_count_um on the overlay"))
     st, sn = fig.get("background_structure", float("nan")), fig.get("structure_noise", float("nan"))
     if n and np.isfinite(st) and st > STRUCTURE_MAX and sn > STRUCTURE_NOISE_MIN:
         out.append(Finding(

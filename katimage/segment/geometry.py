@@ -1,7 +1,8 @@
 """Particle geometry shared by the measure stage and the synthetic fields.
 
-Miles-Lantuejoul edge weights, the crowding test of bounding boxes, and the ImageJ-style
-shape descriptors (Feret, hull, perimeter) of pixel outlines. Core code: no plugin module
+Miles-Lantuejoul edge weights, the crowding test of bounding boxes, the ImageJ-style
+shape descriptors (Feret, hull, perimeter) of pixel outlines, and the holes of a mask
+(ImageJ's Fill Holes; the round holes of hollow-looking particles). Core code: no plugin module
 is imported here (``katimage.synth`` uses :func:`ml_weights`).
 
 References
@@ -15,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["crowded", "disc", "ml_weights", "outlines", "shapes"]
+__all__ = ["crowded", "disc", "fill_holes", "hollow_holes", "ml_weights", "outlines", "shapes"]
 
 _CORNERS2 = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.int32)  # pixel corners, doubled
 
@@ -111,6 +112,151 @@ def shapes(outlines, bbox_w_px, bbox_h_px) -> tuple[np.ndarray, np.ndarray, np.n
 def outlines(own_u8: np.ndarray) -> list:
     """External contours of one (h, w) uint8 particle mask (``cv2.CHAIN_APPROX_SIMPLE``)."""
     return list(cv2.findContours(own_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0])
+
+
+def _flood_outside(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """(M + 2, N + 2) uint8 and the count of its 2s: 2 = background reached from the border, 1 = mask, 0 = hole.
+
+    One 4-connected flood fill from a 1-px frame around the image, in one buffer: OpenCV's
+    fill stops at the nonzero pixels of its mask (two pixels larger than the image), so the
+    mask is the particles framed by background, the fill writes 2 into it
+    (``FLOODFILL_MASK_ONLY``) and the image is a view of the same buffer whose values take no
+    part (a range of 255). ``floodFill`` without a mask allocates one of its own: a second
+    frame-sized array, the label stage's peak on a crowded field (the same values: test).
+    """
+    h, w = mask.shape
+    buf = np.zeros((h + 4, w + 4), np.uint8)
+    buf[2:-2, 2:-2] = mask
+    flags = 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (2 << 8)
+    outside = cv2.floodFill(buf[1:-1, 1:-1], buf, (0, 0), 0, 255, 255, flags)[0]
+    return buf[1:-1, 1:-1], int(outside)
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """(M, N) bool: ``mask`` with every background region not connected to the border filled.
+
+    Background connectivity is 4 (the dual of 8-connected particles), as ImageJ's
+    "Fill Holes". One flood fill from a 1-px frame around the image.
+    """
+    return _flood_outside(mask)[0][1:-1, 1:-1] != 2
+
+
+HOLLOW_MIN_PX = 10  # holes smaller than this cut no ring (a noise pit)
+HOLLOW_ROUND = 0.9  # area over that of the ellipse of the hole's second moments (1: an ellipse)
+HOLLOW_RING_SHARE = 0.5  # most mask share in the annulus to twice the hole's radius beyond it
+
+
+def _is_hollow(c, region: np.ndarray, mask: np.ndarray, min_px: int, roundness: float, ring_share: float) -> bool:
+    """Whether the background piece outlined by contour ``c`` (its pixels: ``region`` inside ``c``) is a hollow centre."""
+    H, W = mask.shape
+    x0, y0, w, h = cv2.boundingRect(c)
+    if w * h < min_px:
+        return False
+    own = np.zeros((h, w), np.uint8)
+    cv2.drawContours(own, [c], 0, 1, thickness=cv2.FILLED, offset=(-x0, -y0))
+    own = own.view(bool) & region[y0:y0 + h, x0:x0 + w]
+    yy, xx = np.nonzero(own)
+    area = yy.size
+    if area < min_px:
+        return False
+    cy, cx = yy.mean(), xx.mean()
+    syy, sxx = ((yy - cy) ** 2).mean() + 1 / 12, ((xx - cx) ** 2).mean() + 1 / 12
+    sxy = ((yy - cy) * (xx - cx)).mean()
+    if area < roundness * 4.0 * np.pi * np.sqrt(max(syy * sxx - sxy * sxy, 1e-12)):
+        return False
+    reach = 3.0 * np.sqrt(area / np.pi)
+    cy, cx = cy + y0, cx + x0
+    # the window: the disc of reach around the centroid, and the piece's own box (a tail may leave the disc)
+    a0, a1 = min(max(int(np.floor(cy - reach)), 0), y0), max(min(int(np.ceil(cy + reach)) + 1, H), y0 + h)
+    b0, b1 = min(max(int(np.floor(cx - reach)), 0), x0), max(min(int(np.ceil(cx + reach)) + 1, W), x0 + w)
+    gy, gx = np.ogrid[a0:a1, b0:b1]
+    near = (gy - cy) ** 2 + (gx - cx) ** 2 <= reach * reach
+    near[y0 - a0:y0 - a0 + h, x0 - b0:x0 - b0 + w] &= ~own
+    return np.count_nonzero(near & mask[a0:a1, b0:b1]) <= ring_share * max(np.count_nonzero(near), 1)
+
+
+def hollow_holes(mask: np.ndarray, *, min_px: int = HOLLOW_MIN_PX, roundness: float = HOLLOW_ROUND,
+                 ring_share: float = HOLLOW_RING_SHARE) -> np.ndarray:
+    """(M, N) bool: the background pieces of ``mask`` that are the hollow centres of single particles.
+
+    A bead seen in bright field (a dark rim around a centre at or above the background), a
+    hollow shell or a ring-shaped SEM particle thresholds as a ring. A piece of background is
+    taken for such a centre when it is round and the ring around it is thin: its area is at
+    least ``min_px``, at least ``roundness`` of the area of the ellipse of its second moments
+    (``A / (4 pi sqrt(det S))``, 1 for an ellipse, with the pixel's own 1/12 in each
+    variance), and at most ``ring_share`` of the pixels from its outline out to twice its
+    equivalent radius ``r_h`` beyond (within ``3 r_h`` of its centroid, the frame's pixels
+    only) belong to the mask. The pieces are the holes (background enclosed by the mask) and
+    the pockets that the particles touching the frame cut off from the rest of the background
+    (a ring cut open by the frame: its centre reaches the frame).
+
+    Parameters
+    ----------
+    mask : (M, N) bool ndarray
+    min_px : int, optional
+    roundness : float, optional
+    ring_share : float, optional
+
+    Returns
+    -------
+    (M, N) bool ndarray
+        The hollow centres (False elsewhere; the mask's own pixels are never set).
+
+    Notes
+    -----
+    Measured (the threshold masks of the default pipeline; pieces of 10 px or more):
+    bright-field bead fields (``tests/_bead_fields.py``: dark rims 0.3 of the radius wide,
+    12-30 px/d): roundness 0.97-1.00 on nearly every hole; ring share 0.13 for a thin ring
+    alone, 0.19 and 0.26 beside one and two touching beads (drawn rings), 0.44-0.66 at 12 px/d,
+    where the thresholded rim is as wide as the hole (half the centres pass). A pocket of
+    substrate enclosed by touching discs is bounded by their convex outlines (drawn loops of
+    n discs): n = 3 roundness 0.65, ring share 1.00; n = 6: 0.93, 0.63; n = 8: 0.97, 0.53;
+    n = 12: 0.99, 0.50; n = 20: 1.00, 0.44. The dense islands of ``tests/_truth_fields.py``
+    (blurred pockets between packed spheres, roundness up to 0.98) have ring shares of 0.8
+    and more; the six AMPIS powder images (gaps among satellites and touching particles), blobs
+    and the ``sem_sio2`` images: none passes but one hole of ``2-4_25000``. A loop of a dozen or
+    more touching particles around a round gap passes: the split then cuts the disc it
+    outlines, as one particle.
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[:40, :40]
+    >>> r = np.hypot(yy - 20, xx - 20)
+    >>> ring = (r < 12) & (r >= 8)
+    >>> int(hollow_holes(ring).sum()) == int((r < 8).sum())
+    True
+    """
+    mask = np.asarray(mask, bool)
+    H, W = mask.shape
+    holes = fill_holes(mask)
+    holes &= ~mask
+    out = np.zeros((H, W), np.uint8)
+    # the pieces' outlines (no frame-sized label image: the split's peak memory); a piece's
+    # pixels are those of its filled outline that are its region's (an island inside stays)
+    if holes.any():
+        keep = [c for c in cv2.findContours(holes.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0]
+                if _is_hollow(c, holes, mask, min_px, roundness, ring_share)]
+        if keep:
+            cv2.drawContours(out, keep, -1, 1, thickness=cv2.FILLED)
+        out.view(bool)[...] &= holes
+    if mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any():
+        # the background reached from the frame, inside a frame of mask: each piece the
+        # particles touching the frame cut off is an outer contour of its own (the holes,
+        # inside particles, are not); the sea is the one that spans the frame
+        sea = np.zeros((H + 2, W + 2), np.uint8)
+        np.logical_not(mask, out=sea[1:-1, 1:-1].view(bool))
+        sea[1:-1, 1:-1][holes] = 0
+        del holes
+        region = sea[1:-1, 1:-1].view(bool)
+        keep = [c for c in cv2.findContours(sea, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(-1, -1))[0]
+                if cv2.boundingRect(c)[2] * cv2.boundingRect(c)[3] <= H * W // 4
+                and _is_hollow(c, region, mask, min_px, roundness, ring_share)]
+        if keep:
+            piece = np.zeros((H, W), np.uint8)
+            cv2.drawContours(piece, keep, -1, 1, thickness=cv2.FILLED)
+            piece.view(bool)[...] &= region
+            out |= piece
+    return out.view(bool)
 
 
 def disc(radius_px: float, strict: bool = False) -> np.ndarray:

@@ -329,7 +329,7 @@ class Pipeline:
         else:  # a third-party stage that overrides level/mask only
             level = self.threshold.level(filtered)
             mask, polarity = self.threshold.mask(filtered, level)
-        labels, slices = self._partition_and_label(mask, filtered, level, polarity)
+        labels, slices = self._partition_and_label(mask, filtered, level, polarity, info)
         return self.settle_polarity(filtered, image, info, (level, mask, polarity, labels, slices))
 
     def settle_polarity(self, filtered: np.ndarray, image: np.ndarray, info: dict, first: tuple) -> tuple:
@@ -344,16 +344,25 @@ class Pipeline:
             return first
         level, mask, polarity, labels, slices = first
         if labels is None:
-            labels, slices = self._partition_and_label(mask, filtered, level, polarity)
+            labels, slices = self._partition_and_label(mask, filtered, level, polarity, info)
         return self._polarity_vote(filtered, image, info, (level, mask, polarity, labels, slices))
 
-    def _partition_and_label(self, mask: np.ndarray, filtered: np.ndarray, level, polarity: str):
-        """(labels, slices or None) of the split and label stages on ``mask``."""
+    def _partition_and_label(self, mask: np.ndarray, filtered: np.ndarray, level, polarity: str,
+                             info: dict | None = None):
+        """(labels, slices or None) of the split and label stages on ``mask``.
+
+        ``info`` gets what a split stage with ``apply_with_info`` measured (``n_hollow``).
+        """
         if self.split is None:
             partition = None
         elif self.split.accepts_image and _with_apply(self.split, "accepts_image"):
-            partition = self.split.apply(mask, self.label.connectivity, image=filtered, level=level,
-                                         polarity=polarity)
+            kw = {"image": filtered, "level": level, "polarity": polarity}
+            if _owns(self.split, "apply_with_info", "apply"):
+                partition, split_info = self.split.apply_with_info(mask, self.label.connectivity, **kw)
+                if info is not None:
+                    info.update(split_info)
+            else:
+                partition = self.split.apply(mask, self.label.connectivity, **kw)
         else:
             partition = self.split.apply(mask, self.label.connectivity)
         if _with_apply(self.label, "apply_with_slices"):
@@ -409,7 +418,7 @@ class Pipeline:
         other = "dark" if polarity == "bright" else "bright"
         alt = dataclasses.replace(self.threshold, polarity=other)
         level2, mask2, _, info2 = alt.segment(filtered, raw=image)
-        labels2, slices2 = self._partition_and_label(mask2, filtered, level2, other)
+        labels2, slices2 = self._partition_and_label(mask2, filtered, level2, other, info2)
         share = {polarity: fragment_share(labels), other: fragment_share(labels2)}
         conf = min(1.0, abs(share[polarity] - share[other]) / 0.5)
         cue_conf = float(info["polarity_confidence"])

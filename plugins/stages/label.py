@@ -8,37 +8,11 @@ import cv2
 import numpy as np
 
 from katimage.registry import param, register
+from katimage.segment.geometry import _flood_outside, fill_holes
 from katimage.segment.measure_kernel import nonzero_index
 from katimage.segment.stages import LabelStage
 
 __all__ = ["Label", "fill_holes", "edge_labels"]
-
-
-def _flood_outside(mask: np.ndarray) -> tuple[np.ndarray, int]:
-    """(M + 2, N + 2) uint8 and the count of its 2s: 2 = background reached from the border, 1 = mask, 0 = hole.
-
-    One 4-connected flood fill from a 1-px frame around the image, in one buffer: OpenCV's
-    fill stops at the nonzero pixels of its mask (two pixels larger than the image), so the
-    mask is the particles framed by background, the fill writes 2 into it
-    (``FLOODFILL_MASK_ONLY``) and the image is a view of the same buffer whose values take no
-    part (a range of 255). ``floodFill`` without a mask allocates one of its own: a second
-    frame-sized array, the label stage's peak on a crowded field (the same values: test).
-    """
-    h, w = mask.shape
-    buf = np.zeros((h + 4, w + 4), np.uint8)
-    buf[2:-2, 2:-2] = mask
-    flags = 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (2 << 8)
-    outside = cv2.floodFill(buf[1:-1, 1:-1], buf, (0, 0), 0, 255, 255, flags)[0]
-    return buf[1:-1, 1:-1], int(outside)
-
-
-def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """(M, N) bool: ``mask`` with every background region not connected to the border filled.
-
-    Background connectivity is 4 (the dual of 8-connected particles), as ImageJ's
-    "Fill Holes". One flood fill from a 1-px frame around the image.
-    """
-    return _flood_outside(mask)[0][1:-1, 1:-1] != 2
 
 
 def edge_labels(labels: np.ndarray) -> np.ndarray:

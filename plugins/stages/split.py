@@ -56,6 +56,7 @@ import numpy as np
 from scipy import ndimage
 
 from katimage.registry import param, register
+from katimage.segment.geometry import hollow_holes
 from katimage.segment.stages import SplitStage
 
 __all__ = ["Watershed", "NoSplit", "candidate", "core_split", "exact_distance", "split_components"]
@@ -943,6 +944,11 @@ class Watershed(SplitStage):
         help="re-cut large components at the grey-level cores of their particles when the pieces are round "
              "(dense islands of spheres)",
     )
+    hollow: bool = param(
+        True,
+        help="a ring around a round hole is the disc it outlines: cut and filled as one particle "
+             "(hollow-looking particles, beads in bright field)",
+    )
     accepts_image = True
 
     def apply(self, mask: np.ndarray, connectivity: int, *, image: np.ndarray | None = None, level=None,
@@ -966,11 +972,34 @@ class Watershed(SplitStage):
         -----
         With ``connectivity = 1`` the candidate test runs on 8-connected components and
         the component cut is the 4-connected one at the first pixel of the outline.
+
+        With ``hollow``, the round centres of thin rings
+        (:func:`katimage.segment.geometry.hollow_holes`: holes, and the centres of rings the
+        frame cuts open) are part of the mask, and of the particle, from the cut on: the
+        distance transform of a ring has its ridge along the ring, whose maxima cut it into
+        arcs; that of the disc it outlines has one maximum.
+        Measured on bright-field bead fields (``tests/_bead_fields.py``: dark rims 0.3 of the
+        radius wide, 30 % of the beads in touching pairs; interior beads): at 20 and 30 px/d
+        recall 0.69 and 0.79 with 2.2 and 1.1 extra objects a bead without, 0.995 and 1.000
+        with 0.02 and 0.01; at 12 px/d the thresholded rim
+        is as wide as the hole, half the centres pass: 0.71 -> 0.72.
         """
+        return self.apply_with_info(mask, connectivity, image=image, level=level, polarity=polarity)[0]
+
+    def apply_with_info(self, mask: np.ndarray, connectivity: int, *, image: np.ndarray | None = None, level=None,
+                        polarity: str | None = None) -> tuple[np.ndarray, dict]:
+        """The partition of :meth:`apply`, and ``{"n_hollow": k}``: the background pieces taken for hollow centres."""
+        holes = hollow_holes(mask) if self.hollow else None
+        n_hollow = 0
+        if holes is not None and holes.any():
+            mask = mask | holes
+            n_hollow = len(cv2.findContours(holes.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0])
+        else:
+            holes = None
         labels, comp_of, stats = self._shape_split(mask, connectivity)
         if self.cores and image is not None and level is not None and polarity is not None:
             core_split(labels, comp_of, stats, image, level, polarity, connectivity)
-        return labels
+        return labels, {"n_hollow": n_hollow}
 
     def _shape_split(self, mask: np.ndarray, connectivity: int):
         """The partition of :meth:`apply` from the mask's shape alone (distance-transform necks, notches).

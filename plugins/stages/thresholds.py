@@ -376,7 +376,7 @@ def _fill_particle_holes(fg: np.ndarray, image: np.ndarray, floor: float, polari
     texture pit: SEM spheres are bright at the rim and dimmer at the centre); a hole at the
     background level is substrate, left for the label stage to judge by its neighbours.
     """
-    from katimage.plugins.stages.label import fill_holes
+    from katimage.segment.geometry import fill_holes
 
     holes = fill_holes(fg) & ~fg
     if not holes.any():
