@@ -43,6 +43,15 @@ def test_a_ring_has_a_hollow_centre_and_pockets_between_particles_do_not():
     # a ring the frame cuts open: its centre reaches the frame, and is the same particle's
     cut = (np.hypot(yy - 8, xx - 100) < 30) & (np.hypot(yy - 8, xx - 100) >= 21)
     assert np.array_equal(hollow_holes(cut), np.hypot(yy - 8, xx - 100) < 21)
+    # a rim as wide as the hole: hollow only when the centre is lit beyond the background, away from
+    # the particles' side (a dark rim around a bright centre); a centre at the background's level is not
+    thick = (r < 30) & (r >= 13)
+    rng = np.random.default_rng(0)
+    img = 100.0 + rng.normal(0.0, 2.0, thick.shape) - 50.0 * thick
+    assert not hollow_holes(thick).any() and not hollow_holes(thick, image=img, polarity="dark").any()
+    img[r < 13] += 10.0
+    assert np.array_equal(hollow_holes(thick, image=img, polarity="dark"), r < 13)
+    assert not hollow_holes(thick, image=img, polarity="bright").any()
     assert not hollow_holes(np.zeros((50, 50), bool)).any()
     assert not hollow_holes(_discs((64, 64), [(32, 32)], 20)).any()
 
@@ -68,16 +77,16 @@ def _recall(res, beads, shape):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("d_px, seed", [(20, 1), (30, 2)])
-def test_brightfield_beads_are_one_object_each_and_say_they_are_hollow(d_px, seed):
-    """Measured (interior beads): recall 0.995 / 1.000 and 0.024 / 0.011 extra objects a bead;
-    without ``hollow``: 0.69 / 0.79 and 2.2 / 1.1 (the rings cut into arcs). At 12 px/d the
-    thresholded rim is as wide as the hole and about half the centres pass as hollow: 0.72 and 0.35
-    (0.71 and 0.38 without), not tested."""
+@pytest.mark.parametrize("d_px, seed, min_recall, max_extra", [(12, 1, 0.9, 0.1), (20, 1, 0.98, 0.05), (30, 2, 0.98, 0.05)])
+def test_brightfield_beads_are_one_object_each_and_say_they_are_hollow(d_px, seed, min_recall, max_extra):
+    """Measured (interior beads): 12, 20, 30 px/d recall 0.937, 1.000, 1.000 and 0.063, 0.000, 0.011
+    extra objects a bead; without ``hollow``: 0.71, 0.69, 0.79 and 0.38, 2.2, 1.1 (the rings cut
+    into arcs). ImageJ (Gaussian 1, Otsu, Fill Holes, Watershed, Analyze Particles) on the same
+    fields: 0.964, 1.000, 1.000 and 0.095, 0.033, 0.054."""
     img, beads = _field(d_px, "brightfield", seed)
     res = default_pipeline().run(img, 1.0, keep_intermediates=False)
     recall, extra = _recall(res, beads, img.shape)
-    assert recall >= 0.98 and extra <= 0.05, (recall, extra)
+    assert recall >= min_recall and extra <= max_extra, (recall, extra)
     assert "hollow" in [f.code for f in res.findings]
     d = default_pipeline().to_dict()
     for st in d["stages"]:

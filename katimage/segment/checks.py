@@ -173,7 +173,7 @@ Each check, with its threshold and the reason for it:
     core level the sub-pixel diameters start from lies near the background's, and their
     ``d_um`` is not a solid particle's edge. Measured on bright-field bead fields drawn
     outside the package (``tests/_bead_fields.py``, rims 0.3 of the radius wide, 12-30 px/d):
-    42-85 % of the objects; x50 of ``d_um`` +3 % at 20 px/d, -1 % at 30 and +34 % at 12 (there
+    about 85-100 % of the objects; x50 of ``d_um`` +3 % at 20 px/d, -1 % at 30 and +33 % at 12 (there
     the edge fit is refused and the mid-level count lies between two near levels); the six AMPIS
     images, blobs and the ``sem_sio2`` images: 0 or 1 hole (under 1 % of the objects),
     fluorescent beads 0.

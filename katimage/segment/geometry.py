@@ -144,9 +144,12 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
 HOLLOW_MIN_PX = 10  # holes smaller than this cut no ring (a noise pit)
 HOLLOW_ROUND = 0.9  # area over that of the ellipse of the hole's second moments (1: an ellipse)
 HOLLOW_RING_SHARE = 0.5  # most mask share in the annulus to twice the hole's radius beyond it
+HOLLOW_RING_SHARE_LIT = 0.7  # ... for a centre beyond the background on the side away from the particles
+HOLLOW_LIT_SD = 2.0  # that side: the centre's median this many background sd beyond the background's
 
 
-def _is_hollow(c, region: np.ndarray, mask: np.ndarray, min_px: int, roundness: float, ring_share: float) -> bool:
+def _is_hollow(c, region: np.ndarray, mask: np.ndarray, min_px: int, roundness: float, ring_share: float,
+               image: np.ndarray | None = None, polarity: str | None = None) -> bool:
     """Whether the background piece outlined by contour ``c`` (its pixels: ``region`` inside ``c``) is a hollow centre."""
     H, W = mask.shape
     x0, y0, w, h = cv2.boundingRect(c)
@@ -172,10 +175,26 @@ def _is_hollow(c, region: np.ndarray, mask: np.ndarray, min_px: int, roundness: 
     gy, gx = np.ogrid[a0:a1, b0:b1]
     near = (gy - cy) ** 2 + (gx - cx) ** 2 <= reach * reach
     near[y0 - a0:y0 - a0 + h, x0 - b0:x0 - b0 + w] &= ~own
-    return np.count_nonzero(near & mask[a0:a1, b0:b1]) <= ring_share * max(np.count_nonzero(near), 1)
+    m = mask[a0:a1, b0:b1]
+    share = np.count_nonzero(near & m) / max(np.count_nonzero(near), 1)
+    if share <= ring_share:
+        return True
+    if image is None or polarity not in ("bright", "dark") or share > HOLLOW_RING_SHARE_LIT:
+        return False
+    # a thicker ring: hollow when its centre is lit beyond the background, away from the particles'
+    # side (a bead's focused light); a pocket of substrate lies at the background's level
+    bg = np.asarray(image[a0:a1, b0:b1], np.float64)[near & ~m]
+    if bg.size < 20:
+        return False
+    med = float(np.median(bg))
+    sd = 1.4826 * float(np.median(np.abs(bg - med)))
+    centre = float(np.median(np.asarray(image[y0:y0 + h, x0:x0 + w], np.float64)[own]))
+    away = centre - med if polarity == "dark" else med - centre
+    return away > HOLLOW_LIT_SD * sd
 
 
-def hollow_holes(mask: np.ndarray, *, min_px: int = HOLLOW_MIN_PX, roundness: float = HOLLOW_ROUND,
+def hollow_holes(mask: np.ndarray, *, image: np.ndarray | None = None, polarity: str | None = None,
+                 min_px: int = HOLLOW_MIN_PX, roundness: float = HOLLOW_ROUND,
                  ring_share: float = HOLLOW_RING_SHARE) -> np.ndarray:
     """(M, N) bool: the background pieces of ``mask`` that are the hollow centres of single particles.
 
@@ -186,13 +205,21 @@ def hollow_holes(mask: np.ndarray, *, min_px: int = HOLLOW_MIN_PX, roundness: fl
     (``A / (4 pi sqrt(det S))``, 1 for an ellipse, with the pixel's own 1/12 in each
     variance), and at most ``ring_share`` of the pixels from its outline out to twice its
     equivalent radius ``r_h`` beyond (within ``3 r_h`` of its centroid, the frame's pixels
-    only) belong to the mask. The pieces are the holes (background enclosed by the mask) and
+    only) belong to the mask; or, given the (filtered) ``image`` and the particles' ``polarity``,
+    at most ``HOLLOW_RING_SHARE_LIT`` = 0.7 when the piece's median grey lies more than
+    ``HOLLOW_LIT_SD`` = 2 robust sd beyond the median of the background pixels of that annulus,
+    on the side away from the particles (a bead's centre, lit by the light it focuses; a
+    pocket of substrate lies at the background's level). The pieces are the holes (background enclosed by the mask) and
     the pockets that the particles touching the frame cut off from the rest of the background
     (a ring cut open by the frame: its centre reaches the frame).
 
     Parameters
     ----------
     mask : (M, N) bool ndarray
+    image : (M, N) ndarray, optional
+        The image the mask was thresholded from.
+    polarity : {"bright", "dark"}, optional
+        The particles' side of the background.
     min_px : int, optional
     roundness : float, optional
     ring_share : float, optional
@@ -207,8 +234,10 @@ def hollow_holes(mask: np.ndarray, *, min_px: int = HOLLOW_MIN_PX, roundness: fl
     Measured (the threshold masks of the default pipeline; pieces of 10 px or more):
     bright-field bead fields (``tests/_bead_fields.py``: dark rims 0.3 of the radius wide,
     12-30 px/d): roundness 0.97-1.00 on nearly every hole; ring share 0.13 for a thin ring
-    alone, 0.19 and 0.26 beside one and two touching beads (drawn rings), 0.44-0.66 at 12 px/d,
-    where the thresholded rim is as wide as the hole (half the centres pass). A pocket of
+    alone, 0.19 and 0.26 beside one and two touching beads (drawn rings), 0.44-0.72 at 12 px/d,
+    where the thresholded rim is as wide as the hole: half the centres have a share over 0.5,
+    their median grey lies 1.6-3.9 (1st percentile, median) background sd above the background's;
+    the lit rule takes all but 3-6 % of them. A pocket of
     substrate enclosed by touching discs is bounded by their convex outlines (drawn loops of
     n discs): n = 3 roundness 0.65, ring share 1.00; n = 6: 0.93, 0.63; n = 8: 0.97, 0.53;
     n = 12: 0.99, 0.50; n = 20: 1.00, 0.44. The dense islands of ``tests/_truth_fields.py``
@@ -235,7 +264,7 @@ def hollow_holes(mask: np.ndarray, *, min_px: int = HOLLOW_MIN_PX, roundness: fl
     # pixels are those of its filled outline that are its region's (an island inside stays)
     if holes.any():
         keep = [c for c in cv2.findContours(holes.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0]
-                if _is_hollow(c, holes, mask, min_px, roundness, ring_share)]
+                if _is_hollow(c, holes, mask, min_px, roundness, ring_share, image, polarity)]
         if keep:
             cv2.drawContours(out, keep, -1, 1, thickness=cv2.FILLED)
         out.view(bool)[...] &= holes
@@ -250,7 +279,7 @@ def hollow_holes(mask: np.ndarray, *, min_px: int = HOLLOW_MIN_PX, roundness: fl
         region = sea[1:-1, 1:-1].view(bool)
         keep = [c for c in cv2.findContours(sea, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(-1, -1))[0]
                 if cv2.boundingRect(c)[2] * cv2.boundingRect(c)[3] <= H * W // 4
-                and _is_hollow(c, region, mask, min_px, roundness, ring_share)]
+                and _is_hollow(c, region, mask, min_px, roundness, ring_share, image, polarity)]
         if keep:
             piece = np.zeros((H, W), np.uint8)
             cv2.drawContours(piece, keep, -1, 1, thickness=cv2.FILLED)

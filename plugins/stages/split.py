@@ -981,15 +981,16 @@ class Watershed(SplitStage):
         Measured on bright-field bead fields (``tests/_bead_fields.py``: dark rims 0.3 of the
         radius wide, 30 % of the beads in touching pairs; interior beads): at 20 and 30 px/d
         recall 0.69 and 0.79 with 2.2 and 1.1 extra objects a bead without, 0.995 and 1.000
-        with 0.02 and 0.01; at 12 px/d the thresholded rim
-        is as wide as the hole, half the centres pass: 0.71 -> 0.72.
+        with 0.00 and 0.01; at 12 px/d (the thresholded rim as wide as the hole; the centres
+        pass by their light) 0.71 and 0.38 without, 0.94-0.97 and 0.03-0.06 with (ImageJ's
+        Gaussian, Otsu, Fill Holes, Watershed: 0.96 and 0.10; without Fill Holes 0.59 and 0.53).
         """
         return self.apply_with_info(mask, connectivity, image=image, level=level, polarity=polarity)[0]
 
     def apply_with_info(self, mask: np.ndarray, connectivity: int, *, image: np.ndarray | None = None, level=None,
                         polarity: str | None = None) -> tuple[np.ndarray, dict]:
         """The partition of :meth:`apply`, and ``{"n_hollow": k}``: the background pieces taken for hollow centres."""
-        holes = hollow_holes(mask) if self.hollow else None
+        holes = hollow_holes(mask, image=image, polarity=polarity) if self.hollow else None
         n_hollow = 0
         if holes is not None and holes.any():
             mask = mask | holes
