@@ -71,8 +71,8 @@ def realistic(ppd: int):
 
 #: Targets the default pipeline misses today, with the figure measured (re-measured at each commit).
 MISSES = {
-    "ecd10": "median 1.18 %, p95 4.94 % (bias -0.3 %) misses 0.5 % / 2 %",
-    "ecd20": "median 1.73 %, p95 6.07 % (bias +0.8 %) misses 0.3 % / 1 %",
+    "ecd10": "median 1.11 %, p95 5.03 % (bias -0.2 %) misses 0.5 % / 2 %",
+    "ecd20": "median 1.73 %, p95 6.07 % (bias +0.7 %) misses 0.3 % / 1 %",
 }
 
 

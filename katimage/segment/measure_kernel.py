@@ -206,27 +206,39 @@ def _dilated_owner(lab: np.ndarray, half: int) -> np.ndarray:
     return cv2.dilate(lab.astype(np.float32), k).astype(np.int32)
 
 
-def label_moments(labels: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def label_moments(labels: np.ndarray, ids: np.ndarray, *, second: bool = False) -> tuple[np.ndarray, ...]:
     """Pixel count and centroid (row, column) of the labels ``ids`` (NaN centroid where empty).
 
     Row strips of ``np.bincount`` over the particle pixels only (the same sums as
-    :func:`particle_sums`' classes 2-4: whole numbers, exact in any order).
+    :func:`particle_sums`' classes 2-4: whole numbers, exact in any order). With ``second``,
+    also the central second moments ``syy, sxx, sxy`` [px^2] of the pixel centres, each
+    variance with a pixel's own 1/12 (whole-number raw sums below 2^53, centred once).
     """
     labels = np.ascontiguousarray(labels, dtype=np.int32)
     H, W = labels.shape
     m = int(ids[-1]) + 1 if ids.size else 1
-    cnt, sy, sx = np.zeros(m), np.zeros(m), np.zeros(m)
+    sums = np.zeros((6 if second else 3, m))
     for r0 in range(0, H, _ROWS_PER_STRIP):
         r1 = min(r0 + _ROWS_PER_STRIP, H)
         flat = labels[r0:r1].ravel()
         px = np.flatnonzero(flat)
         lab = flat[px]
-        cnt += np.bincount(lab, minlength=m)[:m]
-        sx += np.bincount(lab, weights=(px % W).astype(np.float64), minlength=m)[:m]
-        sy += np.bincount(lab, weights=(px // W + r0).astype(np.float64), minlength=m)[:m]
-    c = cnt[ids]
+        x = (px % W).astype(np.float64)
+        y = (px // W + r0).astype(np.float64)
+        sums[0] += np.bincount(lab, minlength=m)[:m]
+        sums[1] += np.bincount(lab, weights=y, minlength=m)[:m]
+        sums[2] += np.bincount(lab, weights=x, minlength=m)[:m]
+        if second:
+            sums[3] += np.bincount(lab, weights=y * y, minlength=m)[:m]
+            sums[4] += np.bincount(lab, weights=x * x, minlength=m)[:m]
+            sums[5] += np.bincount(lab, weights=x * y, minlength=m)[:m]
+    c = sums[0][ids]
     with np.errstate(invalid="ignore", divide="ignore"):
-        return c, sy[ids] / c, sx[ids] / c
+        cy, cx = sums[1][ids] / c, sums[2][ids] / c
+        if not second:
+            return c, cy, cx
+        return (c, cy, cx, sums[3][ids] / c - cy * cy + 1 / 12, sums[4][ids] / c - cx * cx + 1 / 12,
+                sums[5][ids] / c - cx * cy)
 
 
 def particle_sums(image: np.ndarray, labels: np.ndarray, *, margin_px: float, bg_width_px: float,

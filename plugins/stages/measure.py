@@ -95,6 +95,24 @@ integral, ``"count"`` the pixel count. ``tests/test_measure_kernel.py`` checks t
 fit on blurred discs with and without a halo, with limb shading, its flag on a blob, and
 that flat discs get neither a halo nor a limb.
 
+Irregular particles. The edge model is a disc's: around the centroid, an elongated or
+lobed outline spreads the edge over a range of radii. Measured on irregular particles drawn
+outside the package (ellipses of aspect 1.2-2.0 and lobed outlines, 5-8 lobes of +-12 % of
+the radius; flat, PSF 1 px, 12 % coverage, 20 px/d): when the optics were fitted on them too,
+the blur came out 2.2-2.3 px for a true 1.0 with a limb of +0.5-0.6, and ``d_um`` was -3 to
+-7 % (status ok, the integral within 0.3 %). The optics are now fitted on round particles
+only (second-moment aspect ratio ``OPTICS_ASPECT_MAX`` = 1.1; drawn discs 1.01-1.02): on a
+field of aspects 1.0-1.6 the edge fit is then within 0.2 % up to an aspect of 1.3, -0.3 to
+-0.7 % at 1.3-1.45 and -1.1 % beyond, the integral within 0.3 % throughout; beyond
+``EDGE_ASPECT_MAX`` = 1.45 (merged pairs and elongated particles), ``d_um`` is the integral.
+With fewer than five round particles no edge fit is trusted: the ellipse fields at 12-40 px/d
+then give -0.1 to +0.2 %, the lobed ones at 12-20 px/d +0.1 to +0.4 % (the integral; the split
+cuts lobed outlines at the notches between lobes: 467 objects for 400 particles at 20 px/d, 181
+for 100 at 40, status ok; ``notch = 0`` in the watershed stage keeps them whole: 401 and 100). On issue 13's
+realistic fields (10 px/d)
+the median |error| moved 1.19 -> 1.11 % and the p95 4.94 -> 5.03 %; at 20 px/d 1.73 / 6.07 %
+unchanged.
+
 Where the image's edges are steps -- the fitted blur under ``SIGMA_MIN_PX`` (0.3 px; an
 area-integrating pixel alone gives 0.29 px): binary drawings, an SEM's point-sampled,
 edge-enhanced scans -- ``d_um`` is the pixel count at each particle's own mid-level
@@ -157,6 +175,10 @@ from katimage.table import Table
 
 __all__ = ["ContourMeasure", "Measure", "crowded", "ml_weights", "shapes"]
 
+#: most aspect ratio (of the label's second moments) of an optics-sample particle (a disc: 1.01-1.02)
+OPTICS_ASPECT_MAX = 1.1
+#: most aspect ratio of a particle whose ``d_um`` is the edge fit (module notes: irregular particles)
+EDGE_ASPECT_MAX = 1.45
 #: least share of a full annulus that the profile of an optics-sample particle holds outside its label
 PROFILE_WHOLE = 0.97
 #: the same share when fewer than five particles have a whole profile (dense islands: the
@@ -311,7 +333,12 @@ class Measure(MeasureStage):
         margin, depth_safe = self.margin_px, self.core_depth_px
         edge_fit = self.diameter == "edge" and ids.size > 0
         if (self.adapt_to_blur or edge_fit) and ids.size:
-            count, cy, cx = label_moments(labels, ids)
+            count, cy, cx, syy, sxx, sxy = label_moments(labels, ids, second=True)
+            half_tr = 0.5 * (syy + sxx)
+            root = np.sqrt(np.maximum(half_tr * half_tr - (syy * sxx - sxy * sxy), 0.0))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                aspect = np.sqrt((half_tr + root) / np.maximum(half_tr - root, 1e-12))
+            del syy, sxx, sxy, half_tr, root
             sigma = blur_sigma_px(image, labels, box, ids, count)
             if np.isfinite(sigma) and self.adapt_to_blur:
                 margin = max(margin, float(np.ceil(3.5 * sigma)))
@@ -332,19 +359,23 @@ class Measure(MeasureStage):
                 shape_job = pool.submit(lambda: shapes(_all_outlines(labels, ids, box, whole),
                                                        box[:, 3] - box[:, 2], box[:, 1] - box[:, 0]))
             sums = particle_sums(image, labels, slices=slices, profile=profile, **kw)
-            edge_res = self._edge_fit(sums, sigma, span, H, W, half, bin_px, margin) if edge_fit else None
+            edge_res = self._edge_fit(sums, sigma, span, H, W, half, bin_px, margin, aspect) if edge_fit else None
             shaped = shape_job.result() if shape_job is not None else None
         sums.blur_sigma_px = sigma
         return self._table(sums, shaped, px_um, image_name, H, W, edge_res, image=image, labels=labels)
 
     @staticmethod
-    def _edge_fit(s, sigma: float, span: float, H: int, W: int, half: float, bin_px: float, margin: float):
+    def _edge_fit(s, sigma: float, span: float, H: int, W: int, half: float, bin_px: float, margin: float,
+                  aspect: np.ndarray):
         """(fit dict of :func:`fit_radii`, EdgeOptics) of every particle's radial profile.
 
-        The optics are fitted on particles whose profile is whole: outside the label, out to
+        The optics are fitted on round particles (``aspect``, the labels' second-moment aspect
+        ratio, at most ``OPTICS_ASPECT_MAX``) whose profile is whole: outside the label, out to
         the margin, the profile holds at least ``PROFILE_WHOLE`` of the pixels of a full
         annulus (a neighbour's share, the pixels near two labels, the frame take them away);
-        with fewer than five of them, on those that hold ``PROFILE_HALF`` of it, then on any.
+        with fewer than five of them, on those that hold ``PROFILE_HALF`` of it, then on any
+        round one. With fewer than five round particles no fit is ``ok`` (the disc model's
+        optics cannot be measured), nor where ``aspect > EDGE_ASPECT_MAX``.
         """
         r0 = np.sqrt(s.count / np.pi)
         y0, y1, x0, x1 = s.box.T
@@ -356,6 +387,9 @@ class Measure(MeasureStage):
             whole = (s.prof_n * ring).sum(1) / (full * ring).sum(1)
         del lo, ring, full  # (n, bins) each: not held through the fits
         interior = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (s.count >= 12)
+        round_ = aspect <= OPTICS_ASPECT_MAX
+        no_discs = np.count_nonzero(interior & round_) < 5  # irregular particles only
+        interior &= round_
         cand = np.flatnonzero(interior & (whole >= PROFILE_WHOLE))
         if cand.size < 5:  # too few isolated particles: those with half their annulus or more
             cand = np.flatnonzero(interior & (whole >= PROFILE_HALF))
@@ -364,11 +398,13 @@ class Measure(MeasureStage):
         order = cand[np.argsort(s.count[cand], kind="stable")]
         mid = order.size // 2
         sample = order[max(mid - OPTICS_SAMPLE // 2, 0): mid + OPTICS_SAMPLE // 2]  # the median-sized ones
-        optics = fit_optics(s.prof_n, s.prof_grey, s.prof_r, r0, sigma, sample, span) if sample.size else \
-            EdgeOptics(sigma if np.isfinite(sigma) else 1.0)
+        optics = fit_optics(s.prof_n, s.prof_grey, s.prof_r, r0, sigma, sample, span) if sample.size and not no_discs \
+            else EdgeOptics(sigma if np.isfinite(sigma) else 1.0)
         n_px, grey, r_px = _profiles_with_interior(s, r0, half, bin_px, optics.sigma_px)
         s.mirror_n = s.mirror_grey = s.mirror_r = None  # taken in: not held through the fits
-        return fit_radii(n_px, grey, r_px, r0, optics, span), optics
+        fit = fit_radii(n_px, grey, r_px, r0, optics, span)
+        fit["ok"] = fit["ok"] & (aspect <= EDGE_ASPECT_MAX) & (not no_discs)
+        return fit, optics
 
     def _table(self, s, shaped, px_um, image_name, H, W, edge_res=None, *, image=None, labels=None) -> Table:
         n = s.ids.size
