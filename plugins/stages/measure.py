@@ -111,7 +111,12 @@ cuts lobed outlines at the notches between lobes: 467 objects for 400 particles 
 for 100 at 40, status ok; ``notch = 0`` in the watershed stage keeps them whole: 401 and 100). On issue 13's
 realistic fields (10 px/d)
 the median |error| moved 1.19 -> 1.11 % and the p95 4.94 -> 5.03 %; at 20 px/d 1.73 / 6.07 %
-unchanged.
+unchanged. On the two AMPIS SEM images that get the edge fit (Sc2Tile 003-001, Sc3Tile 010-001;
+the other four are step-edged, mid-level counts), 21-25 particles an image (satellites,
+doublets: aspect over 1.45) now have the integral, about +5 % against their edge fit and +3 %
+against their pixel count (the integral reads the SEM's edge brightening; their mid-level
+count would be -0.5 %, but it is -0.6 % on flat ellipses and -10 % beside a dark halo, where the
+integral is +0.05 % and -5 %); the others' diameters moved by +0.1 %.
 
 Where the image's edges are steps -- the fitted blur under ``SIGMA_MIN_PX`` (0.3 px; an
 area-integrating pixel alone gives 0.29 px): binary drawings, an SEM's point-sampled,
