@@ -105,12 +105,12 @@ only (second-moment aspect ratio ``OPTICS_ASPECT_MAX`` = 1.1; drawn discs 1.01-1
 field of aspects 1.0-1.6 the edge fit is then within 0.2 % up to an aspect of 1.3, -0.3 to
 -0.7 % at 1.3-1.45 and -1.1 % beyond, the integral within 0.3 % throughout; beyond
 ``EDGE_ASPECT_MAX`` = 1.45 (merged pairs and elongated particles), ``d_um`` is the integral.
-With fewer than five round particles no edge fit is trusted: the ellipse fields at 12-40 px/d
-then give -0.1 to +0.2 %, the lobed ones at 12-20 px/d +0.1 to +0.4 % (the integral; the split
-cuts lobed outlines at the notches between lobes: 467 objects for 400 particles at 20 px/d, 181
-for 100 at 40, status ok; ``notch = 0`` in the watershed stage keeps them whole: 401 and 100). On issue 13's
-realistic fields (10 px/d)
-the median |error| moved 1.19 -> 1.11 % and the p95 4.94 -> 5.03 %; at 20 px/d 1.73 / 6.07 %
+With fewer than five round particles (and under half of them round) no edge fit is trusted:
+the ellipse fields at 12-40 px/d then give -0.1 to +0.2 %, the lobed ones at 12-20 px/d +0.1
+to +0.4 % (the integral; the split cuts lobed outlines at the notches between lobes: 467
+objects for 400 particles at 20 px/d, 181 for 100 at 40, status ok; ``notch = 0`` in the
+watershed stage keeps them whole: 401 and 100). On issue 13's realistic fields (10 px/d) the
+median |error| moved 1.19 -> 1.11 % and the p95 4.94 -> 5.03 %; at 20 px/d 1.73 / 6.07 %
 unchanged. On the two AMPIS SEM images that get the edge fit (Sc2Tile 003-001, Sc3Tile 010-001;
 the other four are step-edged, mid-level counts), 21-25 particles an image (satellites,
 doublets: aspect over 1.45) now have the integral, about +5 % against their edge fit and +3 %
@@ -379,8 +379,9 @@ class Measure(MeasureStage):
         the margin, the profile holds at least ``PROFILE_WHOLE`` of the pixels of a full
         annulus (a neighbour's share, the pixels near two labels, the frame take them away);
         with fewer than five of them, on those that hold ``PROFILE_HALF`` of it, then on any
-        round one. With fewer than five round particles no fit is ``ok`` (the disc model's
-        optics cannot be measured), nor where ``aspect > EDGE_ASPECT_MAX``.
+        round one. With fewer than five round particles, and fewer than half the interior
+        ones, no fit is ``ok`` (the disc model's optics cannot be measured), nor where
+        ``aspect > EDGE_ASPECT_MAX``.
         """
         r0 = np.sqrt(s.count / np.pi)
         y0, y1, x0, x1 = s.box.T
@@ -393,7 +394,10 @@ class Measure(MeasureStage):
         del lo, ring, full  # (n, bins) each: not held through the fits
         interior = (y0 > 0) & (x0 > 0) & (y1 < H) & (x1 < W) & (s.count >= 12)
         round_ = aspect <= OPTICS_ASPECT_MAX
-        no_discs = np.count_nonzero(interior & round_) < 5  # irregular particles only
+        n_round = np.count_nonzero(interior & round_)
+        # irregular particles: too few round ones to measure the disc model's optics on (a
+        # near-empty field of a few round particles keeps them)
+        no_discs = n_round < 5 and n_round < 0.5 * np.count_nonzero(interior)
         interior &= round_
         cand = np.flatnonzero(interior & (whole >= PROFILE_WHOLE))
         if cand.size < 5:  # too few isolated particles: those with half their annulus or more

@@ -990,13 +990,13 @@ class Watershed(SplitStage):
     def apply_with_info(self, mask: np.ndarray, connectivity: int, *, image: np.ndarray | None = None, level=None,
                         polarity: str | None = None) -> tuple[np.ndarray, dict]:
         """The partition of :meth:`apply`, and ``{"n_hollow": k}``: the background pieces taken for hollow centres."""
-        holes = hollow_holes(mask, image=image, polarity=polarity) if self.hollow else None
         n_hollow = 0
-        if holes is not None and holes.any():
-            mask = mask | holes
-            n_hollow = len(cv2.findContours(holes.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0])
-        else:
-            holes = None
+        if self.hollow:
+            holes = hollow_holes(mask, image=image, polarity=polarity)
+            if holes.any():
+                mask = mask | holes
+                n_hollow = len(cv2.findContours(holes.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0])
+            del holes
         labels, comp_of, stats = self._shape_split(mask, connectivity)
         if self.cores and image is not None and level is not None and polarity is not None:
             core_split(labels, comp_of, stats, image, level, polarity, connectivity)
