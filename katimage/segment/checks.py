@@ -539,25 +539,23 @@ def image_findings(fig: dict) -> list[Finding]:
     n = fig["n_objects"]
     rule = fig.get("min_px_per_d")
     rule_txt = f"{rule:g}" if rule else "min_px_per_d"
+    med = fig["median_px_per_d"]
+    magnify = rule / med if rule and med > 0 else float("nan")  # NaN: no objects, or a median of 0 px
+    resolution_fix = (f"image at about {math.ceil(magnify * 10) / 10:g}x the magnification" if np.isfinite(magnify)
+                      else "image at a higher magnification") + \
+        " (or a finer pixel size), or lower min_px_per_d of the measure stage if a larger size error is acceptable"
     if n and fig["n_unresolved"] == n and rule:
-        med = fig["median_px_per_d"]
-        factor = rule / med if med > 0 else float("inf")
         out.append(Finding(
             "refused", "all_unresolved",
             f"all {n} objects lie below the resolution limit of {rule_txt} px per diameter (median {med:.3g} px): "
-            "no particle size can be reported",
-            f"image at about {math.ceil(factor * 10) / 10:g}x the magnification (or a finer pixel size), "
-            "or lower min_px_per_d of the measure stage if a larger size error is acceptable"))
+            "no particle size can be reported", resolution_fix))
     elif n and rule and fig["unresolved_share"] > UNRESOLVED_SHARE:
-        med = fig["median_px_per_d"]
-        factor = rule / med if med > 0 else float("inf")
         out.append(Finding(
             "warning", "mostly_unresolved",
             f"{fig['n_unresolved']} of {n} objects ({100 * fig['unresolved_share']:.0f} %) lie below the resolution limit "
             f"of {rule_txt} px per diameter (median {med:.3g} px): the PSD describes the "
             f"{100 * (1 - fig['unresolved_share']):.0f} % above it, not the powder (its x50 is not the powder's)",
-            f"image at about {math.ceil(factor * 10) / 10:g}x the magnification (or a finer pixel size), "
-            "or lower min_px_per_d of the measure stage if a larger size error is acceptable"))
+            resolution_fix))
     if n and fig.get("n_specks", 0) >= SPECK_MIN and fig.get("speck_share", 0.0) > SPECK_SHARE and \
             not (fig["n_unresolved"] == n and rule):
         out.append(Finding(
